@@ -1,0 +1,1 @@
+"""The evaluation protocol: scan / approach / pick-place tasks, metrics, ablations and reports."""

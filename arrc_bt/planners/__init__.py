@@ -1,0 +1,1 @@
+"""Planners behind one protocol: offline (default), Anthropic Claude, OpenAI-compatible local models."""

@@ -1,0 +1,61 @@
+# The ARRC cell: a UFactory xArm 850 with a parallel gripper and an eye-in-hand D435.
+#
+# `limits` are the hard safety caps (the paper's Table I). Nothing in a plan, a prompt or a retrieved
+# knowledge entry can raise them; plans may only choose values inside them. Units are in the key names.
+
+limits:
+  max_tcp_speed_mm_s: 150.0          # along the path, not per axis
+  max_tcp_acc_mm_s2: 1000.0
+  max_tcp_jerk_mm_s3: 10000.0
+  max_joint_speed_deg_s: 30.0
+  max_joint_acc_deg_s2: 120.0
+  workspace_mm:                       # TCP box in the robot base frame
+    x: [150.0, 650.0]
+    y: [-300.0, 300.0]
+    z: [50.0, 500.0]
+  gripper_max_speed: 300.0            # SDK units
+  gripper_max_force: 100.0            # SDK units
+  check_interval_s: 0.1               # upper bound; the monitor runs every control tick
+  max_single_move_mm: 400.0
+  measurement_tolerance: 0.05         # measured speeds may exceed a cap by this fraction before it is a violation
+
+control:
+  rate_hz: 50.0                       # behaviour-tree ticks and arm setpoints per second
+
+defaults:
+  retries: 1                          # extra attempts after a step's first failure
+  step_timeout_s: 30.0
+  plan_timeout_s: 600.0
+  speed_mm_s: 100.0
+  hover_mm: 120.0
+  max_plan_steps: 24
+  max_replans: 2
+  max_reprompts: 2                    # re-prompts of the planner after an invalid plan
+
+# Ranges a plan's parameters must fall in (besides the limits above).
+plan_bounds:
+  hover_mm: [40.0, 250.0]
+  retreat_mm: [10.0, 300.0]
+  timeout_sec: [0.5, 120.0]
+  retries: [0, 5]
+  wait_sec: [0.0, 30.0]
+  min_speed_mm_s: 5.0
+  min_joint_speed_deg_s: 2.0
+  place_clearance_mm: [0.0, 80.0]
+
+poses:
+  home_joints_deg: [0.0, 20.42, -35.1, 0.0, -55.52, 0.0]     # TCP (300, 0, 350) mm, pointing down
+  safe_height_mm: 300.0                                      # emergency retreat rises to this TCP z
+
+scan:
+  horizontal:                         # top-down sweep at a fixed height, camera looking down
+    height_mm: 420.0
+    waypoints_xy_mm: [[300.0, -180.0], [300.0, 0.0], [300.0, 180.0], [480.0, 180.0], [480.0, 0.0], [480.0, -180.0]]
+    speed_mm_s: 120.0
+    dwell_s: 0.3
+  arc:                                # oblique views from the side, as joint configurations
+    LEFT: [35.0, 10.0, -40.0, 0.0, -20.0, 0.0]
+    CENTER: [0.0, 5.0, -45.0, 0.0, -15.0, 0.0]
+    RIGHT: [-35.0, 10.0, -40.0, 0.0, -20.0, 0.0]
+    joint_speed_deg_s: 25.0
+    dwell_s: 0.3

@@ -1,0 +1,9 @@
+"""Shared test set-up: no network, ever, and the checkout's own config."""
+
+import os
+
+os.environ["HF_HUB_OFFLINE"] = "1"
+os.environ["TRANSFORMERS_OFFLINE"] = "1"
+os.environ.setdefault("ANONYMIZED_TELEMETRY", "False")
+os.environ.pop("ARRC_CONFIG", None)
+os.environ.pop("ANTHROPIC_API_KEY", None)
