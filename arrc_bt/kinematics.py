@@ -1,0 +1,405 @@
+"""Forward and inverse kinematics of the UFactory xArm 850 (UF850), in pure numpy.
+
+Validation, motion shaping, the safety monitor, perception and the simulator all need the TCP pose of a
+joint configuration, and none of them may depend on a controller being connected (the xArm SDK's own
+IK/FK run on the controller). So the arm's geometry lives here, once, as the joint-origin table of
+UFactory's URDF (``xarm_description/urdf/uf850``). The simulator generates its URDF from the same table
+(:data:`UF850_JOINTS`), so the twin and this module cannot drift apart. The modified-DH table published
+by UFactory (:data:`UF850_MDH`) is kept as an independent cross-check (see ``tests/test_kinematics.py``).
+
+Conventions:
+
+- Lengths in millimetres, angles in radians (``_deg`` names are degrees). Poses are 4x4 homogeneous
+  matrices of a frame in the robot base frame.
+- Every joint rotates about the z axis of its own frame. The flange frame is the frame of joint 6; at
+  zero joints it sits at (150, 0, 238) mm with its z axis pointing straight down.
+- The TCP is the flange frame translated by ``tcp_offset_mm`` (expressed in the flange frame), e.g.
+  ``config.gripper.tcp_offset_mm``.
+- Roll-pitch-yaw are extrinsic X-Y-Z angles (``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``), the xArm SDK's
+  convention and the URDF's. A tool pointing straight down has roll 180°, pitch 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+ArrayLike = Sequence[float] | np.ndarray
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One revolute joint of the URDF: the fixed origin from the parent frame, then a rotation about z.
+
+    Attributes:
+        name: the joint's name in the generated URDF.
+        origin_xyz_m: translation of the joint frame in its parent frame (metres, as in the URDF).
+        origin_rpy: rotation of the joint frame in its parent frame (rad, extrinsic XYZ).
+        lower, upper: joint limits (rad).
+        child_mass_kg: mass of the link this joint moves (for the simulator).
+    """
+
+    name: str
+    origin_xyz_m: tuple[float, float, float]
+    origin_rpy: tuple[float, float, float]
+    lower: float
+    upper: float
+    child_mass_kg: float
+
+
+_PI = math.pi
+_HALF = math.pi / 2
+
+#: The UF850's joints, from UFactory's xarm_description (FIELD_NOTES §1).
+UF850_JOINTS: tuple[JointSpec, ...] = (
+    JointSpec("joint1", (0.0, 0.0, 0.364), (0.0, 0.0, 0.0), -2 * _PI, 2 * _PI, 4.807),
+    JointSpec("joint2", (0.0, 0.0, 0.0), (_HALF, -_HALF, 0.0), -2.3038, 2.3038, 3.28),
+    JointSpec("joint3", (0.39, 0.0, 0.0), (-_PI, 0.0, -_HALF), -4.2237, 0.0611, 2.237),
+    JointSpec("joint4", (0.15, 0.426, 0.0), (-_HALF, 0.0, 0.0), -2 * _PI, 2 * _PI, 2.041),
+    JointSpec("joint5", (0.0, 0.0, 0.0), (-_HALF, 0.0, 0.0), -2.1642, 2.1642, 1.385),
+    JointSpec("joint6", (0.0, -0.09, 0.0), (_HALF, 0.0, 0.0), -2 * _PI, 2 * _PI, 0.225),
+)
+
+#: Mass of the base link (kg), for the simulator.
+UF850_BASE_MASS_KG = 2.2684
+
+#: (6, 2) joint limits in radians, rows ``[lower, upper]``.
+JOINT_LIMITS_RAD: np.ndarray = np.array([[j.lower, j.upper] for j in UF850_JOINTS])
+JOINT_LIMITS_RAD.setflags(write=False)
+
+#: UFactory's modified-DH table for the 850: (theta offset deg, d mm, alpha deg, a mm) per joint, where
+#: ``T_{i-1,i} = Rx(alpha) Tx(a) Rz(q_i + theta_offset) Tz(d)``. Kept only to cross-check the URDF table.
+UF850_MDH: tuple[tuple[float, float, float, float], ...] = (
+    (0.0, 364.0, 0.0, 0.0),
+    (90.0, 0.0, 90.0, 0.0),
+    (90.0, 0.0, 180.0, 390.0),
+    (0.0, 426.0, -90.0, 150.0),
+    (0.0, 0.0, -90.0, 0.0),
+    (0.0, 90.0, 90.0, 0.0),
+)
+
+
+# ----------------------------------------------------------------------------------------- rotations
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy_to_matrix(rpy_rad: ArrayLike) -> np.ndarray:
+    """3x3 rotation of extrinsic X-Y-Z angles (URDF / xArm convention)."""
+    r, p, y = (float(v) for v in rpy_rad)
+    return rot_z(y) @ rot_y(p) @ rot_x(r)
+
+
+def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_to_matrix` (rad). At pitch ±90° (gimbal lock) roll is set to 0."""
+    sp = -float(R[2, 0])
+    if abs(sp) > 1.0 - 1e-12:
+        pitch = math.copysign(_HALF, sp)
+        yaw = math.atan2(-R[0, 1], R[1, 1])
+        return np.array([0.0, pitch, yaw])
+    pitch = math.asin(max(-1.0, min(1.0, sp)))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """Axis-angle vector (rad) of a rotation matrix; robust near 0 and near pi."""
+    cos = (np.trace(R) - 1.0) / 2.0
+    cos = max(-1.0, min(1.0, cos))
+    angle = math.acos(cos)
+    if angle < 1e-9:
+        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if angle > _PI - 1e-6:
+        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part.
+        M = (R + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(M)))
+        axis = M[:, k] / math.sqrt(max(M[k, k], 1e-300))
+        return axis / np.linalg.norm(axis) * angle
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return w * (angle / (2.0 * math.sin(angle)))
+
+
+def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """The angle (deg) of the rotation taking ``Rb`` to ``Ra``."""
+    c = (np.trace(Ra @ Rb.T) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+# ------------------------------------------------------------------------------------------ poses
+
+
+def pose(xyz_mm: ArrayLike, rpy_deg: ArrayLike) -> np.ndarray:
+    """4x4 pose from a position (mm) and extrinsic XYZ roll-pitch-yaw (deg)."""
+    T = np.eye(4)
+    T[:3, :3] = rpy_to_matrix(np.radians(np.asarray(rpy_deg, dtype=float)))
+    T[:3, 3] = np.asarray(xyz_mm, dtype=float)
+    return T
+
+
+def xyz_rpy(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position (mm) and extrinsic XYZ roll-pitch-yaw (deg) of a 4x4 pose."""
+    T = np.asarray(T, dtype=float)
+    return T[:3, 3].copy(), np.degrees(matrix_to_rpy(T[:3, :3]))
+
+
+def down_pose(xyz_mm: ArrayLike, yaw_deg: float = 0.0) -> np.ndarray:
+    """A TCP pose at ``xyz_mm`` pointing straight down (roll 180°), turned by ``yaw_deg`` about base z.
+
+    At yaw 0 the tool x axis is the base x axis, as at zero joints.
+    """
+    return pose(xyz_mm, (180.0, 0.0, yaw_deg))
+
+
+def _tool(tcp_offset_mm: ArrayLike) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(tcp_offset_mm, dtype=float)
+    return T
+
+
+def _origin(j: JointSpec) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rpy_to_matrix(j.origin_rpy)
+    T[:3, 3] = np.asarray(j.origin_xyz_m) * 1000.0
+    return T
+
+
+_ORIGINS = tuple(_origin(j) for j in UF850_JOINTS)
+
+
+def _check_q(q: ArrayLike) -> np.ndarray:
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape != (6,):
+        raise ValueError(f"expected 6 joint angles, got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"joint angles must be finite, got {q.tolist()}")
+    return q
+
+
+# ------------------------------------------------------------------------------------------- FK
+
+
+def frames(q: ArrayLike) -> list[np.ndarray]:
+    """The frame of each joint after its rotation (= the frame of the link it moves), in mm.
+
+    ``frames(q)[i][:3, 2]`` is joint i's rotation axis in the base frame; ``frames(q)[5]`` is the flange.
+    """
+    q = _check_q(q)
+    out = []
+    T = np.eye(4)
+    Rz = np.eye(4)
+    for i in range(6):
+        Rz[:3, :3] = rot_z(q[i])
+        T = T @ _ORIGINS[i] @ Rz
+        out.append(T.copy())
+    return out
+
+
+def fk(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """4x4 TCP pose (mm) in the base frame; with no offset, the flange."""
+    return frames(q)[5] @ _tool(tcp_offset_mm)
+
+
+def fk_mdh(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """FK from the modified-DH table: an independent check of :func:`fk`, not used for control."""
+    q = _check_q(q)
+    T = np.eye(4)
+    for qi, (th_deg, d, al_deg, a) in zip(q, UF850_MDH):
+        A = np.eye(4)
+        A[:3, :3] = rot_x(math.radians(al_deg))
+        A[0, 3] = a
+        B = np.eye(4)
+        B[:3, :3] = rot_z(qi + math.radians(th_deg))
+        B[2, 3] = d
+        T = T @ A @ B
+    return T @ _tool(tcp_offset_mm)
+
+
+def jacobian(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Geometric Jacobian at the TCP in the base frame: rows 0-2 linear (mm/rad), rows 3-5 angular (1)."""
+    fr = frames(q)
+    p = (fr[5] @ _tool(tcp_offset_mm))[:3, 3]
+    J = np.zeros((6, 6))
+    for i, F in enumerate(fr):
+        z = F[:3, 2]
+        J[:3, i] = np.cross(z, p - F[:3, 3])
+        J[3:, i] = z
+    return J
+
+
+# ------------------------------------------------------------------------------------------- IK
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of :func:`ik`.
+
+    ``q`` is the solution when ``ok``; on failure it is the unchanged seed (so commanding it is harmless)
+    and ``pos_err_mm`` / ``rot_err_deg`` describe the best configuration found, ``reason`` says why.
+    """
+
+    q: np.ndarray
+    ok: bool
+    pos_err_mm: float
+    rot_err_deg: float
+    reason: str
+
+
+#: Weight (mm per rad) that puts rotation errors on the scale of position errors in the IK step.
+_ROT_WEIGHT_MM = 200.0
+#: Largest joint change (rad) of one IK iteration, so the solver stays on the seed's branch.
+_MAX_STEP_RAD = 0.25
+
+
+def _error(T: np.ndarray, target: np.ndarray) -> np.ndarray:
+    e = np.empty(6)
+    e[:3] = target[:3, 3] - T[:3, 3]
+    e[3:] = rotation_log(target[:3, :3] @ T[:3, :3].T)
+    return e
+
+
+def _weighted_norm(e: np.ndarray) -> float:
+    return float(np.linalg.norm(np.concatenate([e[:3], _ROT_WEIGHT_MM * e[3:]])))
+
+
+def _constrained_step(J: np.ndarray, ew: np.ndarray, lam: float, q: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray) -> np.ndarray:
+    """One damped least-squares step where joints resting on a limit and pushed outward are frozen.
+
+    Clamping the plain step would make the solver stall against a limit; freezing those joints lets the
+    others take up the motion (a simple active set).
+    """
+    free = np.ones(6, dtype=bool)
+    for _ in range(6):
+        Jf = J[:, free]
+        dqf = np.linalg.solve(Jf.T @ Jf + lam * np.eye(int(free.sum())), Jf.T @ ew)
+        dq = np.zeros(6)
+        dq[free] = dqf
+        blocked = free & (((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0)))
+        if not blocked.any():
+            return dq
+        free &= ~blocked
+        if not free.any():
+            return np.zeros(6)
+    return dq
+
+
+def ik(
+    target_T: np.ndarray,
+    q_seed: ArrayLike,
+    tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0),
+    pos_tol_mm: float = 0.05,
+    rot_tol_deg: float = 0.05,
+    max_iter: int = 300,
+    limits: np.ndarray | None = None,
+) -> IKResult:
+    """Joint angles that put the TCP at ``target_T``, found by damped least squares from ``q_seed``.
+
+    The solver is a Levenberg-Marquardt iteration on the geometric Jacobian with adaptive damping (so it
+    stays stable near singularities) and a bounded step (so it stays on the seed's branch instead of
+    jumping to a far-away elbow/wrist flip). Every iterate is clamped into the joint limits. The first
+    configuration within both tolerances is returned; otherwise the result says why not.
+
+    Args:
+        target_T: 4x4 TCP pose in the base frame (mm).
+        q_seed: (6,) start configuration (rad), normally the arm's current joints.
+        tcp_offset_mm: TCP in the flange frame.
+        pos_tol_mm, rot_tol_deg: acceptance tolerances.
+        max_iter: iteration budget.
+        limits: (6, 2) joint limits, default :data:`JOINT_LIMITS_RAD`.
+
+    Returns:
+        An :class:`IKResult`; ``ok`` is False with a ``reason`` when the target was not reached.
+
+    Raises:
+        ValueError: the target is not a finite 4x4 pose or the seed is not 6 finite angles.
+    """
+    target = np.asarray(target_T, dtype=float)
+    if target.shape != (4, 4) or not np.all(np.isfinite(target)):
+        raise ValueError(f"ik target must be a finite 4x4 pose, got shape {target.shape}")
+    seed = _check_q(q_seed)
+    lim = JOINT_LIMITS_RAD if limits is None else np.asarray(limits, dtype=float)
+    lo, hi = lim[:, 0], lim[:, 1]
+    tool = _tool(tcp_offset_mm)
+    outside = np.nonzero((seed < lo - 1e-9) | (seed > hi + 1e-9))[0]
+    q = np.clip(seed, lo, hi)
+
+    W = np.diag([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
+    rot_tol = math.radians(rot_tol_deg)
+    T = frames(q)[5] @ tool
+    e = _error(T, target)
+    cost = _weighted_norm(e)
+    lam = 1e-2 * _ROT_WEIGHT_MM**2
+    best_q, best_e = q.copy(), e
+    for _ in range(max_iter):
+        if np.linalg.norm(e[:3]) <= pos_tol_mm and np.linalg.norm(e[3:]) <= rot_tol:
+            return IKResult(q, True, float(np.linalg.norm(e[:3])), math.degrees(float(np.linalg.norm(e[3:]))), "")
+        J = W @ jacobian(q, tcp_offset_mm)
+        ew = W @ e
+        improved = False
+        for _ in range(12):
+            dq = _constrained_step(J, ew, lam, q, lo, hi)
+            m = float(np.max(np.abs(dq)))
+            if m > _MAX_STEP_RAD:
+                dq *= _MAX_STEP_RAD / m
+            q_new = np.clip(q + dq, lo, hi)
+            T_new = frames(q_new)[5] @ tool
+            e_new = _error(T_new, target)
+            c_new = _weighted_norm(e_new)
+            if c_new < cost:
+                q, e, cost = q_new, e_new, c_new
+                lam = max(lam / 3.0, 1e-9)
+                improved = True
+                break
+            lam *= 4.0
+        if _weighted_norm(e) < _weighted_norm(best_e):
+            best_q, best_e = q.copy(), e
+        if not improved:
+            break
+    pos_err = float(np.linalg.norm(best_e[:3]))
+    rot_err = math.degrees(float(np.linalg.norm(best_e[3:])))
+    at_limit = [i + 1 for i in range(6) if min(best_q[i] - lo[i], hi[i] - best_q[i]) < 1e-6]
+    if len(outside):
+        reason = f"seed outside joint limits at J{', J'.join(str(i + 1) for i in outside)}"
+    elif _out_of_reach(target, tool):
+        reason = "target out of reach"
+    elif at_limit:
+        reason = f"joint limit at J{', J'.join(str(i) for i in at_limit)} blocks the target"
+    else:
+        reason = "did not converge (singular or unreachable orientation)"
+    return IKResult(seed.copy(), False, pos_err, rot_err,
+                    f"{reason}: best error {pos_err:.2f} mm / {rot_err:.2f} deg")
+
+
+#: Shoulder (J2 axis) height and the longest shoulder-to-wrist-centre distance (mm), for a clear reason
+#: when a target is simply too far.
+_SHOULDER_MM = np.array([0.0, 0.0, 364.0])
+_MAX_SHOULDER_TO_WRIST_MM = 390.0 + math.hypot(150.0, 426.0)
+
+
+def _out_of_reach(target: np.ndarray, tool: np.ndarray) -> bool:
+    flange = target @ np.linalg.inv(tool)
+    # The wrist centre (J5 axis) sits 90 mm behind the flange along the flange z axis.
+    wrist = flange[:3, 3] - 90.0 * flange[:3, 2]
+    return float(np.linalg.norm(wrist - _SHOULDER_MM)) > _MAX_SHOULDER_TO_WRIST_MM + 1e-6
+
+
+def tcp_xyz(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """TCP position (mm): the common case of :func:`fk`."""
+    return fk(q, tcp_offset_mm)[:3, 3].copy()
