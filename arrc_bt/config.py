@@ -253,6 +253,7 @@ class Defaults:
     retries: int
     step_timeout_s: float
     plan_timeout_s: float
+    retreat_timeout_s: float
     speed_mm_s: float
     hover_mm: float
     max_plan_steps: int
@@ -260,7 +261,8 @@ class Defaults:
     max_reprompts: int
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "step_timeout_s", "plan_timeout_s", "speed_mm_s", "hover_mm", "max_plan_steps")
+        problems = _positive(self, "step_timeout_s", "plan_timeout_s", "retreat_timeout_s", "speed_mm_s", "hover_mm",
+                             "max_plan_steps")
         problems += [(n, f"must be >= 0, got {getattr(self, n)}")
                      for n in ("retries", "max_replans", "max_reprompts") if getattr(self, n) < 0]
         return problems

@@ -26,6 +26,7 @@ defaults:
   retries: 1                          # extra attempts after a step's first failure
   step_timeout_s: 30.0
   plan_timeout_s: 600.0
+  retreat_timeout_s: 60.0            # the emergency retreat's own bound
   speed_mm_s: 100.0
   hover_mm: 120.0
   max_plan_steps: 24

@@ -1,0 +1,116 @@
+"""Plan → py_trees tree.
+
+The shape every plan compiles to (DESIGN §4)::
+
+    Selector "ARRC task"
+    ├── Timeout <plan_timeout> (plan)
+    │   └── Replan ≤<max_replans>
+    │       └── Sequence "Plan: <goal>"
+    │           ├── SafetyGate → Retry ×n → Timeout t → [1] ACTION(params)
+    │           ├── SCAN_AREA → Selector[guarded horizontal sweep, guarded arc scan]
+    │           └── ...
+    └── EmergencyRetreat: Timeout → Retreat to safe height, then Task failed
+
+Each step's leaf runs an executor action made by the :class:`~arrc_bt.executor.ActionFactory`; the
+guards take their parameters from the step (validated against config) and run on the context's clock.
+Structure the plan does not spell out (the scan fallback, the replan node, the retreat) is added here, so
+a planner only ever chooses bounded parameters, never control flow.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import py_trees
+
+from arrc_bt.behaviours.action import ActionLeaf
+from arrc_bt.behaviours.guards import Retry, SafetyGate, Timeout
+from arrc_bt.behaviours.replan import Replan, Replanner
+from arrc_bt.behaviours.retreat import emergency_retreat
+from arrc_bt.behaviours.scan import scan_fallback
+from arrc_bt.config import Config
+from arrc_bt.context import TaskContext
+from arrc_bt.executor import SCAN_ARC, SCAN_HORIZONTAL, ActionFactory, Gate, OpenGate
+from arrc_bt.plan import Plan, Step
+
+_VARIANT_NAMES = {SCAN_HORIZONTAL: "horizontal sweep", SCAN_ARC: "arc scan LEFT/CENTER/RIGHT"}
+
+
+@dataclass
+class CompiledTask:
+    """A compiled tree and what it was built from; ``plans`` grows when the Replan node swaps plans."""
+
+    tree: py_trees.trees.BehaviourTree
+    context: TaskContext
+    plans: list[Plan] = field(default_factory=list)
+
+    @property
+    def root(self) -> py_trees.behaviour.Behaviour:
+        return self.tree.root
+
+
+def step_name(step: Step, kind: str | None = None) -> str:
+    """The leaf's display name: the 1-based step number, the action and its parameters."""
+    if kind in _VARIANT_NAMES:
+        return f"[{step.number}] {kind} ({_VARIANT_NAMES[kind]}{', target=' + step.target if step.target else ''})"
+    return f"[{step.number}] {step.describe()}"
+
+
+class Compiler:
+    """Builds trees for one run: the factory, gate and context are shared by every plan version.
+
+    Args:
+        config: the loaded configuration (defaults for timeouts, replans, the plan timeout).
+        factory: makes executor actions.
+        context: the run's shared context.
+        gate: step pre-conditions (the safety gate); default none.
+    """
+
+    def __init__(self, config: Config, factory: ActionFactory, context: TaskContext, gate: Gate | None = None):
+        self.config = config
+        self.factory = factory
+        self.context = context
+        self.gate = gate or OpenGate()
+
+    def guarded(self, step: Step, kind: str) -> py_trees.behaviour.Behaviour:
+        """SafetyGate → Retry → Timeout → leaf for one action kind of a step."""
+        leaf = ActionLeaf(step_name(step, kind), self.factory(kind, step), self.context, step)
+        node: py_trees.behaviour.Behaviour = Timeout(leaf, self.context, step.timeout_sec, step)
+        if step.retries > 0:
+            node = Retry(node, self.context, step.retries, step)
+        return SafetyGate(node, self.context, self.gate, step)
+
+    def compile_step(self, step: Step) -> py_trees.behaviour.Behaviour:
+        if step.action == "SCAN_AREA":
+            return scan_fallback(step, lambda kind: self.guarded(step, kind))
+        return self.guarded(step, step.action)
+
+    def compile_steps(self, plan: Plan) -> py_trees.behaviour.Behaviour:
+        """The plan's own subtree: its steps in order, each behind its guards."""
+        self.context.data.setdefault("plans", []).append(plan)
+        self.context.events.emit("plan", version=len(self.context.data["plans"]), goal=plan.goal,
+                                 steps=[s.describe() for s in plan.steps])
+        return py_trees.composites.Sequence(
+            name=f"Plan v{len(self.context.data['plans'])}: {plan.goal}", memory=True,
+            children=[self.compile_step(s) for s in plan.steps])
+
+    def compile(self, plan: Plan, replanner: Replanner | None = None, max_replans: int | None = None,
+                plan_timeout_s: float | None = None) -> CompiledTask:
+        """Compile a validated plan into the full task tree (replan, plan timeout, emergency retreat)."""
+        defaults = self.config.robot.defaults
+        budget = defaults.max_replans if max_replans is None else max_replans
+        replan = Replan(self.compile_steps(plan), self.context, self.compile_steps, replanner, budget)
+        timed = Timeout(replan, self.context, plan_timeout_s or defaults.plan_timeout_s,
+                        name=f"Plan timeout {plan_timeout_s or defaults.plan_timeout_s:g} s")
+        retreat = emergency_retreat(self.factory, self.context, defaults.retreat_timeout_s)
+        root = py_trees.composites.Selector(name="ARRC task", memory=True, children=[timed, retreat])
+        return CompiledTask(tree=py_trees.trees.BehaviourTree(root), context=self.context,
+                            plans=self.context.data["plans"])
+
+
+def compile_plan(plan: Plan, config: Config, factory: ActionFactory, context: TaskContext,
+                 gate: Gate | None = None, replanner: Callable | None = None,
+                 max_replans: int | None = None) -> CompiledTask:
+    """Compile ``plan`` into a task tree: the one-call form of :class:`Compiler`."""
+    return Compiler(config, factory, context, gate).compile(plan, replanner, max_replans)
