@@ -95,6 +95,7 @@ class PerceptionOptions:
         fallback_confidence: factor applied to the confidence of a tag-pose fallback.
         inconsistent_confidence: factor applied when depth and tag pose disagree.
         depth_sigma_mm: standard error (mm) of the fitted centre depth at which confidence halves.
+        depth_effective_pixels: cap on the independent samples assumed in a region (correlated noise).
     """
 
     quad_decimate: float = 1.0
@@ -117,6 +118,7 @@ class PerceptionOptions:
     fallback_confidence: float = 0.5
     inconsistent_confidence: float = 0.2
     depth_sigma_mm: float = 1.5
+    depth_effective_pixels: int = 25
 
     def __post_init__(self) -> None:
         if self.fallback not in ("tag_pose", "drop"):
@@ -164,7 +166,8 @@ class DepthEstimate:
     Attributes:
         z_mm: depth along the optical axis on the tag centre's ray.
         spread_mm: robust sigma (1.4826 * MAD) of the inlier residuals: the depth noise in the region.
-        stderr_mm: approximate standard error of ``z_mm`` (spread over the square root of the inlier count).
+        stderr_mm: approximate standard error of ``z_mm`` (spread over the square root of the inlier count,
+            capped at ``depth_effective_pixels``).
         n_inliers, n_region: pixels used / pixels in the region.
         plane: ``(a, b, c)`` with ``1/z = a*x + b*y + c`` in normalised image coordinates (1/mm), or None
             when only the median could be used.
@@ -248,47 +251,42 @@ class Observation:
 def tag_specs_from_objects(path: str | Path) -> dict[int, TagSpec]:
     """Read the tag catalogue (id -> label, printed width) from ``config/objects.yaml``.
 
-    Only the three keys perception needs are read from each object entry (``label`` or the entry's key,
-    ``tag_id``, ``tag_size_mm``), so the simulator may keep its own keys (mass, shape) in the same file.
-    Accepts ``objects:`` as a list of mappings or as a mapping label -> mapping.
+    Only what perception needs is read: ``objects.<label>.tag.id`` and ``.tag.size_mm`` (the printed
+    width). The simulator's loader checks the rest of the file (shapes, masses); reading these keys here
+    keeps perception independent of simulation code. Objects without a tag are skipped.
 
     Raises:
-        ConfigError: naming the file and the entry when a tag id or size is missing, bad or duplicated.
+        ConfigError: naming the file and key when a tag id or size is missing, bad or duplicated.
     """
     path = Path(path)
     data = read_yaml(path)
-    entries = data.get("objects", data) if isinstance(data, dict) else data
-    items: list[tuple[str, Any]]
-    if isinstance(entries, dict):
-        items = [(f"objects.{k}", dict(v, label=v.get("label", k)) if isinstance(v, dict) else v)
-                 for k, v in entries.items()]
-    elif isinstance(entries, list):
-        items = [(f"objects[{i}]", v) for i, v in enumerate(entries)]
-    else:
-        raise ConfigError(path, [("objects", f"expected a list or mapping of objects, got {entries!r}")])
+    objects = data.get("objects") if isinstance(data, dict) else None
+    if not isinstance(objects, dict):
+        raise ConfigError(path, [("objects", f"expected a mapping label -> object, got {objects!r}")])
     problems: list[tuple[str, str]] = []
     specs: dict[int, TagSpec] = {}
-    for key, entry in items:
+    for label, entry in objects.items():
+        key = f"objects.{label}"
         if not isinstance(entry, dict):
             problems.append((key, f"expected a mapping, got {entry!r}"))
             continue
-        label, tag_id = entry.get("label"), entry.get("tag_id")
-        size = entry.get("tag_size_mm", entry.get("tag_mm"))
-        if tag_id is None:
-            continue  # an object without a tag (a fixture, the table) is not perception's business
-        if not isinstance(label, str) or not label:
-            problems.append((f"{key}.label", f"expected a non-empty string, got {label!r}"))
+        tag = entry.get("tag")
+        if tag is None:
+            continue  # an untagged object (clutter, furniture) is invisible to perception
+        if not isinstance(tag, dict):
+            problems.append((f"{key}.tag", f"expected a mapping with id and size_mm, got {tag!r}"))
             continue
+        tag_id, size = tag.get("id"), tag.get("size_mm")
         if isinstance(tag_id, bool) or not isinstance(tag_id, int) or tag_id < 0:
-            problems.append((f"{key}.tag_id", f"expected a non-negative integer, got {tag_id!r}"))
+            problems.append((f"{key}.tag.id", f"expected a non-negative integer, got {tag_id!r}"))
             continue
         if isinstance(size, bool) or not isinstance(size, (int, float)) or not size > 0:
-            problems.append((f"{key}.tag_size_mm", f"expected the printed tag width in mm (> 0), got {size!r}"))
+            problems.append((f"{key}.tag.size_mm", f"expected the printed tag width in mm (> 0), got {size!r}"))
             continue
         if tag_id in specs:
-            problems.append((f"{key}.tag_id", f"tag id {tag_id} already used by {specs[tag_id].label!r}"))
+            problems.append((f"{key}.tag.id", f"tag id {tag_id} already used by {specs[tag_id].label!r}"))
             continue
-        specs[tag_id] = TagSpec(tag_id, label, float(size))
+        specs[tag_id] = TagSpec(tag_id, str(label), float(size))
     if problems:
         raise ConfigError(path, problems)
     return specs
@@ -407,7 +405,9 @@ def robust_region_depth(depth_m: np.ndarray, corners_px: np.ndarray, center_px: 
         z_c = float(np.median(z[keep]))
         resid = z[keep] - z_c
     spread = _mad_sigma(resid) if resid.size > 1 else 0.0
-    stderr = 1.2533 * max(spread, 1e-3) / math.sqrt(n_in)
+    # Real depth noise is spatially correlated (speckle, stereo matching windows), so the pixels are not
+    # independent: cap the effective sample size rather than trusting sqrt(n) of a few hundred pixels.
+    stderr = 1.2533 * max(spread, 1e-3) / math.sqrt(min(n_in, options.depth_effective_pixels))
     return DepthEstimate(float(z_c), float(spread), float(stderr), n_in, n_region, plane)
 
 
