@@ -1,0 +1,23 @@
+# Words the offline planner understands, as data. Edit this file (or add `aliases` to an affordance entry)
+# to teach it a new name for an object; no code change. Matching is case-insensitive on whole words, a
+# trailing plural "s"/"es" is accepted, and the longest name wins ("water bottle" before "bottle").
+# A label seen in the scene is always understood by its own name (underscores read as spaces).
+
+objects:
+  bottle: [bottle, water bottle, plastic bottle, flask, drink bottle, soda bottle, the drink]
+  box: [box, carton, cardboard box, package, parcel, small box, crate]
+  screwdriver: [screwdriver, screw driver, driver, phillips, tool, the tool]
+  tray: [tray, bin, basket, container, tote, drop-off, drop off area, the dish]
+
+# Words that make the object after them the destination ("put the box INTO the tray").
+destination_markers: [onto, on to, on top of, into, in to, inside, in, on, to, over to, towards, toward, at,
+                      over, above, beside]
+
+# Failure classes the planners' replan understands, with the phrases that identify them in a runtime
+# failure reason. The recovery parameters for each class live in knowledge entries (`recovery:`).
+failure_classes:
+  not_found: [not found, not observed, not seen, not visible, no detection, not detected, missing, stale,
+              lost sight, cannot see, unseen, out of view]
+  slip: [slip, slipped, dropped, empty, nothing held, no object held, not held, lost grip, grasp failed,
+         grasp check, load below]
+  timeout: [timeout, timed out, took too long, deadline]
