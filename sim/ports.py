@@ -1,0 +1,307 @@
+"""The Arm, Gripper and Clock ports over PyBullet, and fixed-rate physics stepping.
+
+Physics always runs at :data:`PHYSICS_HZ` (240 Hz, PyBullet's default and the rate its contact solver is
+tuned for); the behaviour tree and the arm setpoints run at ``config.robot.control.rate_hz``. The two
+meet in :class:`PhysicsStepper`: ``advance(dt)`` runs ``round(dt * 240)`` physics steps (carrying the
+fractional remainder, so 50 Hz control averages exactly 4.8 steps per tick), calls every registered
+``before_step`` hook (e.g. ``SimRobot.apply_controls``) before each step, and moves :class:`SimClock`
+by 1/240 s per step. Sim time is therefore exact and independent of the wall clock.
+
+:class:`SimArm` behaves like the xArm in servo mode (mode 1): one joint setpoint per control tick,
+linearly interpolated between ticks by the "controller" (here: every physics step), followed with
+PyBullet POSITION_CONTROL under per-joint torque limits. Setpoints outside the joint limits or faster than
+the joints' rated speed fault the arm (like xArm errors 23 and 24) and it holds where it is until
+:meth:`SimArm.clear_fault`.
+
+:class:`SimGripper` behaves like a Dynamixel in current-limited position mode: the goal width is
+approached at the commanded jaw speed, each finger pushes with at most the commanded grip force, and
+``load`` is the fingers' measured motor force in SDK units. See ``sim/robot.py`` for the geometry.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pybullet as pb
+
+from arrc_bt.config import GripperConfig, Limits
+from arrc_bt.ports import GripperState
+
+log = logging.getLogger(__name__)
+
+#: Physics rate of every simulation in this project (Hz).
+PHYSICS_HZ = 240.0
+
+
+class SimClock:
+    """Simulation time (s): moves only when physics is stepped by :class:`PhysicsStepper`."""
+
+    def __init__(self, start: float = 0.0):
+        self._steps = 0
+        self._start = float(start)
+        self._dt = 1.0 / PHYSICS_HZ
+
+    def now(self) -> float:
+        return self._start + self._steps * self._dt
+
+    @property
+    def steps(self) -> int:
+        """Physics steps taken so far."""
+        return self._steps
+
+    def _step(self) -> None:
+        self._steps += 1
+
+
+class PhysicsStepper:
+    """Steps a PyBullet client at a fixed rate and keeps a :class:`SimClock` in step with it.
+
+    Args:
+        client: the PyBullet physics client id.
+        clock: the clock to advance (a new one when omitted).
+        physics_hz: the physics rate; :func:`pybullet.setTimeStep` is set to match.
+    """
+
+    def __init__(self, client: int, clock: SimClock | None = None, physics_hz: float = PHYSICS_HZ):
+        if physics_hz != PHYSICS_HZ:
+            raise ValueError(f"physics_hz must be {PHYSICS_HZ} (SimClock counts steps of 1/{PHYSICS_HZ:g} s)")
+        self.client = client
+        self.clock = clock or SimClock()
+        self.dt = 1.0 / physics_hz
+        self._hooks: list[Callable[[], None]] = []
+        self._carry = 0.0
+        pb.setTimeStep(self.dt, physicsClientId=client)
+
+    def before_step(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` before every physics step (controllers apply their motor commands here)."""
+        self._hooks.append(hook)
+
+    def step(self, n: int = 1) -> None:
+        """Run exactly ``n`` physics steps."""
+        for _ in range(n):
+            for hook in self._hooks:
+                hook()
+            pb.stepSimulation(physicsClientId=self.client)
+            self.clock._step()
+
+    def advance(self, dt: float) -> int:
+        """Run physics for ``dt`` seconds of sim time; returns the number of steps taken.
+
+        Raises:
+            ValueError: ``dt`` is negative or not finite.
+        """
+        if not math.isfinite(dt) or dt < 0:
+            raise ValueError(f"advance(dt): dt must be a finite number >= 0, got {dt}")
+        want = dt / self.dt + self._carry
+        n = math.floor(want + 1e-9)
+        self._carry = want - n
+        self.step(n)
+        return n
+
+
+# ------------------------------------------------------------------------------------------------ arm
+
+
+class SimArm:
+    """Six UF850 joints under servo-mode semantics. Implements :class:`arrc_bt.ports.Arm`.
+
+    Args:
+        client, body: PyBullet client and robot body.
+        joints: the six arm joint indices.
+        limits_rad: (6, 2) joint limits.
+        max_velocity_rad_s: rated joint speed; faster setpoints fault the arm.
+        max_torque_nm: per-joint motor torque limits.
+        control_period_s: the period at which setpoints are expected (interpolation horizon).
+        physics_hz: physics rate (steps per second of sim time).
+    """
+
+    def __init__(self, client: int, body: int, joints: Sequence[int], limits_rad: np.ndarray,
+                 max_velocity_rad_s: float, max_torque_nm: Sequence[float], control_period_s: float,
+                 physics_hz: float = PHYSICS_HZ, position_gain: float = 0.3, velocity_gain: float = 1.0):
+        self._c, self._b = client, body
+        self._j = list(joints)
+        self._lim = np.asarray(limits_rad, dtype=float)
+        self._vmax = float(max_velocity_rad_s)
+        self._tau = [float(t) for t in max_torque_nm]
+        self._period = float(control_period_s)
+        self._dt = 1.0 / physics_hz
+        self._kp, self._kd = position_gain, velocity_gain
+        self._fault: str | None = None
+        q = self.joint_positions()
+        self._from = q.copy()        # interpolation start (the setpoint in force before the last command)
+        self._goal = q.copy()        # the last commanded setpoint
+        self._since = 0.0            # sim seconds since the last command
+
+    # --- the port
+    def joint_positions(self) -> np.ndarray:
+        states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
+        return np.array([s[0] for s in states])
+
+    def joint_velocities(self) -> np.ndarray:
+        states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
+        return np.array([s[1] for s in states])
+
+    def command_joints(self, q: np.ndarray) -> None:
+        """Take one setpoint (rad). A setpoint outside the limits or too fast faults the arm instead."""
+        if self._fault is not None:
+            return
+        q = np.asarray(q, dtype=float).reshape(-1)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            self._set_fault(f"invalid joint setpoint {q.tolist()}")
+            return
+        for i in range(6):
+            lo, hi = self._lim[i]
+            if not lo - 1e-9 <= q[i] <= hi + 1e-9:
+                self._set_fault(f"joint limit: J{i + 1} setpoint {q[i]:.4f} rad outside [{lo:.4f}, {hi:.4f}]")
+                return
+        start = self._current_target()
+        dt = max(self._since, self._period)
+        step = np.abs(q - start)
+        i = int(np.argmax(step))
+        if step[i] / dt > self._vmax * 1.05:
+            self._set_fault(f"speed limit: J{i + 1} setpoint jumps {step[i]:.4f} rad in {dt:.3f} s "
+                            f"({step[i] / dt:.2f} rad/s > {self._vmax:.2f} rad/s)")
+            return
+        self._from, self._goal, self._since = start, q.copy(), 0.0
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    def stop(self) -> None:
+        q = self.joint_positions()
+        self._from, self._goal, self._since = q.copy(), q.copy(), self._period
+
+    # --- beyond the port
+    def clear_fault(self) -> None:
+        """Clear a fault and hold the current position (like ``clean_error`` + ``set_state(0)``)."""
+        self._fault = None
+        self.stop()
+
+    def setpoint(self) -> np.ndarray:
+        """The last accepted setpoint (rad)."""
+        return self._goal.copy()
+
+    def _set_fault(self, reason: str) -> None:
+        log.warning("SimArm fault: %s", reason)
+        self._fault = reason
+        self.stop()
+
+    def _current_target(self) -> np.ndarray:
+        f = min(1.0, self._since / self._period) if self._period > 0 else 1.0
+        return self._from + (self._goal - self._from) * f
+
+    def _reset(self, q: np.ndarray) -> None:
+        self._from, self._goal, self._since = q.copy(), q.copy(), self._period
+
+    def apply(self) -> None:
+        """Before one physics step: send the interpolated target to the joint motors."""
+        self._since += self._dt
+        target = self._current_target()
+        moving = self._since < self._period
+        vel = (self._goal - self._from) / self._period if moving else np.zeros(6)
+        pb.setJointMotorControlArray(
+            self._b, self._j, pb.POSITION_CONTROL, targetPositions=target.tolist(),
+            targetVelocities=vel.tolist(), forces=self._tau, positionGains=[self._kp] * 6,
+            velocityGains=[self._kd] * 6, physicsClientId=self._c)
+
+
+# -------------------------------------------------------------------------------------------- gripper
+
+
+class SimGripper:
+    """A two-finger parallel gripper driven like a current-limited Dynamixel. Implements ports.Gripper.
+
+    Each finger is a prismatic joint whose position is its half of the jaw width (m). Commands are in
+    SDK units: ``speed * cfg.sdk_speed_to_mm_s`` is the jaw-width speed (mm/s), ``force *
+    cfg.sdk_force_to_n`` the force each finger may push with (N). Values above the caps in
+    ``config.robot.limits`` are clamped to them (a hardware adapter would be refused by the device) and a
+    warning is logged. ``load`` is the mean finger motor force divided by ``sdk_force_to_n``, low-pass
+    filtered over ~20 ms: near 0 when closing on nothing, near the commanded force when squeezing.
+
+    Args:
+        client, body: PyBullet client and robot body.
+        fingers: the two finger joint indices.
+        cfg: ``config.gripper``; limits: ``config.robot.limits``.
+        physics_hz: physics rate.
+    """
+
+    _LOAD_TAU_S = 0.02
+    _MOVING_MM_S = 2.0
+
+    def __init__(self, client: int, body: int, fingers: Sequence[int], cfg: GripperConfig, limits: Limits,
+                 physics_hz: float = PHYSICS_HZ):
+        self._c, self._b = client, body
+        self._f = list(fingers)
+        self._cfg = cfg
+        self._lim = limits
+        self._dt = 1.0 / physics_hz
+        self._lo, self._hi = cfg.stroke_mm
+        self._target_mm = self.width_mm()
+        self._setpoint_mm = self._target_mm
+        self._speed_mm_s = limits.gripper_max_speed * cfg.sdk_speed_to_mm_s
+        self._force_n = limits.gripper_max_force * cfg.sdk_force_to_n
+        self._load = 0.0
+        self._fault: str | None = None
+
+    def command(self, width_mm: float, speed: float, force: float) -> None:
+        """Go to ``width_mm`` (clamped into the stroke) at ``speed``, squeezing with at most ``force``.
+
+        Raises:
+            ValueError: a value is not a finite number or speed/force is not positive.
+        """
+        for name, v in (("width_mm", width_mm), ("speed", speed), ("force", force)):
+            if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+                raise ValueError(f"gripper command: {name} must be a finite number, got {v!r}")
+        if speed <= 0 or force <= 0:
+            raise ValueError(f"gripper command: speed and force must be > 0, got speed={speed}, force={force}")
+        if speed > self._lim.gripper_max_speed or force > self._lim.gripper_max_force:
+            log.warning("gripper command speed=%s force=%s clamped to the caps %s / %s", speed, force,
+                        self._lim.gripper_max_speed, self._lim.gripper_max_force)
+        speed = min(float(speed), self._lim.gripper_max_speed)
+        force = min(float(force), self._lim.gripper_max_force)
+        self._target_mm = min(max(float(width_mm), self._lo), self._hi)
+        self._speed_mm_s = speed * self._cfg.sdk_speed_to_mm_s
+        self._force_n = force * self._cfg.sdk_force_to_n
+        # Like a servo's goal position, the ramp restarts from where the jaws are.
+        self._setpoint_mm = self.width_mm()
+
+    def state(self) -> GripperState:
+        states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+        width = (states[0][0] + states[1][0]) * 1000.0
+        vel = (states[0][1] + states[1][1]) * 1000.0
+        ramping = abs(self._setpoint_mm - self._target_mm) > 1e-6
+        following = abs(self._setpoint_mm - width) < 2.0
+        moving = abs(vel) > self._MOVING_MM_S or (ramping and following)
+        return GripperState(width_mm=width, load=self._load, moving=moving, fault=self._fault)
+
+    def emergency_open(self) -> None:
+        self.command(self._hi, self._lim.gripper_max_speed, 1.0)
+
+    def width_mm(self) -> float:
+        states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+        return (states[0][0] + states[1][0]) * 1000.0
+
+    def _reset(self, width_mm: float) -> None:
+        w = min(max(float(width_mm), self._lo), self._hi)
+        for j in self._f:
+            pb.resetJointState(self._b, j, w / 2000.0, 0.0, physicsClientId=self._c)
+        self._target_mm = self._setpoint_mm = w
+        self._load = 0.0
+
+    def apply(self) -> None:
+        """Before one physics step: ramp the goal width, drive both fingers, update the load reading."""
+        step = self._speed_mm_s * self._dt
+        d = self._target_mm - self._setpoint_mm
+        self._setpoint_mm = self._target_mm if abs(d) <= step else self._setpoint_mm + math.copysign(step, d)
+        half_m = self._setpoint_mm / 2000.0
+        pb.setJointMotorControlArray(
+            self._b, self._f, pb.POSITION_CONTROL, targetPositions=[half_m, half_m],
+            forces=[self._force_n, self._force_n], positionGains=[0.2, 0.2], velocityGains=[1.0, 1.0],
+            physicsClientId=self._c)
+        states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+        applied = 0.5 * (abs(states[0][3]) + abs(states[1][3])) / self._cfg.sdk_force_to_n
+        a = self._dt / (self._LOAD_TAU_S + self._dt)
+        self._load += a * (applied - self._load)
