@@ -11,10 +11,18 @@ emergency retreat); tests hand it scripted actions, ``arrc run`` hands it the ce
 from __future__ import annotations
 
 import enum
+import math
 from abc import ABC, abstractmethod
-from typing import Protocol
+from collections.abc import Callable, Generator
+from typing import Any, Protocol
 
+import numpy as np
+
+from arrc_bt import kinematics as kin
+from arrc_bt.config import Config
+from arrc_bt.context import TaskContext
 from arrc_bt.plan import Step
+from arrc_bt.ports import Cell
 
 
 class Progress(enum.Enum):
@@ -91,3 +99,463 @@ class OpenGate:
     def precheck(self, step: Step) -> str | None:
         return None
 
+
+
+class _ReviewOnly(Action):
+    def on_step(self, now: float) -> Progress:
+        return self.fail("compiled for review only: this tree has no cell to act on", "refused")
+
+
+def review_only_factory(kind: str, step: Step | None) -> Action:
+    """Actions for a tree that is only read (``arrc render``): ticking one fails at once."""
+    return _ReviewOnly(kind)
+
+
+# =============================================================================================================
+# The cell executor: every action of the vocabulary over the ports.
+#
+# Each action is a short script written as a generator: every ``yield`` ends one control tick (RUNNING),
+# returning ends the action (SUCCESS) and raising ``ActionFailed`` fails it with a reason. Read top to bottom,
+# a script says what the arm does; the tick-by-tick plumbing lives in ScriptAction and CellExecutor.move().
+# =============================================================================================================
+
+
+class ActionFailed(Exception):
+    """Raised inside an action script; ``kind`` as in :class:`~arrc_bt.context.Failure`."""
+
+    def __init__(self, reason: str, kind: str = "failed"):
+        super().__init__(reason)
+        self.reason, self.kind = reason, kind
+
+
+Script = Generator[None, None, None]
+
+
+class ScriptAction(Action):
+    """An action whose body is a generator script (see the section comment above)."""
+
+    def __init__(self, name: str, script: Callable[[], Script], on_cancel: Callable[[], None]):
+        super().__init__(name)
+        self._script_fn, self._cancel_fn = script, on_cancel
+        self._script: Script | None = None
+
+    def on_start(self, now: float) -> None:
+        self._script = self._script_fn()
+
+    def on_step(self, now: float) -> Progress:
+        assert self._script is not None
+        try:
+            next(self._script)
+            return Progress.RUNNING
+        except StopIteration:
+            return Progress.SUCCESS
+        except ActionFailed as exc:
+            return self.fail(exc.reason, exc.kind)
+
+    def on_cancel(self, now: float) -> None:
+        if self._script is not None:
+            self._script.close()
+        self._cancel_fn()
+
+
+class CellExecutor:
+    """Makes the actions of a plan for one cell, and holds what they share.
+
+    It is both the compiler's :class:`ActionFactory` (``executor(kind, step)``) and its :class:`Gate`
+    (``precheck``). Motions go through the safety gate (:func:`arrc_bt.safety.gate_linear` /
+    :func:`~arrc_bt.safety.gate_joint`), which plans them with the caps; frames go through perception
+    into the world model.
+
+    Args:
+        cell: the ports.
+        config: the cell's configuration.
+        context: the run's shared context (world model, events, failures).
+        perception: tag + depth perception for this cell's camera.
+        objects: the object library (grasp hints, containers) from ``config/objects.yaml``.
+        mode: the safety mode (caps off only as a simulation ablation).
+    """
+
+    def __init__(self, cell: Cell, config: Config, context: TaskContext, perception: Any, objects: Any,
+                 mode: Any = None):
+        from arrc_bt.safety import SafetyMode
+
+        self.cell, self.config, self.context = cell, config, context
+        self.perception, self.objects = perception, objects
+        self.mode = mode or SafetyMode(backend=cell.backend)
+        self.offset = tuple(config.gripper.tcp_offset_mm)
+        self.period = config.robot.control.period_s
+        self.follower: Any = None
+        self.grasp_monitor: Any = None
+        self.frames = 0
+
+    # ---------------------------------------------------------------------------------- factory and gate
+
+    def __call__(self, kind: str, step: Step | None) -> Action:
+        script = _SCRIPTS[kind]
+        return ScriptAction(kind, lambda: script(self, step), self.hold)
+
+    def precheck(self, step: Step) -> str | None:
+        fault = self.cell.arm.fault()
+        if fault:
+            return f"arm fault: {fault}"
+        gripper = self.cell.gripper.state()
+        if gripper.fault:
+            return f"gripper fault: {gripper.fault}"
+        return None
+
+    # ------------------------------------------------------------------------------------------ state
+
+    @property
+    def world(self) -> Any:
+        return self.context.world
+
+    @property
+    def held(self) -> str | None:
+        return self.context.data.get("held")
+
+    def now(self) -> float:
+        return self.cell.clock.now()
+
+    def q(self) -> np.ndarray:
+        return np.asarray(self.cell.arm.joint_positions(), dtype=float)
+
+    def tcp(self) -> np.ndarray:
+        return kin.fk(self.q(), self.offset)
+
+    def hold(self) -> None:
+        """Stop streaming and hold where the arm is (the cancel path of every action)."""
+        if self.follower is not None:
+            self.follower.cancel(self.now())
+            self.follower = None
+        self.cell.arm.stop()
+
+    # -------------------------------------------------------------------------------- building blocks
+
+    def move(self, plan_move: Callable[[np.ndarray], Any], what: str) -> Script:
+        """Plan a motion from the arm's current joints, then stream it one setpoint per tick.
+
+        ``plan_move(q) -> Trajectory`` is a safety-gated planner; a refusal fails the action as
+        ``refused`` before anything moves. While an object is held, the grasp is watched every tick.
+        """
+        from arrc_bt.motion import MotionError, MotionFollower
+
+        q0 = self.q()
+        try:
+            traj = plan_move(q0)
+        except MotionError as err:
+            raise ActionFailed(f"{what} refused: {err}", "refused") from None
+        self.follower = MotionFollower()
+        self.follower.start(traj, self.now())
+        self.context.events.emit("move", what=what, duration=round(traj.duration, 3),
+                                 info=getattr(getattr(traj, "info", None), "binding", None))
+        final = traj.joints_at(traj.duration)
+        while True:
+            t_next = self.now() + self.period
+            self.cell.arm.command_joints(self.follower.setpoint(t_next))
+            self._watch_grasp()
+            if self.follower.done(t_next):
+                break
+            yield
+        self.follower = None
+        for _ in range(int(1.0 / self.period)):          # let the servo loop catch up (at most 1 s)
+            yield
+            self._watch_grasp()
+            if np.max(np.abs(self.q() - final)) < math.radians(0.2):
+                break
+
+    def dwell(self, seconds: float) -> Script:
+        end = self.now() + seconds
+        while self.now() < end - 1e-9:
+            self._watch_grasp()
+            yield
+
+    def observe(self, dwell_s: float = 0.0) -> Script:
+        """Hold still, capture one frame and fuse its tags into the world model; returns the observations."""
+        if dwell_s > 0:
+            yield from self.dwell(dwell_s)
+        frame = self.cell.camera.capture()
+        self.frames += 1
+        observations = self.perception.observe(frame)
+        if self.held:
+            observations = [o for o in observations if o.label != self.held]
+        self.world.update(observations)
+        self.context.events.emit("observe", labels=sorted({o.label for o in observations}),
+                                 camera_xyz_mm=[round(v, 1) for v in self.tcp()[:3, 3]])
+        return observations
+
+    def seen(self, target: str | None) -> bool:
+        if target is None:
+            return bool(self.world.labels())
+        return self.world.get(target, self.now()) is not None
+
+    def require(self, label: str) -> Any:
+        """The usable estimate of ``label``, or a ``not_found`` failure that says why."""
+        est = self.world.get(label, self.now())
+        if est is not None:
+            return est
+        known = self.world.estimate(label, self.now())
+        if known is None:
+            raise ActionFailed(f"'{label}' has not been observed", "not_found")
+        raise ActionFailed(f"'{label}' cannot be used: {known.reason}", "not_found")
+
+    def spec(self, label: str) -> Any:
+        if label not in self.objects:
+            raise ActionFailed(f"'{label}' is not an object of this cell (config/objects.yaml)", "not_found")
+        return self.objects[label]
+
+    def object_pose(self, label: str, est: Any) -> np.ndarray:
+        """The object's frame in the base frame from its tag estimate (position + in-plane yaw)."""
+        spec = self.spec(label)
+        T_obj_tag = spec.tag_in_object()
+        tag_yaw_in_obj = math.atan2(T_obj_tag[1, 0], T_obj_tag[0, 0])
+        psi = math.radians(est.yaw_deg) - tag_yaw_in_obj
+        R = kin.rot_z(psi)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = est.position - R @ T_obj_tag[:3, 3]
+        return T
+
+    def grasp_pose(self, label: str, est: Any) -> np.ndarray:
+        spec = self.spec(label)
+        if spec.grasp is None:
+            raise ActionFailed(f"'{label}' has no grasp hint in config/objects.yaml", "refused")
+        return _nearest_yaw(self.object_pose(label, est) @ spec.grasp_in_object(), self.tcp())
+
+    def gated_line(self, goal: np.ndarray, speed: float | None) -> Callable[[np.ndarray], Any]:
+        from arrc_bt.safety import gate_linear
+
+        return lambda q: gate_linear(q, goal, self.config, speed, self.offset, mode=self.mode)
+
+    def gated_joint(self, q_goal: Any, speed_deg_s: float | None) -> Callable[[np.ndarray], Any]:
+        from arrc_bt.safety import gate_joint
+
+        return lambda q: gate_joint(q, np.asarray(q_goal, dtype=float), self.config, speed_deg_s, self.offset,
+                                    mode=self.mode)
+
+    def _watch_grasp(self) -> None:
+        if self.grasp_monitor is None or not self.held:
+            return
+        from arrc_bt.safety import GraspOutcome
+
+        outcome = self.grasp_monitor.update(self.now(), self.cell.gripper.state())
+        if outcome == GraspOutcome.HOLDING:
+            return
+        held = self.held
+        self.context.data.pop("held", None)
+        self.grasp_monitor = None
+        if outcome in GraspOutcome.EMERGENCY:
+            self.cell.gripper.emergency_open()
+        self.hold()
+        raise ActionFailed(f"lost the grasp on '{held}' ({outcome})", "failed")
+
+
+def _nearest_yaw(T: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """A parallel gripper is symmetric: of the two yaws 180° apart, take the one nearer the current one."""
+    flipped = T.copy()
+    flipped[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
+    def turn(R: np.ndarray) -> float:
+        return float(np.linalg.norm(kin.rotation_log(R @ current[:3, :3].T)))
+    return T if turn(T[:3, :3]) <= turn(flipped[:3, :3]) else flipped
+
+
+# ------------------------------------------------------------------------------------------------ scripts
+
+
+def scan_horizontal(ex: CellExecutor, step: Step) -> Script:
+    """Sweep the configured waypoints at a fixed height, looking down; stop early once the target is seen."""
+    scan = ex.config.robot.scan.horizontal
+    speed = min(step.params["speed_mm_s"], scan.speed_mm_s)
+    yaw = math.degrees(math.atan2(ex.tcp()[1, 0], ex.tcp()[0, 0]))
+    for i, (x, y) in enumerate(scan.waypoints_xy_mm):
+        yield from ex.move(ex.gated_line(kin.down_pose((x, y, scan.height_mm), yaw), speed), f"sweep waypoint {i + 1}")
+        yield from ex.observe(scan.dwell_s)
+        if step.target and ex.seen(step.target):
+            return
+    if not ex.seen(step.target):
+        what = f"'{step.target}'" if step.target else "any tagged object"
+        raise ActionFailed(f"horizontal sweep did not see {what}", "not_found")
+
+
+def scan_arc(ex: CellExecutor, step: Step) -> Script:
+    """Look obliquely from the LEFT, CENTER and RIGHT configurations; stop once the target is seen."""
+    arc = ex.config.robot.scan.arc
+    for name, joints_deg in arc.views():
+        yield from ex.move(ex.gated_joint(np.radians(joints_deg), arc.joint_speed_deg_s), f"arc view {name}")
+        yield from ex.observe(arc.dwell_s)
+        if step.target and ex.seen(step.target):
+            return
+    if not ex.seen(step.target):
+        what = f"'{step.target}'" if step.target else "any tagged object"
+        raise ActionFailed(f"arc scan did not see {what}", "not_found")
+
+
+def approach_object(ex: CellExecutor, step: Step) -> Script:
+    """Go to the hover pose above the grasp, re-observe from there, and correct once if the object moved.
+
+    This is the vision gate: the descent that follows uses the estimate confirmed from the hover pose.
+    """
+    target, hover, speed = step.target, step.params["hover_mm"], step.params["speed_mm_s"]
+    for attempt in range(2):
+        est = ex.require(target)
+        goal = ex.grasp_pose(target, est)
+        goal[2, 3] += hover
+        yield from ex.move(ex.gated_line(goal, speed), f"hover {hover:g} mm above {target}")
+        seen = yield from ex.observe(0.2)
+        if not any(o.label == target for o in seen):
+            raise ActionFailed(f"'{target}' not visible from the hover pose", "not_found")
+        after = ex.require(target)
+        drift = float(np.linalg.norm(after.position[:2] - est.position[:2]))
+        if drift <= ex.context.data.get("approach_tolerance_mm", 5.0):
+            ex.context.data.setdefault("grasp_targets", {})[target] = ex.grasp_pose(target, after)
+            return
+        ex.context.events.emit("approach_correction", target=target, drift_mm=round(drift, 2), attempt=attempt + 1)
+    raise ActionFailed(f"'{target}' kept moving between observations (> 5 mm)", "failed")
+
+
+def descend_to_grasp(ex: CellExecutor, step: Step) -> Script:
+    target = step.target
+    spec = ex.spec(target)
+    width = ex.cell.gripper.state().width_mm
+    if spec.grasp is not None and width < spec.grasp.width_mm + 4.0:
+        raise ActionFailed(f"jaws open {width:.0f} mm, too narrow for '{target}' ({spec.grasp.width_mm:g} mm): "
+                           "open the gripper first", "refused")
+    goal = ex.context.data.get("grasp_targets", {}).get(target)
+    if goal is None:
+        goal = ex.grasp_pose(target, ex.require(target))
+    goal = goal.copy()
+    goal[2, 3] += step.params["offset_mm"]
+    yield from ex.move(ex.gated_line(goal, step.params["speed_mm_s"]), f"descend to grasp {target}")
+
+
+def close_gripper(ex: CellExecutor, step: Step) -> Script:
+    from arrc_bt.safety import GraspMonitor, GraspOutcome, Refusal, check_gripper_command
+
+    closed = ex.config.gripper.stroke_mm[0]
+    speed, force = step.params["speed_sdk"], step.params["force_sdk"]
+    try:
+        check_gripper_command(closed, speed, force, ex.config, ex.mode)
+    except Refusal as err:
+        raise ActionFailed(str(err), "refused") from None
+    ex.cell.gripper.command(closed, speed, force)
+    monitor = GraspMonitor(ex.config, mode=ex.mode)
+    monitor.start(ex.now())
+    while (outcome := monitor.update(ex.now(), ex.cell.gripper.state())) == GraspOutcome.PENDING:
+        yield
+    state = ex.cell.gripper.state()
+    if outcome in GraspOutcome.EMERGENCY:
+        ex.cell.gripper.emergency_open()
+        raise ActionFailed(f"gripper {outcome}: opened (width {state.width_mm:.1f} mm, load {state.load:.1f})")
+    target = _last_target(ex)
+    if outcome == GraspOutcome.HOLDING:
+        if target:
+            ex.context.data["held"] = target
+            ex.world.forget(target)          # it moves with the gripper now
+        ex.grasp_monitor = monitor
+        ex.context.events.emit("grasp", target=target, width_mm=round(state.width_mm, 1), load=round(state.load, 1))
+        return
+    if step.params["expect_object"] == "yes":
+        raise ActionFailed(f"nothing grasped (jaws at {state.width_mm:.1f} mm, load {state.load:.1f})")
+
+
+def _last_target(ex: CellExecutor) -> str | None:
+    for plan in reversed(ex.context.data.get("plans", [])):
+        for s in plan.steps:
+            if s.action == "DESCEND_TO_GRASP":
+                return s.target
+    return None
+
+
+def open_gripper(ex: CellExecutor, step: Step) -> Script:
+    from arrc_bt.plan import ACTIONS
+
+    width, speed = step.params["width_mm"], step.params["speed_sdk"]
+    force = ACTIONS["CLOSE_GRIPPER"].params["force_sdk"].default(ex.config)
+    ex.cell.gripper.command(width, speed, force)
+    ex.context.data.pop("held", None)
+    ex.grasp_monitor = None
+    yield
+    while ex.cell.gripper.state().moving:
+        yield
+
+
+def retreat_z(ex: CellExecutor, step: Step) -> Script:
+    goal = ex.tcp()
+    ceiling = ex.config.limits.workspace_mm.z[1]
+    want = goal[2, 3] + step.params["distance_mm"]
+    goal[2, 3] = min(want, ceiling - 1.0)
+    if want > goal[2, 3]:
+        ex.context.events.emit("retreat_capped", wanted_z_mm=round(want, 1), z_mm=round(goal[2, 3], 1))
+    yield from ex.move(ex.gated_line(goal, step.params["speed_mm_s"]), f"retreat {step.params['distance_mm']:g} mm")
+
+
+def move_to_pose(ex: CellExecutor, step: Step) -> Script:
+    goal = kin.pose(step.params["xyz_mm"], step.params["rpy_deg"])
+    yield from ex.move(ex.gated_line(goal, step.params["speed_mm_s"]), "move to pose")
+
+
+def place_on(ex: CellExecutor, step: Step) -> Script:
+    """Carry the held object above the target, then lower it until it is ``clearance_mm`` above the surface."""
+    held, target = ex.held, step.target
+    if not held:
+        raise ActionFailed("nothing is held", "refused")
+    dest = ex.spec(target)
+    T_dest = ex.object_pose(target, ex.require(target))
+    surface = dest.container.floor_mm if dest.container is not None else dest.height_mm()
+    held_spec = ex.spec(held)
+    place = ex.tcp()
+    place[:3, 3] = T_dest[:3, 3]
+    place[2, 3] = T_dest[2, 3] + surface + held_spec.grasp.height_mm + step.params["clearance_mm"]
+    above = place.copy()
+    above[2, 3] = max(place[2, 3] + step.params["hover_mm"], ex.tcp()[2, 3])
+    speed = step.params["speed_mm_s"]
+    yield from ex.move(ex.gated_line(above, speed), f"carry {held} above {target}")
+    yield from ex.move(ex.gated_line(place, min(speed, 40.0)), f"lower {held} onto {target}")
+
+
+def go_home(ex: CellExecutor, step: Step) -> Script:
+    home = np.radians(ex.config.robot.poses.home_joints_deg)
+    yield from ex.move(ex.gated_joint(home, step.params["joint_speed_deg_s"]), "go home")
+
+
+def wait(ex: CellExecutor, step: Step) -> Script:
+    yield from ex.dwell(step.params["duration_sec"])
+
+
+def emergency_retreat(ex: CellExecutor, step: Step | None) -> Script:
+    """Stop, open the gripper only on a gripper anomaly, rise to the safe height with a capped move."""
+    from arrc_bt.motion import HoldTrajectory, MotionError
+    from arrc_bt.safety import emergency_response, plan_retreat
+
+    ex.hold()
+    violation = ex.context.violation
+    yield                                            # one tick at rest before moving again
+    try:
+        if violation is not None and hasattr(violation, "gripper_anomaly"):
+            response = emergency_response(violation, ex.q(), ex.config, ex.offset, ex.mode)
+            if response.open_gripper:
+                ex.cell.gripper.emergency_open()
+            traj = response.trajectory
+        else:
+            traj = plan_retreat(ex.q(), ex.config, ex.offset, mode=ex.mode)
+    except MotionError as err:
+        raise ActionFailed(f"cannot retreat: {err}", "failed") from None
+    if isinstance(traj, HoldTrajectory):
+        return
+    ex.grasp_monitor = None                          # a slip during the retreat must not abort it
+    yield from ex.move(lambda q: traj, "emergency retreat to safe height")
+
+
+_SCRIPTS: dict[str, Callable[[CellExecutor, Any], Script]] = {
+    SCAN_HORIZONTAL: scan_horizontal,
+    SCAN_ARC: scan_arc,
+    "APPROACH_OBJECT": approach_object,
+    "DESCEND_TO_GRASP": descend_to_grasp,
+    "CLOSE_GRIPPER": close_gripper,
+    "OPEN_GRIPPER": open_gripper,
+    "RETREAT_Z": retreat_z,
+    "MOVE_TO_POSE": move_to_pose,
+    "PLACE_ON": place_on,
+    "GO_HOME": go_home,
+    "WAIT": wait,
+    EMERGENCY_RETREAT: emergency_retreat,
+}

@@ -33,4 +33,4 @@ def scan_fallback(step: Step, guarded: Callable[[str], py_trees.behaviour.Behavi
         return guarded(kinds[0])
     target = step.target or "any object"
     return py_trees.composites.Selector(
-        name=f"Scan for {target}: horizontal → arc", memory=True, children=[guarded(k) for k in kinds])
+        name=f"Scan for {target}: horizontal, then arc", memory=True, children=[guarded(k) for k in kinds])

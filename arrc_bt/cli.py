@@ -1,0 +1,192 @@
+"""The ``arrc`` command.
+
+Exit codes: 0 success, 1 the task failed, 2 usage or configuration error (a bad plan file is a usage
+error: nothing ran). Heavy libraries (torch, PyBullet, chromadb) are imported only by the sub-commands
+that need them, so ``arrc validate`` and ``arrc render`` answer at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from arrc_bt.config import Config, ConfigError, load_config
+from arrc_bt.plan import PlanError, plan_schema, validate
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A mistake in what the user asked for; printed without a traceback, exit 2."""
+
+
+def _read_plan(path: str, cfg: Config):
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"{path}: no such plan file")
+    try:
+        return validate(p.read_text(encoding="utf-8"), cfg)
+    except PlanError as err:
+        raise PlanFileError(path, err) from None
+
+
+class PlanFileError(Exception):
+    def __init__(self, path: str, err: PlanError):
+        self.path, self.err = path, err
+        super().__init__(f"{path}: {err}")
+
+
+# ------------------------------------------------------------------------------------------- sub-commands
+
+
+def cmd_validate(args: argparse.Namespace, cfg: Config) -> int:
+    plan = _read_plan(args.plan, cfg)
+    if args.json:
+        print(json.dumps(plan.to_json(), indent=2))
+    else:
+        print(f"{args.plan}: valid plan, {len(plan.steps)} steps: {plan.goal}")
+        for s in plan.steps:
+            flag = f"  ! {'; '.join(s.risks)}" if s.risks else ""
+            print(f"  [{s.number}] {s.describe()}{flag}")
+    return EXIT_OK
+
+
+def cmd_render(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt import render
+
+    target = Path(args.target)
+    if target.is_dir():
+        from arrc_bt.record import snapshot_at
+
+        try:
+            print(snapshot_at(target, args.tick), end="")
+        except (OSError, ValueError) as exc:
+            raise UsageError(str(exc)) from None
+        return EXIT_OK
+    if args.tick is not None:
+        raise UsageError("--tick replays a run record: give a run folder, not a plan file")
+    plan = _read_plan(args.target, cfg)
+    task = review_tree(plan, cfg)
+    print(render.review_text(task.root, plan, ascii_only=args.ascii), end="")
+    if args.dot:
+        Path(args.dot).write_text(render.dot_text(task.root), encoding="utf-8")
+        print(f"dot written to {args.dot}", file=sys.stderr)
+    return EXIT_OK
+
+
+def review_tree(plan, cfg: Config):
+    """Compile a plan for reading only: its actions refuse to run."""
+    from arrc_bt.compiler import compile_plan
+    from arrc_bt.context import TaskContext
+    from arrc_bt.executor import review_only_factory
+    from arrc_bt.ports import ManualClock
+
+    context = TaskContext.create(ManualClock())
+    return compile_plan(plan, cfg, review_only_factory, context, replanner=None,
+                        max_replans=cfg.robot.defaults.max_replans)
+
+
+def cmd_schema(args: argparse.Namespace, cfg: Config) -> int:
+    print(json.dumps(plan_schema(cfg, for_llm=not args.full), indent=2))
+    return EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt.pipeline import RunOptions, run_task, summary_text
+
+    if not args.instruction and not args.plan:
+        raise UsageError("give an instruction, or --plan FILE to run a reviewed plan")
+    if args.scene not in cfg.scene_names():
+        raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    if args.plan:
+        _read_plan(args.plan, cfg)              # a bad plan file is a usage error: report it before any set-up
+    options = RunOptions(
+        instruction=args.instruction or "", scene=args.scene, seed=args.seed, planner=args.planner,
+        rag=not args.no_rag, k=args.k, max_replans=args.max_replans,
+        record_dir=Path(args.record) if args.record else None, gui=args.gui, confirm=args.confirm,
+        rate_hz=args.rate, plan_file=Path(args.plan) if args.plan else None,
+        video=Path(args.video) if args.video else None, caps_off=args.safety_caps_off, renderer=args.renderer,
+        chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model)
+    outcome = run_task(cfg, options, say=lambda line: print(line, flush=True))
+    print(summary_text(outcome))
+    return EXIT_OK if outcome.success else EXIT_FAILED
+
+
+# ------------------------------------------------------------------------------------------------ parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="arrc", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--config", metavar="DIR", help="config folder (default: $ARRC_CONFIG or ./config)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("validate", help="check a plan file against the schema and the cell's limits")
+    p.add_argument("plan", help="plan JSON file")
+    p.add_argument("--json", action="store_true", help="print the plan with defaults filled in")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("render", help="print a plan's compiled tree, or a run record's snapshot")
+    p.add_argument("target", help="plan JSON file, or a run record folder")
+    p.add_argument("--tick", type=int, help="with a run folder: the snapshot at this tick")
+    p.add_argument("--ascii", action="store_true", help="ASCII instead of unicode")
+    p.add_argument("--dot", metavar="FILE", help="also write Graphviz dot")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("run", help="plan and execute an instruction on the simulated cell")
+    p.add_argument("instruction", nargs="?", help='e.g. "pick up the screwdriver and place it on the tray"')
+    p.add_argument("--plan", metavar="FILE", help="execute this reviewed plan exactly as written (no planner)")
+    p.add_argument("--scene", default="default", help="scene name from config/scenes (default: default)")
+    p.add_argument("--seed", type=int, default=0, help="seed of randomised scenes (default 0)")
+    _planner_options(p)
+    p.add_argument("--max-replans", type=int, metavar="N", help="replanning budget (default: config)")
+    p.add_argument("--record", metavar="DIR", help="run record folder (default: runs/<timestamp>)")
+    p.add_argument("--gui", action="store_true", help="open the PyBullet window (needs a display)")
+    p.add_argument("--confirm", action="store_true", help="ask before steps the validator marks high-risk")
+    p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: config control.rate_hz)")
+    p.add_argument("--video", metavar="FILE", help="write an mp4 or gif of the run from a fixed scene camera")
+    p.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto", help="camera renderer")
+    p.add_argument("--safety-caps-off", action="store_true",
+                   help="evaluation ablation: loosen the rate caps (simulation only, printed loudly)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("schema", help="print the plan JSON Schema as handed to an LLM")
+    p.add_argument("--full", action="store_true", help="include the limit annotations the validator uses")
+    p.set_defaults(func=cmd_schema)
+
+    return parser
+
+
+def _planner_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--planner", choices=("offline", "anthropic", "openai"), default="offline",
+                   help="offline (default, no network), anthropic (Claude) or openai (OpenAI-compatible server)")
+    p.add_argument("--no-rag", action="store_true", help="plan without retrieved knowledge (ablation)")
+    p.add_argument("-k", type=int, default=5, help="knowledge entries to retrieve (default 5)")
+    p.add_argument("--chroma-url", metavar="URL", help="use a Chroma server instead of the embedded store")
+    p.add_argument("--llm-url", metavar="URL", help="OpenAI-compatible endpoint (for --planner openai)")
+    p.add_argument("--model", help="model name for the LLM planners")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = load_config(args.config)
+        return int(args.func(args, cfg))
+    except ConfigError as err:
+        print(f"arrc: configuration error:\n{err}", file=sys.stderr)
+        return EXIT_USAGE
+    except PlanFileError as err:
+        print(f"{err.path}: invalid plan:", file=sys.stderr)
+        for issue in err.err.issues:
+            print(f"  - {issue}", file=sys.stderr)
+        return EXIT_USAGE
+    except UsageError as err:
+        print(f"arrc: {err}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

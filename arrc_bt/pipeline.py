@@ -1,0 +1,313 @@
+"""The main path, top to bottom: instruction → plan → tree → ticks → record.
+
+:func:`run_task` is what ``arrc run`` does. It builds the cell (the PyBullet twin by default), retrieves
+knowledge and plans (or reads a reviewed plan file), compiles the plan into a guarded tree, ticks it at
+the control rate with the safety monitor watching every tick, and writes the run record, whatever happens:
+success, failure, an invalid plan, Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from arrc_bt import kinematics as kin
+from arrc_bt.compiler import Compiler
+from arrc_bt.config import Config
+from arrc_bt.context import TaskContext
+from arrc_bt.executor import CellExecutor
+from arrc_bt.plan import Plan, Step, validate
+from arrc_bt.record import RunRecord, default_run_dir
+from arrc_bt.render import review_text
+from arrc_bt.runner import Runner, RunResult
+
+
+@dataclass
+class RunOptions:
+    """What ``arrc run`` was asked to do (see ``arrc run --help`` for each option)."""
+
+    instruction: str = ""
+    scene: str = "default"
+    seed: int = 0
+    planner: str = "offline"
+    rag: bool = True
+    k: int = 5
+    max_replans: int | None = None
+    record_dir: Path | None = None
+    gui: bool = False
+    confirm: bool = False
+    rate_hz: float | None = None
+    plan_file: Path | None = None
+    video: Path | None = None
+    caps_off: bool = False
+    renderer: str = "auto"
+    chroma_url: str | None = None
+    llm_url: str | None = None
+    model: str | None = None
+    max_ticks: int | None = None
+
+
+@dataclass
+class RunOutcome:
+    success: bool
+    reason: str
+    record_dir: Path
+    summary: dict[str, Any]
+    result: RunResult | None = None
+
+
+class CellMonitor:
+    """Adapts the safety monitor to the runner: polls the cell's ports once per tick."""
+
+    def __init__(self, monitor: Any, cell: Any):
+        self.monitor, self.cell = monitor, cell
+
+    def update(self, now: float) -> Any:
+        return self.monitor.poll(now, self.cell.arm, self.cell.gripper)
+
+
+class ConfirmGate:
+    """``--confirm``: ask a person before steps the validator marked high-risk; decline means refuse."""
+
+    def __init__(self, inner: Any, ask: Callable[[str], str] = input):
+        self.inner, self.ask = inner, ask
+
+    def precheck(self, step: Step) -> str | None:
+        reason = self.inner.precheck(step)
+        if reason or not step.risks:
+            return reason
+        question = f"step {step.number} {step.describe()}: {'; '.join(step.risks)}. Run it? [y/N] "
+        try:
+            answer = self.ask(question)
+        except EOFError:
+            answer = ""
+        return None if answer.strip().lower() in ("y", "yes") else "declined by the operator (--confirm)"
+
+
+def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = print) -> RunOutcome:
+    """Run one instruction (or plan file) on the simulated cell and write its record.
+
+    Args:
+        config: the loaded configuration.
+        options: what to run and how.
+        say: where progress lines go (the CLI prints; tests collect).
+
+    Returns:
+        The outcome; ``success`` is judged by the simulator's ground truth, not by the tree alone.
+    """
+    from arrc_bt.perception import TagPerception
+    from arrc_bt.safety import SafetyMode, SafetyMonitor
+    from arrc_bt.sim.cell import make_sim_cell
+    from arrc_bt.sim.objects import load_objects
+    from arrc_bt.world import WorldModel
+
+    wall0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    folder = Path(options.record_dir) if options.record_dir else default_run_dir()
+    record = RunRecord(folder)
+    mode = SafetyMode(caps_off=options.caps_off, backend="sim")
+    if options.caps_off:
+        say("!!! SAFETY CAPS OFF: evaluation ablation, simulation only !!!")
+
+    t = time.perf_counter()
+    cell = make_sim_cell(config, scene=options.scene, seed=options.seed, gui=options.gui, renderer=options.renderer)
+    timings["startup_s"] = time.perf_counter() - t
+    world = WorldModel.from_config(config)
+    context = TaskContext.create(cell.clock, world=world)
+    context.events.subscribe(record.event)
+    objects = load_objects(config.objects_file)
+    perception = TagPerception.from_config(config)
+    executor = CellExecutor(cell, config, context, perception, objects, mode)
+    monitor = SafetyMonitor(config, mode=mode)
+    result: RunResult | None = None
+    plan: Plan | None = None
+    planning: Any = None
+    status, reason = "FAILURE", ""
+    try:
+        t = time.perf_counter()
+        if options.plan_file is not None:
+            plan = validate(Path(options.plan_file).read_text(encoding="utf-8"), config)
+            record.plan(plan, note=f"from {options.plan_file}")
+            say(f"plan: {options.plan_file} (validated, no planner)")
+        else:
+            planning = _planning(config, options, context, record, say)
+            plan = planning.first_plan()
+        timings["planning_s"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        gate = ConfirmGate(executor) if options.confirm else executor
+        compiler = Compiler(config, executor, context, gate)
+        replanner = None if planning is None else planning.replanner(compiler)
+        task = compiler.compile(plan, replanner, options.max_replans)
+        timings["compile_s"] = time.perf_counter() - t
+        say(review_text(task.root, plan).rstrip())
+
+        period = 1.0 / (options.rate_hz or config.robot.control.rate_hz)
+        runner = Runner(task, cell.advance, period, monitor=CellMonitor(monitor, cell),
+                        sample=_sampler(cell, config, record, period), on_tick=_progress(say))
+        written = 0
+
+        def flush_snapshots(r: Runner) -> None:
+            nonlocal written
+            for snap in r.snapshots[written:]:
+                record.snapshot(snap.text)
+            written = len(r.snapshots)
+
+        progress = runner.on_tick
+        runner.on_tick = lambda r: (flush_snapshots(r), progress(r) if progress else None)
+        runner.on_interrupt = executor.hold
+        max_ticks = options.max_ticks or math.ceil((config.robot.defaults.plan_timeout_s
+                                                         + 2 * config.robot.defaults.retreat_timeout_s) / period)
+        t = time.perf_counter()
+        result = runner.run(max_ticks=max_ticks)
+        flush_snapshots(runner)
+        timings["execution_s"] = time.perf_counter() - t
+        status, reason = result.status, result.reason
+    except KeyboardInterrupt:
+        executor.hold()
+        status, reason = "INTERRUPTED", "interrupted by the operator (Ctrl-C) before execution"
+    except Exception as exc:
+        executor.hold()
+        from arrc_bt.plan import PlanError
+
+        status = "FAILURE"
+        reason = f"invalid plan: {exc}" if isinstance(exc, PlanError) else f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, PlanError) and not _is_planner_error(exc):
+            record.event({"t": cell.clock.now(), "event": "error", "error": reason})
+            _finish(record, config, cell, context, monitor, plan, status, reason, result, timings, wall0, options)
+            cell.close()
+            raise
+    success, judged = _judge(cell, context, plan, status)
+    if status == "SUCCESS" and not success:
+        reason = judged
+    summary = _finish(record, config, cell, context, monitor, plan, "SUCCESS" if success else status,
+                      reason, result, timings, wall0, options)
+    cell.close()
+    return RunOutcome(success=success, reason=reason or judged, record_dir=folder, summary=summary, result=result)
+
+
+def _is_planner_error(exc: Exception) -> bool:
+    return type(exc).__name__ in ("PlannerError", "PlanningFailed")
+
+
+def _planning(config: Config, options: RunOptions, context: TaskContext, record: RunRecord,
+              say: Callable[[str], None]) -> Any:
+    from arrc_bt.planning import Planning
+
+    return Planning.create(config, options, context, record, say)
+
+
+def _sampler(cell: Any, config: Config, record: RunRecord, period: float) -> Callable[[], None]:
+    offset = tuple(config.gripper.tcp_offset_mm)
+    last: list[np.ndarray] = []
+
+    def sample() -> None:
+        q = np.asarray(cell.arm.joint_positions(), dtype=float)
+        p = kin.fk(q, offset)[:3, 3]
+        speed = float(np.linalg.norm(p - last[0]) / period) if last else 0.0
+        last[:] = [p]
+        g = cell.gripper.state()
+        record.trace([cell.clock.now(), *map(float, p), *map(float, np.degrees(q)), float(g.width_mm),
+                      float(g.load), speed])
+
+    return sample
+
+
+def _progress(say: Callable[[str], None]) -> Callable[[Runner], None]:
+    state = {"node": None}
+
+    def on_tick(runner: Runner) -> None:
+        tip = runner.task.root.tip()
+        name = tip.name if tip is not None else ""
+        if name != state["node"] and tip is not None and tip.status.value == "RUNNING":
+            state["node"] = name
+            say(f"  t={runner.context.clock.now():7.2f}s  tick {runner.tick_count:5d}  {name}")
+
+    return on_tick
+
+
+def _judge(cell: Any, context: TaskContext, plan: Plan | None, status: str) -> tuple[bool, str]:
+    """Did the task succeed, by the simulator's ground truth (not by the tree's word)?"""
+    if plan is None or status != "SUCCESS":
+        return False, ""
+    gt = cell.ground_truth
+    final = context.data.get("plans", [plan])[-1]
+    place = [s for s in final.steps if s.action == "PLACE_ON"]
+    grasp = [s for s in final.steps if s.action == "DESCEND_TO_GRASP"]
+    if place and grasp:
+        obj, dest = grasp[-1].target, place[-1].target
+        if gt is not None and not gt.in_tray(obj):
+            return False, f"the tree finished but '{obj}' is not resting in the {dest} (ground truth)"
+        return True, ""
+    return True, ""
+
+
+def _finish(record: RunRecord, config: Config, cell: Any, context: TaskContext, monitor: Any, plan: Plan | None,
+            status: str, reason: str, result: RunResult | None, timings: dict[str, float], wall0: float,
+            options: RunOptions) -> dict[str, Any]:
+    now = cell.clock.now()
+    gt = cell.ground_truth
+    truth = {}
+    if gt is not None:
+        for label in gt.labels():
+            xyz, quat = gt.object_pose(label)
+            truth[label] = {"position_mm": [round(float(v), 2) for v in xyz],
+                            "quaternion_xyzw": [round(float(v), 5) for v in quat]}
+    summary = {
+        "instruction": options.instruction,
+        "plan_file": str(options.plan_file) if options.plan_file else None,
+        "scene": options.scene,
+        "seed": options.seed,
+        "planner": "plan-file" if options.plan_file else options.planner,
+        "rag": options.rag,
+        "success": status == "SUCCESS",
+        "status": status,
+        "reason": reason,
+        "plan_valid": plan is not None,
+        "plan_versions": len(context.data.get("plans", [])),
+        "replans": len(context.events.of_kind("replan")),
+        "ticks": result.ticks if result else 0,
+        "sim_time_s": round(now, 3),
+        "wall_time_s": round(time.perf_counter() - wall0, 3),
+        "timings_s": {k: round(v, 3) for k, v in timings.items()},
+        "safety": monitor.report(),
+        "failures": [f.to_json() for f in context.failures],
+        "world": context.world.summary(now) if context.world is not None else [],
+        "ground_truth": truth,
+        "planning": context.data.get("planning_stats", {}),
+    }
+    record.finish(summary)
+    return summary
+
+
+def summary_text(outcome: RunOutcome) -> str:
+    """The one-screen summary ``arrc run`` ends with."""
+    s = outcome.summary
+    safety = s["safety"]
+    lines = [
+        "",
+        f"{'SUCCESS' if outcome.success else 'FAILED'}: {s['instruction'] or s['plan_file']}",
+        *([f"  reason: {outcome.reason}"] if outcome.reason else []),
+        f"  scene {s['scene']} (seed {s['seed']}), planner {s['planner']}{'' if s['rag'] else ' (no RAG)'}, "
+        f"plan versions {s['plan_versions']}, replans {s['replans']}",
+        f"  sim time {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s wall, {s['ticks']} ticks",
+        f"  peak TCP speed {safety['peak_tcp_speed_mm_s']:.1f} mm/s (cap {safety['caps']['max_tcp_speed_mm_s']:g}), "
+        f"peak joint speed {safety['peak_joint_speed_deg_s']:.1f} deg/s "
+        f"(cap {safety['caps']['max_joint_speed_deg_s']:g}), min workspace margin "
+        f"{safety['min_workspace_margin_mm']} mm, violations {len(safety['violations'])}",
+    ]
+    for obj in s["world"]:
+        truth = s["ground_truth"].get(obj["label"], {}).get("position_mm")
+        err = ""
+        if truth is not None:
+            err = f" (ground truth {truth})"
+        lines.append(f"  seen {obj['label']:<12} at {obj['position_mm']} mm, confidence {obj['confidence']}{err}")
+    lines.append(f"  record: {outcome.record_dir}")
+    return "\n".join(lines)
+
