@@ -280,7 +280,7 @@ class CellExecutor:
             observations = [o for o in observations if o.label != self.held]
         self.world.update(observations)
         self.context.events.emit("observe", labels=sorted({o.label for o in observations}),
-                                 camera_xyz_mm=[round(v, 1) for v in self.tcp()[:3, 3]])
+                                 tcp_xyz_mm=[round(v, 1) for v in self.tcp()[:3, 3]])
         return observations
 
     def seen(self, target: str | None) -> bool:
