@@ -1,0 +1,300 @@
+"""Scenes as data: ``config/scenes/NAME.yaml`` says which objects stand where, or how to draw them at random.
+
+A scene has ``fixed`` placements (object, xy, yaw) and, optionally, ``random`` placements (an object
+drawn in a region with a yaw range) and ``clutter`` (a count range of objects drawn from a pool). A seed
+fixes every random choice: the same scene and seed give the same layout, on any machine, because the
+layout is computed here from a numpy ``Generator`` before any physics runs.
+
+Checks at load (file and key in the error): unknown keys and objects, fixed objects overlapping one another
+or hanging off the table, regions outside the table, grasp points below the workspace floor or outside its
+x/y range, a clutter pool smaller than the count. Random draws that cannot be placed without overlap fail
+with the scene, seed and object.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from arrc_bt.sim.objects import ObjectLibrary, ObjectSpec, load_objects
+
+from arrc_bt.config import Config, ConfigError, load_dataclass
+from arrc_bt.kinematics import pose
+
+
+@dataclass(frozen=True)
+class Region:
+    """A rectangle on the table (robot base frame, mm) where an object's origin may be drawn."""
+
+    x_mm: tuple[float, float]
+    y_mm: tuple[float, float]
+
+    def check(self) -> list[tuple[str, str]]:
+        return [(k, f"min {lo} > max {hi}") for k, (lo, hi) in (("x_mm", self.x_mm), ("y_mm", self.y_mm)) if lo > hi]
+
+
+@dataclass(frozen=True)
+class Placement:
+    """An object at a fixed pose on the table."""
+
+    object: str
+    xy_mm: tuple[float, float]
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class RandomPlacement:
+    """An object always present, at a random pose (``region`` defaults to the scene's)."""
+
+    object: str
+    region: Region | None = None
+    yaw_deg: tuple[float, float] = (-180.0, 180.0)
+
+
+@dataclass(frozen=True)
+class Clutter:
+    """Between ``count[0]`` and ``count[1]`` distinct objects drawn from ``pool``, at random poses."""
+
+    pool: tuple[str, ...]
+    count: tuple[int, int]
+    region: Region | None = None
+    yaw_deg: tuple[float, float] = (-180.0, 180.0)
+
+    def check(self) -> list[tuple[str, str]]:
+        lo, hi = self.count
+        problems = [] if 0 <= lo <= hi else [("count", f"needs 0 <= min <= max, got [{lo}, {hi}]")]
+        if len(set(self.pool)) != len(self.pool):
+            problems.append(("pool", "lists an object twice"))
+        if hi > len(self.pool):
+            problems.append(("count", f"max {hi} exceeds the {len(self.pool)} objects in the pool"))
+        return problems
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    description: str = ""
+    fixed: tuple[Placement, ...] = ()
+    random: tuple[RandomPlacement, ...] = ()
+    clutter: Clutter | None = None
+    region: Region | None = None
+    min_gap_mm: float = 15.0
+    max_tries: int = 300
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = []
+        if self.min_gap_mm < 0:
+            problems.append(("min_gap_mm", f"must be >= 0, got {self.min_gap_mm}"))
+        if self.max_tries < 1:
+            problems.append(("max_tries", f"must be >= 1, got {self.max_tries}"))
+        needs_region = [i for i, r in enumerate(self.random) if r.region is None]
+        if self.region is None and (needs_region or (self.clutter is not None and self.clutter.region is None)):
+            problems.append(("region", "random placements without their own region need the scene's region"))
+        if not (self.fixed or self.random or self.clutter):
+            problems.append(("", "a scene needs at least one of fixed, random, clutter"))
+        return problems
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """One object of a resolved layout: its label (= object name), kind and pose on the table."""
+
+    label: str
+    spec: ObjectSpec
+    xy_mm: tuple[float, float]
+    yaw_deg: float
+
+    def footprint_xy(self) -> np.ndarray:
+        """The footprint rectangle's corners in the world (4, 2), mm."""
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        R = np.array([[c, -s], [s, c]])
+        return self.spec.footprint_corners_mm() @ R.T + np.asarray(self.xy_mm)
+
+    def T_world_object(self, table_top_z_mm: float) -> np.ndarray:
+        return pose((self.xy_mm[0], self.xy_mm[1], table_top_z_mm), (0.0, 0.0, self.yaw_deg))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A scene resolved for one seed: what to build, in order."""
+
+    name: str
+    seed: int
+    objects: tuple[PlacedObject, ...]
+    library: ObjectLibrary
+
+    def labels(self) -> list[str]:
+        return [o.label for o in self.objects]
+
+    def __getitem__(self, label: str) -> PlacedObject:
+        for o in self.objects:
+            if o.label == label:
+                return o
+        raise KeyError(label)
+
+
+# ------------------------------------------------------------------------------------------ geometry
+
+
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Separation (mm) of two convex polygons by the separating-axis test; negative when they overlap."""
+    best = -math.inf
+    for poly in (a, b):
+        for i in range(len(poly)):
+            e = poly[(i + 1) % len(poly)] - poly[i]
+            n = np.array([-e[1], e[0]])
+            n /= np.linalg.norm(n)
+            pa, pb = a @ n, b @ n
+            best = max(best, pb.min() - pa.max(), pa.min() - pb.max())
+    return best
+
+
+def _off_table(placed: PlacedObject, library: ObjectLibrary) -> np.ndarray | None:
+    corners = placed.footprint_xy()
+    for c in corners:
+        if not library.table.contains_xy(c):
+            return c
+    return None
+
+
+# -------------------------------------------------------------------------------------------- loading
+
+
+def load_scene_spec(path: str | Path, library: ObjectLibrary, config: Config) -> SceneSpec:
+    """Load and check a scene file against the objects and the cell's limits.
+
+    Raises:
+        ConfigError: naming the file and key (unknown object, overlap, off the table, unreachable grasp...).
+    """
+    path = Path(path)
+    spec = load_dataclass(SceneSpec, path)
+    problems: list[tuple[str, str]] = []
+    used: dict[str, str] = {}
+
+    def known(key: str, name: str) -> bool:
+        if name not in library:
+            problems.append((key, f"unknown object {name!r} (objects.yaml has: {', '.join(library.labels())})"))
+            return False
+        return True
+
+    def once(key: str, name: str) -> None:
+        if name in used:
+            problems.append((key, f"{name!r} is already placed by {used[name]} (each object appears once)"))
+        used.setdefault(name, key)
+
+    def region_ok(key: str, region: Region | None) -> None:
+        if region is None:
+            return
+        t = library.table
+        for corner in ((region.x_mm[0], region.y_mm[0]), (region.x_mm[1], region.y_mm[1])):
+            if not t.contains_xy(corner):
+                problems.append((key, f"region corner {list(corner)} is off the table "
+                                      f"(centre {list(t.center_xy_mm)}, size {list(t.size_mm[:2])})"))
+                return
+
+    region_ok("region", spec.region)
+    placed: list[tuple[str, PlacedObject]] = []
+    for i, fx in enumerate(spec.fixed):
+        key = f"fixed[{i}]"
+        if not known(f"{key}.object", fx.object):
+            continue
+        once(f"{key}.object", fx.object)
+        p = PlacedObject(fx.object, library[fx.object], tuple(fx.xy_mm), fx.yaw_deg)
+        corner = _off_table(p, library)
+        if corner is not None:
+            problems.append((f"{key}.xy_mm", f"{fx.object!r} at {list(fx.xy_mm)} hangs off the table "
+                                             f"(corner at {np.round(corner, 1).tolist()} mm)"))
+        for other_key, q in placed:
+            g = _gap(p.footprint_xy(), q.footprint_xy())
+            if g < 0:
+                problems.append((f"{key}.xy_mm", f"{fx.object!r} overlaps {q.label!r} ({other_key}) by "
+                                                 f"{-g:.1f} mm"))
+        problems += _reach_problems(f"{key}", p, library, config)
+        placed.append((key, p))
+    for i, rp in enumerate(spec.random):
+        key = f"random[{i}]"
+        if known(f"{key}.object", rp.object):
+            once(f"{key}.object", rp.object)
+            region_ok(f"{key}.region", rp.region)
+    if spec.clutter is not None:
+        region_ok("clutter.region", spec.clutter.region)
+        for j, name in enumerate(spec.clutter.pool):
+            if known(f"clutter.pool[{j}]", name):
+                once(f"clutter.pool[{j}]", name)
+    if problems:
+        raise ConfigError(path, problems)
+    return spec
+
+
+def _reach_problems(key: str, p: PlacedObject, library: ObjectLibrary, config: Config) -> list[tuple[str, str]]:
+    """A graspable object's grasp point must lie inside the workspace box, above its floor by the clearance."""
+    if p.spec.grasp is None or p.spec.role == "obstacle":
+        return []
+    T = p.T_world_object(library.table.top_z_mm) @ p.spec.grasp_in_object()
+    x, y, z = T[:3, 3]
+    ws = config.robot.limits.workspace_mm
+    z_min = ws.z[0] + library.table.min_grasp_clearance_mm
+    problems = []
+    if z < z_min:
+        problems.append((f"{key}.object", f"{p.label!r}: grasp point z {z:.0f} mm is below workspace z min "
+                                          f"{ws.z[0]} + clearance {library.table.min_grasp_clearance_mm} mm"))
+    if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]):
+        problems.append((f"{key}.xy_mm", f"{p.label!r}: grasp point ({x:.0f}, {y:.0f}) mm is outside the "
+                                         f"workspace x {list(ws.x)}, y {list(ws.y)}"))
+    return problems
+
+
+def resolve(spec: SceneSpec, library: ObjectLibrary, config: Config, seed: int, name: str = "",
+            path: str | Path = "") -> Layout:
+    """Draw the random parts of ``spec`` with ``seed``: a layout with no overlaps, all on the table.
+
+    Raises:
+        ConfigError: an object could not be placed in ``max_tries`` draws (the region is too crowded).
+    """
+    rng = np.random.default_rng(seed)
+    placed = [PlacedObject(f.object, library[f.object], tuple(f.xy_mm), f.yaw_deg) for f in spec.fixed]
+    todo: list[tuple[str, str, Region, tuple[float, float]]] = []
+    for i, rp in enumerate(spec.random):
+        region = rp.region or spec.region
+        assert region is not None
+        todo.append((f"random[{i}]", rp.object, region, rp.yaw_deg))
+    if spec.clutter is not None:
+        c = spec.clutter
+        n = int(rng.integers(c.count[0], c.count[1] + 1))
+        names = [str(v) for v in rng.permutation(np.array(c.pool, dtype=object))[:n]]
+        region = c.region or spec.region
+        assert region is not None
+        todo += [(f"clutter.pool ({nm})", nm, region, c.yaw_deg) for nm in names]
+    for key, obj, region, yaw_range in todo:
+        ospec = library[obj]
+        for _ in range(spec.max_tries):
+            xy = (float(rng.uniform(*region.x_mm)), float(rng.uniform(*region.y_mm)))
+            yaw = float(rng.uniform(*yaw_range))
+            cand = PlacedObject(obj, ospec, xy, yaw)
+            if _off_table(cand, library) is not None:
+                continue
+            if _reach_problems(key, cand, library, config):
+                continue
+            if all(_gap(cand.footprint_xy(), q.footprint_xy()) >= spec.min_gap_mm for q in placed):
+                placed.append(cand)
+                break
+        else:
+            raise ConfigError(path or name, [(key, f"scene {name!r} seed {seed}: could not place {obj!r} without "
+                                                  f"overlap in {spec.max_tries} draws (region x {list(region.x_mm)}"
+                                                  f", y {list(region.y_mm)}); widen the region or place fewer")])
+    return Layout(name=name, seed=seed, objects=tuple(placed), library=library)
+
+
+def load_layout(config: Config, name: str, seed: int = 0, library: ObjectLibrary | None = None) -> Layout:
+    """Load ``config/scenes/NAME.yaml`` with ``config/objects.yaml`` and resolve it for ``seed``.
+
+    Raises:
+        ConfigError: the scene does not exist (listing the ones that do) or is wrong.
+    """
+    path = config.scene_file(name)
+    if not path.is_file():
+        raise ConfigError(path, [("", f"no scene {name!r} (scenes: {', '.join(config.scene_names()) or 'none'})")])
+    library = library or load_objects(config.objects_file)
+    spec = load_scene_spec(path, library, config)
+    return resolve(spec, library, config, seed, name=name, path=path)
