@@ -494,21 +494,37 @@ def move_to_pose(ex: CellExecutor, step: Step) -> Script:
 
 
 def place_on(ex: CellExecutor, step: Step) -> Script:
-    """Carry the held object above the target, then lower it until it is ``clearance_mm`` above the surface."""
+    """Carry the held object above the target, look again, then lower it to ``clearance_mm`` above the surface.
+
+    The target (a tray) does not have to be graspable or freshly seen to be carried to: its last estimate
+    takes the arm above it, and the look from there refines where to lower (vision gating for placing).
+    """
     held, target = ex.held, step.target
     if not held:
         raise ActionFailed("nothing is held", "refused")
-    dest = ex.spec(target)
-    T_dest = ex.object_pose(target, ex.require(target))
+    dest, held_spec = ex.spec(target), ex.spec(held)
     surface = dest.container.floor_mm if dest.container is not None else dest.height_mm()
-    held_spec = ex.spec(held)
-    place = ex.tcp()
-    place[:3, 3] = T_dest[:3, 3]
-    place[2, 3] = T_dest[2, 3] + surface + held_spec.grasp.height_mm + step.params["clearance_mm"]
+    speed = step.params["speed_mm_s"]
+
+    def place_pose(est: Any) -> np.ndarray:
+        T_dest = ex.object_pose(target, est)
+        T = ex.tcp()
+        T[:3, 3] = T_dest[:3, 3]
+        T[2, 3] = T_dest[2, 3] + surface + held_spec.grasp.height_mm + step.params["clearance_mm"]
+        return T
+
+    est = ex.world.estimate(target, ex.now())
+    if est is None:
+        raise ActionFailed(f"'{target}' has not been observed", "not_found")
+    place = place_pose(est)
     above = place.copy()
     above[2, 3] = max(place[2, 3] + step.params["hover_mm"], ex.tcp()[2, 3])
-    speed = step.params["speed_mm_s"]
     yield from ex.move(ex.gated_line(above, speed), f"carry {held} above {target}")
+    seen = yield from ex.observe(0.2)
+    if any(o.label == target for o in seen):
+        place = place_pose(ex.world.estimate(target, ex.now()))
+    else:
+        ex.context.events.emit("place_unconfirmed", target=target, age_s=round(ex.now() - est.last_seen, 2))
     yield from ex.move(ex.gated_line(place, min(speed, 40.0)), f"lower {held} onto {target}")
 
 

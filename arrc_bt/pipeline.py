@@ -108,6 +108,7 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
     from arrc_bt.world import WorldModel
 
     wall0 = time.perf_counter()
+    video: Any = None
     timings: dict[str, float] = {}
     folder = Path(options.record_dir) if options.record_dir else default_run_dir()
     record = RunRecord(folder)
@@ -149,8 +150,18 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
         say(review_text(task.root, plan).rstrip())
 
         period = 1.0 / (options.rate_hz or config.robot.control.rate_hz)
-        runner = Runner(task, cell.advance, period, monitor=CellMonitor(monitor, cell),
-                        sample=_sampler(cell, config, record, period), on_tick=_progress(say))
+        sample = _sampler(cell, config, record, period)
+        if options.video is not None:
+            from arrc_bt.video import VideoRecorder
+
+            video = VideoRecorder(cell, options.video)
+            trace_only = sample
+
+            def sample() -> None:
+                trace_only()
+                video.sample()
+        runner = Runner(task, cell.advance, period, monitor=CellMonitor(monitor, cell), sample=sample,
+                        on_tick=_progress(say))
         written = 0
 
         def flush_snapshots(r: Runner) -> None:
@@ -183,6 +194,9 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
             _finish(record, config, cell, context, monitor, plan, status, reason, result, timings, wall0, options)
             cell.close()
             raise
+    if video is not None:
+        video.close()
+        say(f"video: {options.video} ({video.frames} frames)")
     success, judged = _judge(cell, context, plan, status)
     if status == "SUCCESS" and not success:
         reason = judged

@@ -20,7 +20,7 @@ limits:
   measurement_tolerance: 0.05         # measured speeds may exceed a cap by this fraction before it is a violation
 
 control:
-  rate_hz: 50.0                       # behaviour-tree ticks and arm setpoints per second
+  rate_hz: 60.0                       # tree ticks and arm setpoints per second; the sim steps 240 Hz, so 4 steps a tick
 
 defaults:
   retries: 1                          # extra attempts after a step's first failure
