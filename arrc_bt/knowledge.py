@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -29,7 +30,7 @@ import re
 import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -400,6 +401,92 @@ def load_entries(cfg: Config, knowledge: str | Path | None = None) -> list[Entry
     return entries
 
 
+# ------------------------------------------------------------------------------------------------ lexicon
+
+
+@dataclass(frozen=True)
+class Lexicon:
+    """``knowledge/lexicon.yaml``: names of objects, destination words and failure phrases, as data."""
+
+    objects: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    destination_markers: tuple[str, ...] = ()
+    source_markers: tuple[str, ...] = ()
+    determiners: tuple[str, ...] = ()
+    failure_classes: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def check(self) -> list[tuple[str, str]]:
+        return [(f"objects.{k}", "labels are lower case letters, digits and _")
+                for k in self.objects if not _LABEL_RE.match(k)]
+
+    def names(self) -> dict[str, set[str]]:
+        return {o: {o.replace("_", " "), *(a.lower() for a in al)} for o, al in self.objects.items()}
+
+
+def load_lexicon(knowledge: str | Path | None = None) -> Lexicon:
+    """The lexicon of a knowledge folder (an empty one if the file is absent).
+
+    Raises:
+        ConfigError: the file exists but is malformed (file, key, reason).
+    """
+    from arrc_bt.config import load_dataclass
+
+    path = kb_dir(knowledge) / "lexicon.yaml"
+    if not path.is_file():
+        return Lexicon()
+    return load_dataclass(Lexicon, path)
+
+
+def normalise(text: str) -> str:
+    """Lower case, punctuation to spaces, single spaces: the form phrases are matched in."""
+    return " ".join(re.sub(r"[^\w\s-]", " ", text.lower()).replace("_", " ").split())
+
+
+def _has_phrase(padded: str, phrase: str) -> bool:
+    p = normalise(phrase)
+    return bool(p) and re.search(r"(?<![\w-])" + re.escape(p) + r"(?:s|es)?(?![\w-])", padded) is not None
+
+
+@dataclass(frozen=True)
+class Mention:
+    """An object named in a text: word positions in the normalised text, the label and the name used."""
+
+    start: int
+    end: int
+    label: str
+    name: str
+
+
+def find_mentions(text: str, names: Mapping[str, Iterable[str]]) -> list[Mention]:
+    """Non-overlapping object mentions, longest name first, in order of appearance.
+
+    Whole words only, with an optional plural ``s``/``es``. When one name belongs to several labels
+    (say "container" for a tray and a box), every label is reported at that position; callers disambiguate.
+    """
+    words = normalise(text).split()
+    by_name: dict[tuple[str, ...], list[str]] = {}
+    for label, al in names.items():
+        for n in al:
+            key = tuple(normalise(n).split())
+            if key and label not in by_name.setdefault(key, []):
+                by_name[key].append(label)
+    order = sorted(by_name, key=lambda k: (-len(k), k))
+    taken = [False] * len(words)
+    found: list[Mention] = []
+    for key in order:
+        n = len(key)
+        for i in range(len(words) - n + 1):
+            if any(taken[i:i + n]):
+                continue
+            window = words[i:i + n]
+            last = window[-1]
+            if window[:-1] == list(key[:-1]) and last in (key[-1], key[-1] + "s", key[-1] + "es"):
+                for label in sorted(by_name[key]):
+                    found.append(Mention(i, i + n, label, " ".join(key)))
+                for j in range(i, i + n):
+                    taken[j] = True
+    return sorted(found, key=lambda m: (m.start, m.label))
+
+
 # ------------------------------------------------------------------------------------------- embeddings
 
 
@@ -467,10 +554,8 @@ def _make_embedding_function() -> Any:
         def default_space(self) -> str:  # type: ignore[override]
             return "cosine"
 
-    try:
+    with contextlib.suppress(ValueError):          # already registered in this process
         register_embedding_function(MiniLMEmbeddingFunction)
-    except ValueError:                      # already registered in this process
-        pass
     return MiniLMEmbeddingFunction
 
 
@@ -686,37 +771,78 @@ def scene_text(world: Iterable[Mapping[str, Any]] | None) -> str:
     return "; ".join(out)
 
 
+#: Re-ranking weights of the lexical signals added to the cosine similarity (see :func:`rerank`).
+OBJECT_BONUS, OBJECT_MISMATCH, CUE_BONUS, TAG_BONUS, TAG_CAP = 0.25, 0.08, 0.15, 0.03, 0.09
+
+
+def rerank(hits: list[Hit], text: str, lexicon: Lexicon | None = None) -> list[Hit]:
+    """Hybrid scoring: the dense cosine similarity plus lexical evidence from the instruction.
+
+    A small sentence embedding knows that "screwdriver" and "tool" are close but ranks a long generic note
+    about placing things above the one entry about the object named. Exact evidence fixes that: an entry
+    about an object the instruction names (by label or alias) gains ``OBJECT_BONUS``; an entry about only
+    other objects, when the instruction names some, loses ``OBJECT_MISMATCH``; a cue phrase of the entry
+    found in the instruction adds ``CUE_BONUS``; each tag found adds ``TAG_BONUS`` (at most ``TAG_CAP``).
+    """
+    names: dict[str, set[str]] = {}
+    for h in hits:
+        for o in h.objects:
+            names.setdefault(o, set()).update([o.replace("_", " "), *h.aliases.get(o, ())])
+    if lexicon is not None:
+        for o, al in lexicon.objects.items():
+            names.setdefault(o, set()).update([o.replace("_", " "), *al])
+    mentioned = {m.label for m in find_mentions(text, names)}
+    low = " " + normalise(text) + " "
+    out = []
+    for h in hits:
+        bonus = 0.0
+        if h.objects and mentioned:
+            bonus += OBJECT_BONUS if mentioned & set(h.objects) else -OBJECT_MISMATCH
+        if any(_has_phrase(low, c) for c in h.cues):
+            bonus += CUE_BONUS
+        bonus += min(TAG_CAP, TAG_BONUS * sum(1 for t in h.tags if _has_phrase(low, t.lower())))
+        out.append(replace(h, score=h.score + bonus))
+    out.sort(key=lambda h: (-round(h.score, 6), h.id))   # deterministic order for equal scores
+    return out
+
+
 def query_collection(col: Any, text: str, k: int = 5, kind: str | Sequence[str] | None = None,
-                     objects: Sequence[str] | None = None, scene: str = "", scene_weight: float = 0.25) -> list[Hit]:
+                     objects: Sequence[str] | None = None, scene: str = "", scene_weight: float = 0.25,
+                     lexicon: Lexicon | None = None, hybrid: bool = True) -> list[Hit]:
     """Top-``k`` hits for a text; ``scene`` is fused in the embedding space with weight ``scene_weight``.
 
     Fusing vectors rather than concatenating text keeps the instruction in charge: a scene full of clutter
-    nudges the ranking towards those objects' notes without drowning out what was asked.
+    nudges the ranking towards those objects' notes without drowning out what was asked. With ``hybrid``
+    the dense candidates (``max(4k, 30)``) are re-ranked by :func:`rerank`; without it the ranking is the
+    plain cosine similarity.
     """
     import numpy as np
 
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
+    n = col.count()
+    if n == 0:
+        return []
     texts = [text] + ([scene] if scene else [])
     vecs = np.asarray(embed(texts))
     q = vecs[0] if len(vecs) == 1 else (1 - scene_weight) * vecs[0] + scene_weight * vecs[1]
     q = q / (np.linalg.norm(q) or 1.0)
-    n = col.count()
-    if n == 0:
-        return []
-    res = col.query(query_embeddings=[q.tolist()], n_results=min(k, n), where=_where(kind, objects),
+    fetch = min(n, max(4 * k, 30)) if hybrid else min(k, n)
+    res = col.query(query_embeddings=[q.tolist()], n_results=fetch, where=_where(kind, objects),
                     include=["metadatas", "documents", "distances"])
-    out = []
-    for i, d, m, doc in zip(res["ids"][0], res["distances"][0], res["metadatas"][0], res["documents"][0]):
-        out.append(_hit(i, 1.0 - float(d), m or {}, doc or ""))
-    out.sort(key=lambda h: (-round(h.score, 6), h.id))   # deterministic order for equal scores
-    return out
+    out = [_hit(i, 1.0 - float(d), m or {}, doc or "")
+           for i, d, m, doc in zip(res["ids"][0], res["distances"][0], res["metadatas"][0], res["documents"][0])]
+    if hybrid:
+        out = rerank(out, text, lexicon)
+    else:
+        out.sort(key=lambda h: (-round(h.score, 6), h.id))
+    return out[:k]
 
 
 def kb_query(text: str, k: int = 5, kind: str | Sequence[str] | None = None, objects: Sequence[str] | None = None,
              cfg: Config | None = None, store: str | Path | None = None, chroma_url: str | None = None,
              knowledge: str | Path | None = None, scene: Iterable[Mapping[str, Any]] | None = None,
-             index: bool = True) -> list[Hit]:
+             index: bool = True, hybrid: bool = True) -> list[Hit]:
     """Retrieve entries for a free text (``arrc kb query``).
 
     Args:
@@ -727,6 +853,7 @@ def kb_query(text: str, k: int = 5, kind: str | Sequence[str] | None = None, obj
         cfg: the config; needed when ``index`` is true (the store is brought up to date first).
         scene: a world summary (list of dicts with ``label``, ``stale``) fused into the query.
         index: run an incremental :func:`kb_index` first, so the answer reflects the files.
+        hybrid: re-rank dense candidates with lexical evidence (:func:`rerank`); False = plain cosine.
     """
     if index:
         if cfg is None:
@@ -735,7 +862,8 @@ def kb_query(text: str, k: int = 5, kind: str | Sequence[str] | None = None, obj
             cfg = load_config()
         kb_index(cfg, store, chroma_url, knowledge)
     col = open_collection(knowledge, store, chroma_url)
-    return query_collection(col, text, k, kind, objects, scene_text(scene))
+    return query_collection(col, text, k, kind, objects, scene=scene_text(scene), lexicon=load_lexicon(knowledge),
+                            hybrid=hybrid)
 
 
 def kb_list(store: str | Path | None = None, chroma_url: str | None = None, knowledge: str | Path | None = None,
@@ -761,17 +889,21 @@ class Retriever:
         knowledge: knowledge folder (default ``knowledge/``).
         store / chroma_url: where the vectors live (embedded store by default).
         scene_weight: weight of the scene summary in the fused query vector.
+        hybrid: re-rank with lexical evidence (see :func:`rerank`).
         auto_index: index before the first query, so edits to ``knowledge/`` apply at once.
     """
 
     def __init__(self, config: Config, knowledge: str | Path | None = None, store: str | Path | None = None,
-                 chroma_url: str | None = None, scene_weight: float = 0.25, auto_index: bool = True):
+                 chroma_url: str | None = None, scene_weight: float = 0.25, auto_index: bool = True,
+                 hybrid: bool = True):
         self.config = config
         self.knowledge = knowledge
         self.store = store
         self.chroma_url = chroma_url
         self.scene_weight = scene_weight
         self.auto_index = auto_index
+        self.hybrid = hybrid
+        self.lexicon = load_lexicon(knowledge)
         self.report: IndexReport | None = None
         self._col: Any = None
 
@@ -785,5 +917,5 @@ class Retriever:
     def retrieve(self, instruction: str, scene_summary: Iterable[Mapping[str, Any]] | None = None, k: int = 5,
                  kind: str | Sequence[str] | None = None, objects: Sequence[str] | None = None) -> list[Hit]:
         """Top-``k`` entries for an instruction in the current scene (a world ``summary()`` list)."""
-        return query_collection(self.collection(), instruction, k, kind, objects, scene_text(scene_summary),
-                                self.scene_weight)
+        return query_collection(self.collection(), instruction, k, kind, objects, scene=scene_text(scene_summary),
+                                scene_weight=self.scene_weight, lexicon=self.lexicon, hybrid=self.hybrid)

@@ -10,8 +10,8 @@ objects:
   tray: [tray, bin, basket, container, tote, drop-off, drop off area, the dish]
 
 # Words that make the object after them the destination ("put the box INTO the tray").
-destination_markers: [onto, on to, on top of, into, in to, inside, in, on, to, over to, towards, toward, at,
-                      over, above, beside]
+destination_markers: [onto, on to, on top of, into, in to, inside, in, "on", to, over to, towards, toward, at,
+                      over, above]
 
 # Failure classes the planners' replan understands, with the phrases that identify them in a runtime
 # failure reason. The recovery parameters for each class live in knowledge entries (`recovery:`).
@@ -21,3 +21,11 @@ failure_classes:
   slip: [slip, slipped, dropped, empty, nothing held, no object held, not held, lost grip, grasp failed,
          grasp check, load below]
   timeout: [timeout, timed out, took too long, deadline]
+
+# Words that make the object after them a source, not a role ("pick the box FROM the tray").
+source_markers: [from, "off", out of, off of, away from, next to, near, beside, behind, in front of, left of,
+                 right of, under, below]
+
+# Words skipped between a marker and the object's name ("into THE tray", "onto THAT blue box").
+determiners: [the, a, an, that, this, my, your, its, our, their, some, blue, red, green, yellow, purple, white,
+              small, big, large, little, empty, grey, gray, orange, plastic, metal]

@@ -1,0 +1,507 @@
+"""The offline planner: deterministic, no key, no network, grounded in the retrieved knowledge.
+
+How it plans (every choice is recorded in the plan's ``reasoning``):
+
+1. **Objects.** The instruction's object names are found with the lexicon (``knowledge/lexicon.yaml``),
+   the ``aliases`` of retrieved entries and the labels of the scene. A name after a destination word
+   ("into", "on", ...) is the destination, a name after a source word ("from", "next to", ...) is only a
+   location, any other is a target.
+2. **Template.** Among the retrieved ``template`` entries, the best-ranked one whose required roles are
+   named and which uses every named role is chosen, its ``$target``/``$destination`` filled in. Several
+   targets repeat the template's pick part for each.
+3. **Parameters.** Each step's parameters are filled from the retrieved entries that set parameters for
+   its action: general entries first, then the template's own values, then entries about the step's
+   object or the held object, then entries whose ``cues`` the instruction contains. Speeds take the
+   gentlest value of all (retrieved knowledge may slow a plan down, never speed it up).
+
+With retrieval off (the ablation) it falls back to a generic skeleton with the config's defaults, so the
+comparison measures what the knowledge adds. The result is always passed through ``validate()``.
+
+Replanning (:meth:`OfflinePlanner.replan`) classifies the failure with the lexicon's ``failure_classes``
+and applies the matching ``recovery`` entry: a missed detection gets an arc scan of the missing object,
+then gives up; a slip gets a re-scan and a deeper, slower grasp, then gives up; a timeout gets longer
+timeouts for the rest of the plan, then gives up. Anything else (a safety violation, an unreachable
+object) is not replanned around.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from arrc_bt.config import Config
+from arrc_bt.knowledge import Hit, Lexicon, Mention, find_mentions, load_lexicon, normalise
+from arrc_bt.plan import ACTIONS, Plan, PlanError, validate
+from arrc_bt.planners.base import Attempt, Failure, PlannerError, PlanRequest, PlanResult
+
+#: Parameters where the gentlest value wins, whoever set it.
+SPEED_PARAMS = ("speed_mm_s", "speed_sdk", "joint_speed_deg_s")
+
+# Priority of a parameter source (higher wins, except for SPEED_PARAMS).
+_GENERAL, _TEMPLATE, _HELD, _TARGET, _CUE = 1, 2, 3, 4, 5
+
+# The RAG-off skeletons: the plain action sequence with no knowledge, gripper steps given short timeouts
+# so that ten steps at the config's default timeout still fit the plan timeout.
+_GENERIC = {
+    "pick_and_place": ["OPEN_GRIPPER", "SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP", "CLOSE_GRIPPER",
+                       "RETREAT_Z", "PLACE_ON", "OPEN_GRIPPER", "RETREAT_Z", "GO_HOME"],
+    "pick": ["OPEN_GRIPPER", "SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP", "CLOSE_GRIPPER", "RETREAT_Z"],
+    "place_on": ["SCAN_AREA", "PLACE_ON", "OPEN_GRIPPER", "RETREAT_Z", "GO_HOME"],
+    "scan": ["SCAN_AREA", "GO_HOME"],
+}
+_GENERIC_GRIPPER_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class Roles:
+    """Objects resolved from an instruction."""
+
+    targets: tuple[str, ...]
+    destination: str | None
+    ignored: tuple[str, ...]        # named as a location ("from the tray") or duplicates
+    names: tuple[str, ...]          # the words matched, for the record
+
+
+def _phrase_before(words: Sequence[str], start: int, phrases: Iterable[str], skip: set[str]) -> str | None:
+    """The marker phrase that ends right before ``start``, skipping determiners in between."""
+    i = start
+    while i > 0 and words[i - 1] in skip:
+        i -= 1
+    best = None
+    for p in phrases:
+        pw = normalise(p).split()
+        if pw and i - len(pw) >= 0 and words[i - len(pw):i] == pw and (best is None or len(pw) > len(best.split())):
+            best = " ".join(pw)
+    return best
+
+
+def resolve_roles(instruction: str, names: Mapping[str, Iterable[str]], lexicon: Lexicon,
+                  scene_labels: Iterable[str] = ()) -> Roles:
+    """Targets and destination named in an instruction.
+
+    Args:
+        names: label -> names (lexicon, entry aliases, scene labels).
+        scene_labels: labels in the scene; when one name fits several labels, the one in the scene wins.
+    """
+    words = normalise(instruction).split()
+    skip = {normalise(d) for d in lexicon.determiners}
+    scene = set(scene_labels)
+    by_pos: dict[int, list[Mention]] = {}
+    for m in find_mentions(instruction, names):
+        by_pos.setdefault(m.start, []).append(m)
+    targets: list[str] = []
+    ignored: list[str] = []
+    destination = None
+    matched = []
+    for start in sorted(by_pos):
+        group = by_pos[start]
+        in_scene = [m for m in group if m.label in scene]
+        m = (in_scene or group)[0]
+        matched.append(m.name)
+        if _phrase_before(words, start, lexicon.source_markers, skip):
+            ignored.append(m.label)
+        elif _phrase_before(words, start, lexicon.destination_markers, skip) and destination is None \
+                and (targets or start > 0):
+            destination = m.label
+        elif m.label not in targets and m.label != destination:
+            targets.append(m.label)
+        else:
+            ignored.append(m.label)
+    if destination in targets:
+        targets.remove(destination)
+    return Roles(tuple(targets), destination, tuple(ignored), tuple(matched))
+
+
+def _has_cue(instruction: str, cues: Iterable[str]) -> list[str]:
+    low = " " + normalise(instruction) + " "
+    return [c for c in cues if re.search(r"(?<![\w-])" + re.escape(normalise(c)) + r"(?![\w-])", low)]
+
+
+def _repeatable(steps: Sequence[Mapping[str, Any]]) -> bool:
+    """A template can serve several targets in turn if it releases what it grasps (or grasps nothing)."""
+    actions = [s["action"] for s in steps]
+    if "CLOSE_GRIPPER" not in actions:
+        return True
+    return "OPEN_GRIPPER" in actions[actions.index("CLOSE_GRIPPER"):]
+
+
+def _uses(steps: Sequence[Mapping[str, Any]], role: str) -> bool:
+    return any(v == f"${role}" for s in steps for v in (s.get("params") or {}).values())
+
+
+class OfflinePlanner:
+    """Deterministic planner over the knowledge base (see the module docstring).
+
+    Args:
+        knowledge: the knowledge folder (lexicon); None = default.
+        retriever: used by :meth:`replan` to fetch recovery entries for a failure (optional; the request's
+            and the failure's hits are used otherwise).
+    """
+
+    name = "offline"
+
+    def __init__(self, knowledge: Any = None, retriever: Any = None):
+        self.knowledge = knowledge
+        self.lexicon = load_lexicon(knowledge)
+        self.retriever = retriever
+        self.last_result: PlanResult | None = None
+
+    # ------------------------------------------------------------------------------------------ plan
+
+    def plan(self, request: PlanRequest) -> Plan:
+        """A validated plan for the request (``last_result`` records the single attempt)."""
+        t0 = time.perf_counter()
+        doc, notes = self.draft(request)
+        return self._finish(doc, request, notes, t0)
+
+    def _finish(self, doc: dict[str, Any], request: PlanRequest, notes: list[str], t0: float) -> Plan:
+        import json
+
+        raw = json.dumps(doc, sort_keys=True)
+        result = PlanResult(planner=self.name, hit_ids=tuple(h.id for h in request.knowledge_hits), notes=notes)
+        try:
+            plan = validate(doc, request.config)
+        except PlanError as exc:     # a knowledge entry combination the bounds reject: report, never clamp
+            result.attempts.append(Attempt(1, raw, False, tuple(exc.issues), time.perf_counter() - t0))
+            self.last_result = result
+            raise PlannerError("the offline plan is invalid (a knowledge entry or the config is inconsistent):\n"
+                               + "\n".join(f"  - {i}" for i in exc.issues), result) from None
+        result.attempts.append(Attempt(1, raw, True, (), time.perf_counter() - t0))
+        result.plan = plan
+        self.last_result = result
+        return plan
+
+    def names(self, request: PlanRequest) -> dict[str, set[str]]:
+        """Every name the planner understands: lexicon, scene labels, and (with RAG) retrieved aliases."""
+        names = self.lexicon.names()
+        for row in request.world:
+            label = str(row.get("label", ""))
+            if label:
+                names.setdefault(label, set()).add(label.replace("_", " "))
+        for h in request.knowledge_hits:
+            for o in h.objects:
+                names.setdefault(o, set()).add(o.replace("_", " "))
+            for o, al in h.aliases.items():
+                names.setdefault(o, set()).update(al)
+        return names
+
+    def draft(self, request: PlanRequest) -> tuple[dict[str, Any], list[str]]:
+        """The plan as JSON data (not yet validated) and notes on how it was made."""
+        cfg = request.config
+        roles = resolve_roles(request.instruction, self.names(request), self.lexicon,
+                              [str(r.get("label")) for r in request.world])
+        self._check_reachable(roles, request.world)
+        hits = request.knowledge_hits
+        notes = [f"objects: targets={list(roles.targets)} destination={roles.destination}"
+                 + (f" ignored={list(roles.ignored)}" if roles.ignored else "")]
+        chosen = self._choose_template(hits, roles, request.instruction)
+        if chosen is None:
+            task, steps, targets, dest = self._generic(roles, request.instruction, cfg)
+            notes.append(f"template: none retrieved{' (retrieval off)' if not request.use_rag else ''}; "
+                         f"generic {task} with config defaults")
+        else:
+            tpl, targets, dest = chosen
+            notes.append(f"template: {tpl.id} (score {tpl.score:.3f})")
+            if len(targets) > 1 and not _repeatable(tpl.steps):
+                notes.append(f"only one object can be held: planning for the {targets[0]}, not {list(targets[1:])}")
+                targets = targets[:1]
+            steps = self._instantiate(tpl.steps, targets, dest, cfg)
+        steps, provenance = self._fill(steps, hits, request.instruction, targets, dest)
+        if provenance:
+            notes.append("params: " + "; ".join(provenance))
+        steps = self._fit_budget(steps, cfg, notes)
+        if len(steps) > cfg.robot.defaults.max_plan_steps:
+            raise PlannerError(f"the task needs {len(steps)} steps, more than defaults.max_plan_steps "
+                               f"{cfg.robot.defaults.max_plan_steps}: split the instruction")
+        doc = {"goal": request.instruction.strip()[:500] or "task", "reasoning": " | ".join(notes)[:4000],
+               "steps": steps}
+        return doc, notes
+
+    @staticmethod
+    def _fit_budget(steps: list[dict[str, Any]], cfg: Config, notes: list[str]) -> list[dict[str, Any]]:
+        """Drop retries (gripper and waits first, then all) until the timeouts fit the plan timeout.
+
+        Long plans (several objects) would otherwise break ``defaults.plan_timeout_s`` with the default
+        retry on every step; fewer retries is the conservative answer, longer plan timeouts are not ours.
+        """
+        d, limit = cfg.robot.defaults, cfg.robot.defaults.plan_timeout_s
+
+        def total() -> float:
+            return sum(float(s["params"].get("timeout_sec", d.step_timeout_s))
+                       * (1 + int(s["params"].get("retries", d.retries))) for s in steps)
+
+        if total() <= limit:
+            return steps
+        for group in (("OPEN_GRIPPER", "CLOSE_GRIPPER", "WAIT", "GO_HOME", "RETREAT_Z"), tuple(ACTIONS)):
+            for s in steps:
+                if s["action"] in group and int(s["params"].get("retries", d.retries)) > 0:
+                    s["params"]["retries"] = 0
+                    if total() <= limit:
+                        notes.append(f"retries reduced to fit defaults.plan_timeout_s {limit:g} s")
+                        return steps
+        raise PlannerError(f"the task's step timeouts add up to {total():g} s even without retries, more than "
+                           f"defaults.plan_timeout_s {limit:g} s: split the instruction")
+
+    @staticmethod
+    def _check_reachable(roles: Roles, world: Sequence[Mapping[str, Any]]) -> None:
+        rows = {str(r.get("label")): r for r in world}
+        for label in roles.targets:
+            r = rows.get(label)
+            if r is not None and r.get("reachable") is False:
+                why = r.get("reason") or "outside the reachable workspace"
+                raise PlannerError(f"the {label} is unreachable: {why}; ask a person to move it")
+
+    def _choose_template(self, hits: Sequence[Hit], roles: Roles, instruction: str
+                         ) -> tuple[Hit, tuple[str, ...], str | None] | None:
+        ranked = []
+        for h in hits:
+            if h.kind != "template" or not h.steps:
+                continue
+            targets, dest = roles.targets, roles.destination
+            uses_t, uses_d = _uses(h.steps, "target"), _uses(h.steps, "destination")
+            if uses_t and not uses_d and not targets and dest:      # "hover over the box": the only object
+                targets, dest = (dest,), None
+            if ("target" in h.requires and not targets) or ("destination" in h.requires and not dest):
+                continue
+            covers = (not targets or uses_t) and (not dest or uses_d)
+            grounded = bool(targets and uses_t) or bool(dest and uses_d)
+            if not grounded and not _has_cue(instruction, h.cues):
+                continue        # a role-free template ("go home") must be asked for in so many words
+            ranked.append((not covers, -round(h.score, 6), h.id, h, targets, dest))
+        if not ranked:
+            return None
+        ranked.sort(key=lambda r: r[:3])
+        _, _, _, h, targets, dest = ranked[0]
+        if not _uses(h.steps, "target"):
+            targets = ()
+        return h, targets, dest if _uses(h.steps, "destination") else None
+
+    def _generic(self, roles: Roles, instruction: str, cfg: Config
+                 ) -> tuple[str, list[dict[str, Any]], tuple[str, ...], str | None]:
+        targets, dest = roles.targets, roles.destination
+        if targets and dest:
+            task = "pick_and_place"
+        elif targets:
+            task = "pick"
+        elif dest:
+            task = "place_on"
+        else:
+            known = sorted(self.lexicon.objects)
+            raise PlannerError("no known object is named in the instruction and no retrieved task template "
+                               f"fits it; known objects: {', '.join(known) or '(none)'} (add names to "
+                               "knowledge/lexicon.yaml or an entry's aliases)")
+        steps: list[dict[str, Any]] = []
+        for a in _GENERIC[task]:
+            params: dict[str, Any] = {}
+            if a in ("SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP"):
+                if targets:
+                    params["target"] = "$target"
+                elif a == "SCAN_AREA" and dest:
+                    params["target"] = "$destination"
+            if a == "PLACE_ON":
+                params["target"] = "$destination"
+            if a in ("OPEN_GRIPPER", "CLOSE_GRIPPER"):
+                params["timeout_sec"] = _GENERIC_GRIPPER_TIMEOUT_S
+            steps.append({"action": a, "params": params})
+        return task, self._instantiate(steps, targets, dest, cfg), targets, dest
+
+    @staticmethod
+    def _instantiate(template: Sequence[Mapping[str, Any]], targets: Sequence[str], dest: str | None,
+                     cfg: Config) -> list[dict[str, Any]]:
+        """Fill the roles; several targets repeat the part of the template about ``$target``."""
+        def fill(step: Mapping[str, Any], target: str | None) -> dict[str, Any] | None:
+            params = {}
+            for k, v in (step.get("params") or {}).items():
+                if v == "$target":
+                    if target is None:
+                        continue
+                    v = target
+                elif v == "$destination":
+                    if dest is None:
+                        continue
+                    v = dest
+                params[k] = v
+            spec = ACTIONS[step["action"]]
+            if any(p.required and n not in params for n, p in spec.params.items()):
+                return None
+            return {"action": step["action"], "params": params}
+
+        if len(targets) <= 1 or not _repeatable(template):
+            out = [fill(s, targets[0] if targets else None) for s in template]
+            return [s for s in out if s is not None]
+        # Repeat the template per target: one trailing GO_HOME, and the opening OPEN_GRIPPER only once.
+        out: list[dict[str, Any]] = []
+        for n, t in enumerate(targets):
+            for j, s in enumerate(template):
+                if s["action"] == "GO_HOME" and n < len(targets) - 1:
+                    continue
+                if n > 0 and j == 0 and s["action"] == "OPEN_GRIPPER":
+                    continue
+                f = fill(s, t)
+                if f is not None:
+                    out.append(f)
+        return out
+
+    def _fill(self, steps: list[dict[str, Any]], hits: Sequence[Hit], instruction: str,
+              targets: Sequence[str], dest: str | None) -> tuple[list[dict[str, Any]], list[str]]:
+        """Apply the retrieved entries' params to each step (priorities in the module docstring)."""
+        held: str | None = None
+        last_grasped: str | None = None
+        provenance: list[str] = []
+        cue_ok = {h.id: bool(_has_cue(instruction, h.cues)) for h in hits}
+        out = []
+        for i, step in enumerate(steps):
+            action = step["action"]
+            target = step["params"].get("target")
+            if action == "DESCEND_TO_GRASP":
+                last_grasped = target
+            candidates: dict[str, list[tuple[int, float, str, Any]]] = {}
+            for name, v in step["params"].items():
+                candidates.setdefault(name, []).append((_TEMPLATE, 1.0, "template", v))
+            for h in hits:
+                if h.kind == "template" or action not in h.params:
+                    continue
+                if h.cues and not cue_ok[h.id]:
+                    continue
+                objs = set(h.objects)
+                if h.cues:
+                    level = _CUE
+                elif not objs:
+                    level = _GENERAL
+                elif target in objs:
+                    level = _TARGET
+                elif held in objs or (action == "CLOSE_GRIPPER" and last_grasped in objs):
+                    level = _HELD
+                else:
+                    continue
+                for name, v in h.params[action].items():
+                    if name == "target":
+                        continue
+                    candidates.setdefault(name, []).append((level, h.score, h.id, v))
+            params = {}
+            for name, cands in candidates.items():
+                if name in SPEED_PARAMS:
+                    level, _, src, v = min(cands, key=lambda c: (c[3], -c[0], c[2]))
+                else:
+                    level, _, src, v = max(cands, key=lambda c: (c[0], round(c[1], 6), c[2]))
+                params[name] = v
+                if src != "template" and name != "target":
+                    provenance.append(f"{i + 1}.{action}.{name}={_fmt(v)} ({src})")
+            out.append({"action": action, "params": params})
+            if action == "CLOSE_GRIPPER":
+                held = last_grasped
+            elif action == "OPEN_GRIPPER":
+                held = None
+        return out, provenance
+
+    # ---------------------------------------------------------------------------------------- replan
+
+    def classify(self, reason: str) -> str:
+        """The failure class of a runtime reason (``failure_classes`` in the lexicon), or ``"other"``."""
+        low = " " + normalise(reason) + " "
+        best, best_len = "other", 0
+        for cls, phrases in self.lexicon.failure_classes.items():
+            for p in phrases:
+                n = normalise(p)
+                if n and re.search(r"(?<![\w-])" + re.escape(n) + r"(?![\w-])", low) and len(n) > best_len:
+                    best, best_len = cls, len(n)
+        return best
+
+    def _recovery(self, cls: str, request: PlanRequest, failure: Failure) -> Hit | None:
+        hits = list(failure.hits) + list(request.knowledge_hits)
+        if request.use_rag and self.retriever is not None:
+            try:
+                hits += self.retriever.retrieve(f"recovery after failure: {failure.reason}", failure.world or
+                                                request.world, k=5, kind="safety")
+            except Exception as exc:       # retrieval trouble must not hide the failure being handled
+                raise PlannerError(f"could not retrieve recovery knowledge: {exc}") from exc
+        found = [h for h in hits if h.recovery is not None and h.recovery.failure == cls]
+        return max(found, key=lambda h: (round(h.score, 6), h.id)) if found else None
+
+    def replan(self, request: PlanRequest, failure: Failure) -> Plan:
+        """A recovery plan continuing from the failed step, or a PlannerError saying why there is none."""
+        t0 = time.perf_counter()
+        cfg = request.config
+        cls = self.classify(failure.reason)
+        where = "" if failure.step_index is None else f" at step {failure.step_index + 1} ({failure.action})"
+        if cls == "other":
+            raise PlannerError(f"no recovery for this failure{where}: {failure.reason}")
+        rec = self._recovery(cls, request, failure) if request.use_rag else None
+        allowed = rec.recovery.attempts if rec is not None and rec.recovery is not None else 1
+        base = failure.plan
+        if base is None:
+            base = validate(self.draft(request)[0], request.config)
+        steps = [{"action": s.action, "params": dict(s.params)} for s in base.steps]
+        idx = failure.step_index if failure.step_index is not None and 0 <= failure.step_index < len(steps) else 0
+        label = failure.target or steps[idx]["params"].get("target") or self._label_in(failure.reason, request)
+        if failure.attempt > allowed:
+            what = {"not_found": f"the {label or 'target'} cannot be found",
+                    "slip": f"the {label or 'object'} cannot be grasped reliably",
+                    "timeout": "the task keeps timing out"}[cls]
+            raise PlannerError(f"giving up: {what} after {failure.attempt - 1} recovery attempt(s){where}: "
+                               f"{failure.reason}")
+        rparams = rec.recovery.params if rec is not None and rec.recovery is not None else {}
+        notes = [f"replan {failure.attempt} after '{cls}'{where}: {failure.reason}",
+                 f"recovery: {rec.id if rec else 'generic default (no recovery entry retrieved)'}"]
+        if cls == "not_found":
+            scan = {"action": "SCAN_AREA", "params": {"strategy": "arc"}}
+            if label:
+                scan["params"]["target"] = label
+            rest = steps[idx + 1:] if steps[idx]["action"] == "SCAN_AREA" else steps[idx:]
+            new = [self._apply(scan, rparams, cfg), *rest]
+        elif cls == "slip":
+            start = idx
+            while start > 0 and steps[start]["action"] not in ("APPROACH_OBJECT",):
+                start -= 1
+            grasp_target = label or steps[start]["params"].get("target")
+            end = idx
+            while end < len(steps) and steps[end]["action"] != "CLOSE_GRIPPER":
+                end += 1
+            prefix = [{"action": "OPEN_GRIPPER", "params": {"timeout_sec": 10}},
+                      {"action": "RETREAT_Z", "params": {"distance_mm": 60}},
+                      {"action": "SCAN_AREA", "params": {"target": grasp_target} if grasp_target else {}}]
+            core = [dict(s, params=dict(s["params"])) for s in steps[start:end + 1]]
+            tail = steps[end + 1:]
+            if tail and tail[0]["action"] == "RETREAT_Z":
+                tail = [self._apply(tail[0], rparams, cfg), *tail[1:]]
+            new = prefix + [self._apply(s, rparams, cfg) for s in core] + tail
+        else:  # timeout
+            new = [self._apply(s, rparams, cfg) if s["action"] in rparams else s for s in steps[idx:]]
+            if not rparams:
+                pb = cfg.robot.plan_bounds
+                new = [dict(s, params={**s["params"], "timeout_sec": min(pb.timeout_sec[1],
+                                                                          1.5 * float(s["params"]["timeout_sec"]))})
+                       if s["action"] not in ("OPEN_GRIPPER", "CLOSE_GRIPPER") else s for s in new]
+        doc = {"goal": base.goal, "reasoning": " | ".join(notes), "steps": new}
+        return self._finish(doc, request, notes, t0)
+
+    def _label_in(self, reason: str, request: PlanRequest) -> str | None:
+        ms = find_mentions(reason, self.names(request))
+        return ms[0].label if ms else None
+
+    @staticmethod
+    def _apply(step: Mapping[str, Any], rparams: Mapping[str, Mapping[str, Any]], cfg: Config) -> dict[str, Any]:
+        """Recovery params on a step: offsets add, speeds take the gentler, timeouts the longer, others set."""
+        params = dict(step["params"])
+        for name, v in (rparams.get(step["action"]) or {}).items():
+            if name == "offset_mm":
+                bound = ACTIONS["DESCEND_TO_GRASP"].params["offset_mm"].bound
+                lo, hi = bound(cfg) if bound else (-math.inf, math.inf)
+                params[name] = max(lo, min(hi, float(params.get(name, 0.0)) + float(v)))
+            elif name in SPEED_PARAMS and name in params:
+                params[name] = min(params[name], v)
+            elif name == "timeout_sec" and name in params:
+                params[name] = max(params[name], v)
+            else:
+                params[name] = v
+        return {"action": step["action"], "params": params}
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float) and math.isfinite(v):
+        return f"{v:g}"
+    return str(v)
