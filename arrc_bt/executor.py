@@ -263,6 +263,19 @@ class CellExecutor:
             if np.max(np.abs(self.q() - final)) < math.radians(0.2):
                 break
 
+    def travel_above(self, goal: np.ndarray, speed: float, what: str) -> Script:
+        """Reach ``goal`` from above: level at the current height (when higher) then straight down.
+
+        Objects on the table stand up to ~200 mm tall; a diagonal descent toward a low target can sweep
+        the wrist through a tall neighbour, a level move followed by a vertical one cannot.
+        """
+        here = self.tcp()
+        if here[2, 3] > goal[2, 3] + 1.0:
+            via = goal.copy()
+            via[2, 3] = here[2, 3]
+            yield from self.move(self.gated_line(via, speed), f"{what}: level move")
+        yield from self.move(self.gated_line(goal, speed), what)
+
     def dwell(self, seconds: float) -> Script:
         end = self.now() + seconds
         while self.now() < end - 1e-9:
@@ -316,10 +329,25 @@ class CellExecutor:
         return T
 
     def grasp_pose(self, label: str, est: Any) -> np.ndarray:
+        """The top-down grasp of ``label``: of the two jaw yaws 180° apart (a parallel gripper is
+        symmetric), the one that puts the eye-in-hand camera over the tag, so the look from the hover
+        pose can confirm the object."""
         spec = self.spec(label)
         if spec.grasp is None:
             raise ActionFailed(f"'{label}' has no grasp hint in config/objects.yaml", "refused")
-        return _nearest_yaw(self.object_pose(label, est) @ spec.grasp_in_object(), self.tcp())
+        T = self.object_pose(label, est) @ spec.grasp_in_object()
+        flipped = T.copy()
+        flipped[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
+        return min((T, flipped), key=lambda G: float(np.linalg.norm((G @ self.tcp_cam)[:2, 3] - est.position[:2])))
+
+    @property
+    def tcp_cam(self) -> np.ndarray:
+        """The camera's optical frame in the TCP frame (from the hand-eye mount and the TCP offset)."""
+        from arrc_bt.perception import hand_eye_matrix
+
+        T_flange_tcp = np.eye(4)
+        T_flange_tcp[:3, 3] = self.offset
+        return np.linalg.inv(T_flange_tcp) @ hand_eye_matrix(self.config.camera.hand_eye)
 
     def gated_line(self, goal: np.ndarray, speed: float | None) -> Callable[[np.ndarray], Any]:
         from arrc_bt.safety import gate_linear
@@ -347,15 +375,6 @@ class CellExecutor:
             self.cell.gripper.emergency_open()
         self.hold()
         raise ActionFailed(f"lost the grasp on '{held}' ({outcome})", "failed")
-
-
-def _nearest_yaw(T: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """A parallel gripper is symmetric: of the two yaws 180° apart, take the one nearer the current one."""
-    flipped = T.copy()
-    flipped[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
-    def turn(R: np.ndarray) -> float:
-        return float(np.linalg.norm(kin.rotation_log(R @ current[:3, :3].T)))
-    return T if turn(T[:3, :3]) <= turn(flipped[:3, :3]) else flipped
 
 
 # ------------------------------------------------------------------------------------------------ scripts
@@ -399,7 +418,7 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         est = ex.require(target)
         goal = ex.grasp_pose(target, est)
         goal[2, 3] += hover
-        yield from ex.move(ex.gated_line(goal, speed), f"hover {hover:g} mm above {target}")
+        yield from ex.travel_above(goal, speed, f"hover {hover:g} mm above {target}")
         seen = yield from ex.observe(0.2)
         if not any(o.label == target for o in seen):
             raise ActionFailed(f"'{target}' not visible from the hover pose", "not_found")
@@ -518,8 +537,8 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
         raise ActionFailed(f"'{target}' has not been observed", "not_found")
     place = place_pose(est)
     above = place.copy()
-    above[2, 3] = max(place[2, 3] + step.params["hover_mm"], ex.tcp()[2, 3])
-    yield from ex.move(ex.gated_line(above, speed), f"carry {held} above {target}")
+    above[2, 3] = place[2, 3] + step.params["hover_mm"]
+    yield from ex.travel_above(above, speed, f"carry {held} above {target}")
     seen = yield from ex.observe(0.2)
     if any(o.label == target for o in seen):
         place = place_pose(ex.world.estimate(target, ex.now()))
