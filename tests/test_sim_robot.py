@@ -60,7 +60,7 @@ class Rig:
         shape = pb.createCollisionShapeArray(physicsClientId=self.c, **kw)
         b = pb.createMultiBody(mass, shape, basePosition=xyz_m, baseOrientation=pb.getQuaternionFromEuler(
             [0, 0, yaw]), physicsClientId=self.c)
-        pb.changeDynamics(b, -1, lateralFriction=friction, spinningFriction=0.001, rollingFriction=0.0001,
+        pb.changeDynamics(b, -1, lateralFriction=friction, spinningFriction=0.001, rollingFriction=0.001,
                           physicsClientId=self.c)
         self.bodies.append(b)
         return b
