@@ -223,19 +223,20 @@ def check_answer(answer: Any, cfg: Config) -> tuple[Plan | None, tuple[PlanIssue
 # ------------------------------------------------------------------------------------- re-prompt loop
 
 
-def reprompt_loop(ask: Callable[[Sequence[Mapping[str, str]]], Any], messages: Sequence[Mapping[str, str]],
-                  cfg: Config, planner: str, feedback: Callable[[str, Sequence[PlanIssue], int], str],
+def reprompt_loop(ask: Callable[[str | None], Any], cfg: Config, planner: str,
+                  feedback: Callable[[str, Sequence[PlanIssue], int], str] | None = None,
                   max_reprompts: int | None = None, prompt_text: str = "",
                   hit_ids: Sequence[str] = ()) -> PlanResult:
     """Ask, validate, and send the exact validator errors back until the plan is valid or attempts run out.
 
     Args:
-        ask: sends the conversation to the model and returns its answer (text or parsed JSON).
-            Transport problems must raise :class:`PlannerError`; they are not re-prompted.
-        messages: the conversation so far (``role``/``content`` dicts, user first).
+        ask: one turn of a conversation the caller keeps: called with ``None`` for the first answer, then
+            with the re-prompt text (the validator's errors); returns the model's answer as text or parsed
+            JSON. Transport problems must raise :class:`PlannerError`: they are not re-prompted.
         cfg: the config to validate against; ``cfg.robot.defaults.max_reprompts`` bounds the loop.
         planner: name recorded in the result.
-        feedback: builds the user message for a re-prompt from (raw answer, issues, attempt number).
+        feedback: builds the re-prompt from (raw answer, issues, attempt number);
+            default :func:`arrc_bt.prompt.feedback_text`.
         max_reprompts: overrides the config's bound.
 
     Returns:
@@ -245,19 +246,20 @@ def reprompt_loop(ask: Callable[[Sequence[Mapping[str, str]]], Any], messages: S
         PlannerError: every attempt was invalid; ``.result`` holds them all and the message lists each
             attempt's errors.
     """
+    if feedback is None:
+        from arrc_bt.prompt import feedback_text as feedback
     limit = cfg.robot.defaults.max_reprompts if max_reprompts is None else max_reprompts
     result = PlanResult(planner=planner, prompt=prompt_text, hit_ids=tuple(hit_ids))
-    convo = [dict(m) for m in messages]
+    message: str | None = None
     for n in range(1, limit + 2):
         t0 = time.perf_counter()
-        answer = ask(convo)
+        answer = ask(message)
         plan, issues, raw = check_answer(answer, cfg)
         result.attempts.append(Attempt(n, raw, plan is not None, issues, time.perf_counter() - t0))
         if plan is not None:
             result.plan = plan
             return result
-        convo = [*convo, {"role": "assistant", "content": raw or "(empty)"},
-                 {"role": "user", "content": feedback(raw, issues, n)}]
+        message = feedback(raw, issues, n)
     lines = [f"{planner} planner gave no valid plan in {len(result.attempts)} attempts "
              f"(1 + {limit} re-prompts, defaults.max_reprompts):"]
     for a in result.attempts:
