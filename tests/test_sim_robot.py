@@ -231,14 +231,16 @@ def test_arm_faults_instead_of_following_bad_setpoints(rig):
 def test_gripper_closes_on_nothing_to_zero_width_with_no_load(rig):
     rig.reset()
     g = rig.robot.gripper
-    speed = 150.0  # SDK units -> 75 mm/s jaw speed
+    speed = 150.0  # SDK units
     g.command(0.0, speed, 60.0)
+    rig.tick(5)
+    w1 = g.state()
     rig.tick(10)
-    w_early = g.state()
-    assert w_early.moving
-    # 10 ticks = 0.2 s at 75 mm/s: ~15 mm closed (the ramp starts one physics step late).
-    closed = OPEN - w_early.width_mm
-    assert closed == pytest.approx(0.2 * speed * CFG.gripper.sdk_speed_to_mm_s, rel=0.1)
+    w2 = g.state()
+    assert w1.moving and w2.moving
+    # Steady closing speed = SDK speed x sdk_speed_to_mm_s.
+    jaw_speed = (w1.width_mm - w2.width_mm) / (10 * PERIOD)
+    assert jaw_speed == pytest.approx(speed * CFG.gripper.sdk_speed_to_mm_s, rel=0.05)
     st = rig.close(force=60.0, speed=speed)
     assert st.width_mm < 0.5
     assert st.load < CFG.gripper.grasp_min_load / 5
