@@ -12,10 +12,13 @@ here (``summary``), so it must be hard to fool:
   are counted and ignored.
 - **Old news is flagged.** Age is clock time since the last fused observation's capture stamp; ``get``
   returns nothing for a stale track, so a behaviour re-observes instead of acting on memory.
-- **Unreachable positions are flagged, not used.** An object is reachable when its x/y lie inside the TCP
-  workspace box, its top (the tag) is not below the TCP floor (fingers must close around something above
-  ``z_min``), the grasp point ``max(top - grasp_depth_mm, z_min)`` is not above ``z_max``, and (optionally)
-  the arm has an IK solution pointing down at it.
+- **Unreachable positions are flagged, not used.** The workspace box bounds the *TCP*, not the object:
+  an object (a tray's floor, a flat part) may well lie below ``z_min``. An object is reachable when its
+  x/y lie inside the box, its interaction point (``top - grasp_depth_mm`` clamped into ``[z_min, z_max]``:
+  where a top-down grasp or a release above it would put the TCP) has an IK solution pointing down
+  (optional), its top is at most ``max_below_floor_mm`` under ``z_min`` (lower means it fell off the
+  table) and the interaction point is not clamped down from above ``z_max``. Whether a particular grasp
+  height is allowed stays the validator's and the executor's business (they know the object's hints).
 
 Time comes only from the stamps and the ``now`` arguments (the cell's :class:`~arrc_bt.ports.Clock`).
 """
@@ -49,6 +52,8 @@ class WorldOptions:
         max_age_s: default staleness threshold (clock seconds since the last fused capture).
         grasp_depth_mm: how far below the object's top (its tag) a top-down grasp puts the TCP.
         reach_pad_mm: the x/y workspace box is shrunk by this for the reachability check.
+        max_below_floor_mm: how far an object's top may lie under the TCP floor ``z_min`` and still count as
+            reachable (a tray floor, a flat part on the table); lower means it is not on the table.
         check_ik: also require an IK solution for a top-down TCP pose at the grasp point.
     """
 
@@ -61,6 +66,7 @@ class WorldOptions:
     max_age_s: float = 10.0
     grasp_depth_mm: float = 15.0
     reach_pad_mm: float = 0.0
+    max_below_floor_mm: float = 40.0
     check_ik: bool = True
 
     def __post_init__(self) -> None:
@@ -323,11 +329,14 @@ class WorldModel:
             if not lo + pad <= v <= hi - pad:
                 return False, f"{name}={v:.0f} mm is outside the workspace {name} [{lo:g}, {hi:g}] mm"
         z_lo, z_hi = ws.z
-        if z < z_lo:
-            return False, f"top at z={z:.0f} mm is below the TCP floor z_min={z_lo:g} mm"
-        grasp_z = max(z - self.options.grasp_depth_mm, z_lo)
+        below = self.options.max_below_floor_mm
+        if z < z_lo - below:
+            return False, (f"top at z={z:.0f} mm is more than {below:g} mm under the TCP floor z_min={z_lo:g} mm "
+                           "(not on the table?)")
+        grasp_z = z - self.options.grasp_depth_mm
         if grasp_z > z_hi:
             return False, f"grasp point z={grasp_z:.0f} mm is above the workspace z_max={z_hi:g} mm"
+        grasp_z = max(grasp_z, z_lo)
         if self.options.check_ik:
             # A gripper is symmetric: either of the two yaws half a turn apart will do.
             for yaw in (yaw_deg, yaw_deg + 180.0, 0.0):

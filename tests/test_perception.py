@@ -292,3 +292,173 @@ def test_tag_catalogue_reads_objects_and_names_bad_entries(tmp_path):
     text = str(err.value)
     assert "bad.yaml" in text and "objects.b.tag.id" in text and "already used by 'a'" in text
     assert "objects.c.tag.size_mm" in text
+
+
+# ----------------------------------------------------------------------------------- in the PyBullet cell
+
+#: Agreement with the simulator's ground truth on clean renders. The visible tag quad floats
+#: ``sim.objects.TAG_LIFT_MM`` (0.4 mm) above its face, and on the bottle's cap it renders ~1.6 mm above
+#: (a sim artefact, measured with the depth of the quad itself), so 2 mm is the honest clean bound.
+SIM_POS_TOL_MM = 2.0
+SIM_YAW_TOL_DEG = 1.5
+
+
+def _gt_yaw(T):
+    return math.degrees(math.atan2(T[1, 0], T[0, 0]))
+
+
+def _errors(cell, observations):
+    gt = cell.ground_truth
+    out = []
+    for o in observations:
+        T = gt.tag_world_pose(o.label)
+        out.append((o, float(np.linalg.norm(o.position - T[:3, 3])), abs(angle_diff(o.yaw_deg, _gt_yaw(T)))))
+    return out
+
+
+def angle_diff(a, b):
+    return (a - b + 180.0) % 360.0 - 180.0
+
+
+@pytest.fixture(scope="module")
+def sim_config():
+    from arrc_bt.config import load_config
+
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def sim_views(sim_config):
+    """Home plus three IK views of the table centre from 30-45 cm at up to 30 deg tilt."""
+    from arrc_bt.calibration import view_poses
+
+    q0 = np.radians(sim_config.robot.poses.home_joints_deg)
+    more = view_poses((420.0, -20.0, 60.0), hand_eye_matrix(sim_config.camera.hand_eye), 3, 5, q0,
+                      sim_config.gripper.tcp_offset_mm, sim_config.robot.limits.workspace_mm,
+                      distance_mm=(380.0, 460.0), max_tilt_deg=30.0, max_roll_deg=30.0, max_aim_offset_mm=20.0)
+    assert len(more) == 3
+    return [q0, *more]
+
+
+@pytest.fixture(scope="module")
+def clean_run(sim_config, sim_views):
+    """(cell, [(joints, frame), ...]) on the default scene with clean renders."""
+    from arrc_bt.sim.cell import make_sim_cell
+
+    from arrc_bt.calibration import move_joints
+
+    cell = make_sim_cell(sim_config, "default", seed=0)
+    frames = []
+    for q in sim_views:
+        move_joints(cell, q, 25.0, sim_config.robot.control.period_s)
+        frames.append(cell.camera.capture())
+    yield cell, frames
+    cell.close()
+
+
+@pytest.mark.sim
+def test_every_default_object_is_observed_where_it_is(clean_run, sim_config):
+    cell, frames = clean_run
+    perception = TagPerception.from_config(sim_config)
+    seen: dict[str, int] = {}
+    for frame in frames:
+        for o, pos_err, yaw_err in _errors(cell, perception.observe(frame)):
+            assert pos_err < SIM_POS_TOL_MM, (o.label, o.position_mm, pos_err)
+            assert yaw_err < SIM_YAW_TOL_DEG, (o.label, o.yaw_deg, yaw_err)
+            assert o.confidence > 0.5 and o.source == "depth"
+            seen[o.label] = seen.get(o.label, 0) + 1
+    assert set(seen) == set(cell.ground_truth.labels())
+    assert sum(seen.values()) >= 2 * len(seen)   # most objects are seen from more than one pose
+
+
+@pytest.mark.sim
+def test_world_rejects_an_injected_outlier_frame(clean_run, sim_config):
+    """A frame stamped with the wrong joints (J1 off by 3 deg: every tag 2-3 cm off) moves nothing."""
+    from dataclasses import replace
+
+    from arrc_bt.world import WorldModel
+
+    cell, frames = clean_run
+    perception = TagPerception.from_config(sim_config)
+    world = WorldModel.from_config(sim_config)
+    home = frames[0]
+    for k in range(3):
+        world.update(perception.observe(replace(home, stamp=home.stamp + 0.1 * k)))
+    before = {lab: world.get(lab, home.stamp + 0.3).position for lab in world.labels()}
+    bad_q = np.asarray(home.joints).copy()
+    bad_q[0] += math.radians(3.0)
+    results = world.update(perception.observe(replace(home, joints=bad_q, stamp=home.stamp + 0.4)))
+    assert results and {r.outcome for r in results} == {"candidate"}
+    for lab, p in before.items():
+        est = world.get(lab, home.stamp + 0.5)
+        assert np.linalg.norm(est.position - p) < 1e-9
+        truth = cell.ground_truth.tag_world_pose(lab)[:3, 3]
+        assert np.linalg.norm(est.position - truth) < SIM_POS_TOL_MM
+
+
+@pytest.mark.sim
+def test_an_unobserved_object_goes_stale_on_the_sim_clock(sim_config):
+    from arrc_bt.sim.cell import make_sim_cell
+
+    from arrc_bt.world import WorldModel, WorldOptions
+
+    cell = make_sim_cell(sim_config, "default", seed=0)
+    try:
+        perception = TagPerception.from_config(sim_config)
+        world = WorldModel.from_config(sim_config, WorldOptions(max_age_s=1.0))
+        world.update(perception.observe(cell.camera.capture()))
+        assert world.get("box", cell.clock.now()) is not None
+        q = cell.arm.joint_positions()
+        for _ in range(int(1.5 / sim_config.robot.control.period_s)):
+            cell.arm.command_joints(q)
+            cell.advance(sim_config.robot.control.period_s)
+        now = cell.clock.now()
+        assert world.is_stale("box", now) and world.get("box", now) is None
+        assert all(row["stale"] for row in world.summary(now))
+        world.update(perception.observe(cell.camera.capture()))
+        assert not world.is_stale("box", cell.clock.now())
+    finally:
+        cell.close()
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("noise", [
+    {"depth_sigma_m": 0.002, "depth_dropout": 0.01, "blur_sigma_px": 0.7, "colour_sigma": 3.0},   # realistic
+    {"depth_sigma_m": 0.02, "depth_dropout": 0.4, "blur_sigma_px": 1.2, "colour_sigma": 8.0},     # bad
+    {"depth_sigma_m": 0.0, "depth_dropout": 0.995, "blur_sigma_px": 0.0, "colour_sigma": 0.0},    # no depth
+])
+def test_noise_and_dropout_degrade_gracefully_never_confidently_wrong(sim_config, sim_views, noise):
+    from arrc_bt.sim.camera import CameraNoise
+    from arrc_bt.sim.cell import make_sim_cell
+
+    from arrc_bt.calibration import move_joints
+    from arrc_bt.world import WorldOptions
+
+    min_conf = WorldOptions().min_confidence
+    cell = make_sim_cell(sim_config, "default", seed=0, camera_noise=CameraNoise(seed=1, **noise))
+    try:
+        perception = TagPerception.from_config(sim_config)
+        errs = []
+        for q in sim_views[:2]:
+            move_joints(cell, q, 25.0, sim_config.robot.control.period_s)
+            for o, pos_err, yaw_err in _errors(cell, perception.observe(cell.camera.capture())):
+                errs.append(pos_err)
+                if o.confidence >= min_conf:   # what the world model would fuse
+                    assert pos_err < 5.0 and yaw_err < 3.0, (o.label, pos_err, yaw_err, o.confidence, o.source)
+                if noise["depth_dropout"] > 0.99:
+                    assert o.source == "tag_pose" and o.confidence <= 0.5
+        assert len(errs) >= 4                   # still detects: noise costs accuracy, not the objects
+        assert np.median(errs) < (2.0 if noise["depth_sigma_m"] <= 0.002 else 6.0)
+    finally:
+        cell.close()
+
+
+@pytest.mark.sim
+def test_miscalibrated_depth_is_flagged_not_believed(clean_run, sim_config):
+    """Depth scaled by 15% (a wrong depth scale) contradicts every tag's size: nothing is confident."""
+    from dataclasses import replace
+
+    _, frames = clean_run
+    perception = TagPerception.from_config(sim_config)
+    obs = perception.observe(replace(frames[0], depth_m=frames[0].depth_m * 1.15))
+    assert obs and all(not o.consistent and o.confidence < 0.3 for o in obs)

@@ -116,13 +116,14 @@ def test_staleness_follows_the_clock(world):
 
 def test_positions_outside_the_workspace_are_flagged_not_used(world, config):
     ws = config.robot.limits.workspace_mm
-    world.update([obs(label="far", xyz=(ws.x[1] + 40, 0, 70)), obs(label="sunk", xyz=(400, 0, ws.z[0] - 10)),
-                  obs(label="ok_low", xyz=(400, 0, ws.z[0] + 5)), obs(label="high", xyz=(400, 0, ws.z[1] + 100))])
+    below = world.options.max_below_floor_mm
+    world.update([obs(label="far", xyz=(ws.x[1] + 40, 0, 70)), obs(label="sunk", xyz=(400, 0, ws.z[0] - below - 5)),
+                  obs(label="ok_low", xyz=(400, 0, ws.z[0] - 5)), obs(label="high", xyz=(400, 0, ws.z[1] + 100))])
     rows = {r["label"]: r for r in world.summary(0.0)}
     assert rows["far"]["reachable"] is False and "outside the workspace x" in rows["far"]["reason"]
-    assert rows["sunk"]["reachable"] is False and "below the TCP floor" in rows["sunk"]["reason"]
+    assert rows["sunk"]["reachable"] is False and "under the TCP floor" in rows["sunk"]["reason"]
     assert rows["high"]["reachable"] is False and "above the workspace" in rows["high"]["reason"]
-    # An object whose body is below the TCP floor but whose top is above it can be grasped at the floor.
+    # The box bounds the TCP, not the object: a tray floor 5 mm under z_min is still reachable.
     assert rows["ok_low"]["reachable"] is True
     assert world.get("far", 0.0) is None and world.get("ok_low", 0.0) is not None
 
