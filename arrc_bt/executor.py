@@ -264,17 +264,32 @@ class CellExecutor:
                 break
 
     def travel_above(self, goal: np.ndarray, speed: float, what: str) -> Script:
-        """Reach ``goal`` from above: level at the current height (when higher) then straight down.
+        """Reach ``goal`` from above: rise to a clear height, travel level, then go straight down.
 
-        Objects on the table stand up to ~200 mm tall; a diagonal descent toward a low target can sweep
-        the wrist through a tall neighbour, a level move followed by a vertical one cannot.
+        The clear height keeps the fingers, and a held object hanging below them, ``clearance_mm`` above
+        the top of every object the world model knows (stale ones included: being cautious is cheap). A
+        diagonal move toward a low target could sweep the wrist or the load through a tall neighbour;
+        this path cannot.
         """
         here = self.tcp()
-        if here[2, 3] > goal[2, 3] + 1.0:
-            via = goal.copy()
-            via[2, 3] = here[2, 3]
+        travel_z = max(here[2, 3], goal[2, 3], self.clear_height())
+        if travel_z > here[2, 3] + 1.0:
+            up = here.copy()
+            up[2, 3] = travel_z
+            yield from self.move(self.gated_line(up, speed), f"{what}: rise to {travel_z:.0f} mm")
+        via = goal.copy()
+        via[2, 3] = travel_z
+        if travel_z > goal[2, 3] + 1.0:
             yield from self.move(self.gated_line(via, speed), f"{what}: level move")
         yield from self.move(self.gated_line(goal, speed), what)
+
+    def clear_height(self, clearance_mm: float = 30.0) -> float:
+        """TCP height at which nothing carried or worn can touch a known object; capped below the ceiling."""
+        tops = [row["position_mm"][2] for row in self.world.summary(self.now())]
+        if not tops:
+            return -math.inf
+        below = self.spec(self.held).grasp.height_mm if self.held and self.held in self.objects else 0.0
+        return min(max(tops) + clearance_mm + below, self.config.limits.workspace_mm.z[1] - 1.0)
 
     def dwell(self, seconds: float) -> Script:
         end = self.now() + seconds

@@ -8,6 +8,7 @@ success, failure, an invalid plan, Ctrl-C.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -273,6 +274,8 @@ def _finish(record: RunRecord, config: Config, cell: Any, context: TaskContext, 
             xyz, quat = gt.object_pose(label)
             truth[label] = {"position_mm": [round(float(v), 2) for v in xyz],
                             "quaternion_xyzw": [round(float(v), 5) for v in quat]}
+            with contextlib.suppress(KeyError, ValueError):
+                truth[label]["tag_position_mm"] = [round(float(v), 2) for v in gt.tag_world_pose(label)[:3, 3]]
     summary = {
         "instruction": options.instruction,
         "plan_file": str(options.plan_file) if options.plan_file else None,
@@ -317,11 +320,12 @@ def summary_text(outcome: RunOutcome) -> str:
         f"{safety['min_workspace_margin_mm']} mm, violations {len(safety['violations'])}",
     ]
     for obj in s["world"]:
-        truth = s["ground_truth"].get(obj["label"], {}).get("position_mm")
+        tag = s["ground_truth"].get(obj["label"], {}).get("tag_position_mm")
         err = ""
-        if truth is not None:
-            err = f" (ground truth {truth})"
-        lines.append(f"  seen {obj['label']:<12} at {obj['position_mm']} mm, confidence {obj['confidence']}{err}")
+        if tag is not None:
+            err = f", {math.dist(tag, obj['position_mm']):.1f} mm from the true tag position"
+        lines.append(f"  seen {obj['label']:<12} tag at {obj['position_mm']} mm, confidence {obj['confidence']}"
+                     f"{', stale' if obj['stale'] else ''}{err}")
     lines.append(f"  record: {outcome.record_dir}")
     return "\n".join(lines)
 
