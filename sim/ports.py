@@ -10,7 +10,8 @@ by 1/240 s per step. Sim time is therefore exact and independent of the wall clo
 :class:`SimArm` behaves like the xArm in servo mode (mode 1): one joint setpoint per control tick,
 linearly interpolated between ticks by the "controller" (here: every physics step), followed with
 PyBullet POSITION_CONTROL under per-joint torque limits. Setpoints outside the joint limits or faster than
-the joints' rated speed fault the arm (like xArm errors 23 and 24) and it holds where it is until
+the joints' rated speed fault the arm (like xArm errors 23 and 24), and so does a joint held more than 2°
+behind its target (the arm hit something: xArm error 31, collision). A faulted arm holds where it is until
 :meth:`SimArm.clear_fault`.
 
 :class:`SimGripper` behaves like a Dynamixel in current-limited position mode: the goal width is
@@ -116,11 +117,15 @@ class SimArm:
         max_torque_nm: per-joint motor torque limits.
         control_period_s: the period at which setpoints are expected (interpolation horizon).
         physics_hz: physics rate (steps per second of sim time).
+        position_gain, velocity_gain: PyBullet POSITION_CONTROL gains.
+        max_following_error_rad: a joint further than this behind its target means the arm is blocked
+            (it hit something): the arm faults, like the xArm's collision detection (error 31).
     """
 
     def __init__(self, client: int, body: int, joints: Sequence[int], limits_rad: np.ndarray,
                  max_velocity_rad_s: float, max_torque_nm: Sequence[float], control_period_s: float,
-                 physics_hz: float = PHYSICS_HZ, position_gain: float = 0.3, velocity_gain: float = 1.0):
+                 physics_hz: float = PHYSICS_HZ, position_gain: float = 0.3, velocity_gain: float = 1.0,
+                 max_following_error_rad: float = math.radians(2.0)):
         self._c, self._b = client, body
         self._j = list(joints)
         self._lim = np.asarray(limits_rad, dtype=float)
@@ -129,6 +134,7 @@ class SimArm:
         self._period = float(control_period_s)
         self._dt = 1.0 / physics_hz
         self._kp, self._kd = position_gain, velocity_gain
+        self._max_err = float(max_following_error_rad)
         self._fault: str | None = None
         q = self.joint_positions()
         self._from = q.copy()        # interpolation start (the setpoint in force before the last command)
@@ -197,7 +203,13 @@ class SimArm:
         self._from, self._goal, self._since = q.copy(), q.copy(), self._period
 
     def apply(self) -> None:
-        """Before one physics step: send the interpolated target to the joint motors."""
+        """Before one physics step: check the following error, send the interpolated target to the motors."""
+        if self._fault is None:
+            err = np.abs(self.joint_positions() - self._current_target())
+            i = int(np.argmax(err))
+            if err[i] > self._max_err:
+                self._set_fault(f"collision: J{i + 1} is {math.degrees(err[i]):.1f} deg behind its setpoint "
+                                f"(limit {math.degrees(self._max_err):.1f} deg); the arm is blocked")
         self._since += self._dt
         target = self._current_target()
         moving = self._since < self._period

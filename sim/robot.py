@@ -45,8 +45,10 @@ Arm
 ---
 :class:`arrc_bt.sim.ports.SimArm` follows one joint setpoint per control tick (interpolated over the tick)
 with POSITION_CONTROL under the torques in :data:`JOINT_MAX_TORQUE_NM`. Joint speed above the rated
-:data:`JOINT_MAX_VELOCITY_RAD_S` faults the arm. ``SimRobot.apply_controls()`` must be called before every
-physics step (``PhysicsStepper.before_step(robot.apply_controls)`` does it).
+:data:`JOINT_MAX_VELOCITY_RAD_S` faults the arm, and so does a joint more than 2° behind its target (a
+collision): ``arm.fault()`` then says why and the arm holds until ``arm.clear_fault()``.
+``SimRobot.apply_controls()`` must be called before every physics step
+(``PhysicsStepper.before_step(robot.apply_controls)`` does it).
 """
 
 from __future__ import annotations

@@ -225,6 +225,30 @@ def test_arm_faults_instead_of_following_bad_setpoints(rig):
     assert arm.fault() is None
 
 
+def test_arm_faults_when_driven_into_an_obstacle_and_stops_pushing(rig):
+    rig.reset()
+    arm = rig.robot.arm
+    tcp0 = kin.fk(HOME, TCP)[:3, 3]
+    # A fixed block whose top is 80 mm under the TCP (66 mm under the finger tips), then drive 150 mm down.
+    top = tcp0[2] - 80.0
+    rig.body([(pb.GEOM_BOX, [0.1, 0.1, 0.02], [0, 0, 0], [0, 0, 0])], 0.0,
+             [tcp0[0] / 1000, tcp0[1] / 1000, (top - 20.0) / 1000], 0.0)
+    q = HOME.copy()
+    for k in range(1, int(3.0 / PERIOD)):
+        res = kin.ik(kin.down_pose(tcp0 - [0, 0, min(50.0 * k * PERIOD, 150.0)]), q, TCP)
+        q = res.q
+        arm.command_joints(q)
+        rig.tick()
+        if arm.fault():
+            break
+    assert arm.fault() is not None and "collision" in arm.fault()
+    rig.tick(30)
+    z = rig.robot.tcp_pose_mm()[2, 3]
+    # Stopped at the block: the finger tips (14 mm below the TCP) on its top, not pushed through it.
+    assert top + 5.0 < z < top + 30.0
+    assert np.max(np.abs(arm.joint_velocities())) < 1e-2
+
+
 # ------------------------------------------------------------------------------------------ gripper
 
 
