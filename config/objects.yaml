@@ -67,7 +67,7 @@ objects:
     friction: 1.0
     colour: [0.85, 0.15, 0.15, 1.0]
     tag: {id: 3, size_mm: 30.0, part: 0, face: top, offset_mm: [-45.0, 0.0]}   # tag centre at x = -80
-    grasp: {height_mm: 24.0, yaw_deg: 90.0, width_mm: 36.0, offset_mm: [-10.0, 0.0]}   # handle front, jaws across
+    grasp: {height_mm: 24.0, yaw_deg: 90.0, width_mm: 36.0, offset_mm: [0.0, 0.0]}   # handle front, jaws across
 
   tray:
     description: low-walled tray, 240 x 170 mm outside, tag on the floor
@@ -152,13 +152,15 @@ objects:
   # ---- obstacles: static furniture
   shelf:
     description: >-
-      low bracket shelf, open towards +y: a back wall at -y carries a plate 100 mm above the table.
-      Things under the plate are hidden from a camera looking down; an oblique view from +y sees under it.
+      low bracket shelf, open towards its +y: a back wall at -y carries a 6 mm plate whose underside is 95 mm
+      above the table. Things under the plate are hidden from a camera looking down; an oblique view from the
+      open side sees under it. The plate top (101 mm) stays below a gripper body grasping at 24 mm (its
+      bottom is 87 mm above the TCP), so the body may pass over the plate's edge.
     role: obstacle
     shape: compound
     parts:
-      - {shape: box, size_mm: [180.0, 10.0, 110.0], xyz_mm: [0.0, -55.0, 55.0]}     # back wall
-      - {shape: box, size_mm: [180.0, 120.0, 10.0], xyz_mm: [0.0, 0.0, 105.0]}      # plate, underside at 100
+      - {shape: box, size_mm: [180.0, 10.0, 95.0], xyz_mm: [0.0, -55.0, 47.5]}      # back wall
+      - {shape: box, size_mm: [180.0, 120.0, 6.0], xyz_mm: [0.0, 0.0, 98.0]}        # plate, y -60..60
     mass_kg: 0.0
     friction: 0.8
     colour: [0.45, 0.45, 0.50, 1.0]

@@ -50,13 +50,15 @@ poses:
 
 scan:
   horizontal:                         # top-down sweep at a fixed height, camera looking down
-    height_mm: 420.0
-    waypoints_xy_mm: [[300.0, -180.0], [300.0, 0.0], [300.0, 180.0], [480.0, 180.0], [480.0, 0.0], [480.0, -180.0]]
+    height_mm: 420.0                  # camera ~520 mm above the table: views ~540 x 410 mm, tags >= 38 px
+    # column snake; it ends near the LEFT arc view (each move <= max_single_move_mm, also home -> first)
+    waypoints_xy_mm: [[300.0, -180.0], [480.0, -180.0], [480.0, 0.0], [300.0, 0.0], [300.0, 180.0], [480.0, 180.0]]
     speed_mm_s: 120.0
     dwell_s: 0.3
   arc:                                # oblique views from the side, as joint configurations
-    LEFT: [35.0, 10.0, -40.0, 0.0, -20.0, 0.0]
-    CENTER: [0.0, 5.0, -45.0, 0.0, -15.0, 0.0]
-    RIGHT: [-35.0, 10.0, -40.0, 0.0, -20.0, 0.0]
+    # Each camera looks at the table (450, 0, 40) from ~500 mm (FK + config/camera.yaml hand-eye):
+    LEFT: [62.0, -9.1, -45.0, -46.0, -71.5, -33.5]     # from azimuth 125 deg, 40 deg up; TCP (318, 218, 323)
+    CENTER: [0.0, 90.5, 0.9, 0.0, -54.6, 0.0]          # from the robot side, 55 deg up; TCP (187, 0, 293)
+    RIGHT: [-62.0, -9.1, -45.0, 46.0, -71.5, 33.5]     # from azimuth -125 deg, 40 deg up; TCP (318, -218, 323)
     joint_speed_deg_s: 25.0
     dwell_s: 0.3

@@ -242,7 +242,8 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
         objects: dict[str, BuiltObject] = {}
         for placed in layout.objects:
             T = placed.T_world_object(layout.library.table.top_z_mm)
-            T[2, 3] += 0.5  # spawn a hair above the table so nothing starts interpenetrating
+            if placed.spec.role != "obstacle":
+                T[2, 3] += 0.5  # spawn a hair above the table so nothing starts interpenetrating
             objects[placed.label] = build_object(client, placed.label, placed.spec, T, meshes)
         robot = None
         if with_robot:

@@ -107,9 +107,23 @@ class PlacedObject:
 
     def footprint_xy(self) -> np.ndarray:
         """The footprint rectangle's corners in the world (4, 2), mm."""
+        return self.spec.footprint_corners_mm() @ self._R().T + np.asarray(self.xy_mm)
+
+    def _R(self) -> np.ndarray:
         c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
-        R = np.array([[c, -s], [s, c]])
-        return self.spec.footprint_corners_mm() @ R.T + np.asarray(self.xy_mm)
+        return np.array([[c, -s], [s, c]])
+
+    def part_volumes(self) -> list[tuple[np.ndarray, float, float]]:
+        """Per part: its footprint as a convex polygon in the world (k, 2) and its z range above the table.
+
+        Overlap is judged part by part in 3D, so an object may stand under a shelf's plate without touching it.
+        """
+        out = []
+        for part in self.spec.all_parts():
+            pts = part.corners_mm()
+            xy = pts[:, :2] @ self._R().T + np.asarray(self.xy_mm)
+            out.append((_hull(xy), float(pts[:, 2].min()), float(pts[:, 2].max())))
+        return out
 
     def T_world_object(self, table_top_z_mm: float) -> np.ndarray:
         return pose((self.xy_mm[0], self.xy_mm[1], table_top_z_mm), (0.0, 0.0, self.yaw_deg))
@@ -147,6 +161,39 @@ def _gap(a: np.ndarray, b: np.ndarray) -> float:
             n /= np.linalg.norm(n)
             pa, pb = a @ n, b @ n
             best = max(best, pb.min() - pa.max(), pa.min() - pb.max())
+    return best
+
+
+def _hull(pts: np.ndarray) -> np.ndarray:
+    """Convex hull of 2-D points (monotone chain), counter-clockwise."""
+    p = sorted({(round(float(x), 6), round(float(y), 6)) for x, y in pts})
+    if len(p) <= 2:
+        return np.asarray(p, float)
+
+    def cross(o, a, b) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list = []
+    for q in p:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 0:
+            lower.pop()
+        lower.append(q)
+    upper: list = []
+    for q in reversed(p):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 0:
+            upper.pop()
+        upper.append(q)
+    return np.asarray(lower[:-1] + upper[:-1], float)
+
+
+def clearance_mm(a: PlacedObject, b: PlacedObject) -> float:
+    """Horizontal gap (mm) between the closest pair of parts whose heights overlap; negative = collision."""
+    best = math.inf
+    for pa, za0, za1 in a.part_volumes():
+        for pb_, zb0, zb1 in b.part_volumes():
+            if za1 <= zb0 or zb1 <= za0:
+                continue  # one passes over the other
+            best = min(best, _gap(pa, pb_))
     return best
 
 
@@ -206,7 +253,7 @@ def load_scene_spec(path: str | Path, library: ObjectLibrary, config: Config) ->
             problems.append((f"{key}.xy_mm", f"{fx.object!r} at {list(fx.xy_mm)} hangs off the table "
                                              f"(corner at {np.round(corner, 1).tolist()} mm)"))
         for other_key, q in placed:
-            g = _gap(p.footprint_xy(), q.footprint_xy())
+            g = clearance_mm(p, q)
             if g < 0:
                 problems.append((f"{key}.xy_mm", f"{fx.object!r} overlaps {q.label!r} ({other_key}) by "
                                                  f"{-g:.1f} mm"))
@@ -276,7 +323,7 @@ def resolve(spec: SceneSpec, library: ObjectLibrary, config: Config, seed: int, 
                 continue
             if _reach_problems(key, cand, library, config):
                 continue
-            if all(_gap(cand.footprint_xy(), q.footprint_xy()) >= spec.min_gap_mm for q in placed):
+            if all(clearance_mm(cand, q) >= spec.min_gap_mm for q in placed):
                 placed.append(cand)
                 break
         else:
