@@ -274,6 +274,17 @@ def test_gripper_closes_on_nothing_to_zero_width_with_no_load(rig):
     assert g.state().width_mm > OPEN - 0.5
 
 
+@pytest.mark.parametrize("rpy_deg", [(90.0, 0.0, 0.0), (135.0, 30.0, 0.0), (180.0, 0.0, 45.0)])
+def test_empty_jaws_read_no_load_in_any_orientation(rig, rpy_deg):
+    # Finger weight must not look like a held object, whichever way the jaw axis points.
+    res = kin.ik(kin.pose((400.0, 0.0, 350.0), rpy_deg), HOME, TCP)
+    assert res.ok, res.reason
+    rig.reset(q=res.q)
+    st = rig.close(force=60.0)
+    assert st.width_mm < 0.5
+    assert st.load < CFG.gripper.grasp_min_load / 2
+
+
 @pytest.mark.parametrize("force", [20.0, 60.0, 100.0])
 def test_gripper_load_reports_the_squeeze_on_an_object(rig, force):
     rig.reset()
