@@ -15,6 +15,8 @@ Conventions:
   zero joints it sits at (150, 0, 238) mm with its z axis pointing straight down.
 - The TCP is the flange frame translated by ``tcp_offset_mm`` (expressed in the flange frame), e.g.
   ``config.gripper.tcp_offset_mm``.
+- The URDF writes the quarter turns of the joint origins as 1.5708 rad; this table uses exact pi/2 (the
+  difference moves the flange by < 0.01 mm and makes the URDF table agree with the DH table exactly).
 - Roll-pitch-yaw are extrinsic X-Y-Z angles (``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``), the xArm SDK's
   convention and the URDF's. A tool pointing straight down has roll 180°, pitch 0.
 """
@@ -340,6 +342,13 @@ def ik(
     outside = np.nonzero((seed < lo - 1e-9) | (seed > hi + 1e-9))[0]
     q = np.clip(seed, lo, hi)
 
+    if _out_of_reach(target, tool):
+        e = _error(frames(q)[5] @ tool, target)
+        pos_err, rot_err = float(np.linalg.norm(e[:3])), math.degrees(float(np.linalg.norm(e[3:])))
+        return IKResult(seed.copy(), False, pos_err, rot_err,
+                        f"target out of reach: the wrist centre would be beyond {_MAX_SHOULDER_TO_WRIST_MM:.0f} mm "
+                        f"from the shoulder (error from the seed {pos_err:.1f} mm / {rot_err:.1f} deg)")
+
     W = np.diag([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
     rot_tol = math.radians(rot_tol_deg)
     T = frames(q)[5] @ tool
@@ -377,8 +386,6 @@ def ik(
     at_limit = [i + 1 for i in range(6) if min(best_q[i] - lo[i], hi[i] - best_q[i]) < 1e-6]
     if len(outside):
         reason = f"seed outside joint limits at J{', J'.join(str(i + 1) for i in outside)}"
-    elif _out_of_reach(target, tool):
-        reason = "target out of reach"
     elif at_limit:
         reason = f"joint limit at J{', J'.join(str(i) for i in at_limit)} blocks the target"
     else:
