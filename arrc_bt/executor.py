@@ -400,7 +400,11 @@ def scan_horizontal(ex: CellExecutor, step: Step) -> Script:
     scan = ex.config.robot.scan.horizontal
     speed = min(step.params["speed_mm_s"], scan.speed_mm_s)
     yaw = math.degrees(math.atan2(ex.tcp()[1, 0], ex.tcp()[0, 0]))
-    for i, (x, y) in enumerate(scan.waypoints_xy_mm):
+    waypoints = list(scan.waypoints_xy_mm)
+    here = ex.tcp()[:3, 3]
+    if math.dist(waypoints[-1], here[:2]) < math.dist(waypoints[0], here[:2]):
+        waypoints.reverse()                          # a second sweep starts from the end it is at
+    for i, (x, y) in enumerate(waypoints):
         yield from ex.move(ex.gated_line(kin.down_pose((x, y, scan.height_mm), yaw), speed), f"sweep waypoint {i + 1}")
         yield from ex.observe(scan.dwell_s)
         if step.target and ex.seen(step.target):
@@ -411,9 +415,20 @@ def scan_horizontal(ex: CellExecutor, step: Step) -> Script:
 
 
 def scan_arc(ex: CellExecutor, step: Step) -> Script:
-    """Look obliquely from the LEFT, CENTER and RIGHT configurations; stop once the target is seen."""
+    """Look obliquely from the LEFT, CENTER and RIGHT configurations; stop once the target is seen.
+
+    The views are visited nearest first from wherever the arm is (after a sweep that may be the far end of
+    the table), so no leg between views is longer than the single-move limit needs it to be.
+    """
     arc = ex.config.robot.scan.arc
-    for name, joints_deg in arc.views():
+    views, here = list(arc.views()), ex.tcp()[:3, 3]
+    order = []
+    while views:
+        nearest = min(views, key=lambda v: float(np.linalg.norm(kin.fk(np.radians(v[1]), ex.offset)[:3, 3] - here)))
+        views.remove(nearest)
+        order.append(nearest)
+        here = kin.fk(np.radians(nearest[1]), ex.offset)[:3, 3]
+    for name, joints_deg in order:
         yield from ex.move(ex.gated_joint(np.radians(joints_deg), arc.joint_speed_deg_s), f"arc view {name}")
         yield from ex.observe(arc.dwell_s)
         if step.target and ex.seen(step.target):
@@ -436,7 +451,12 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         yield from ex.travel_above(goal, speed, f"hover {hover:g} mm above {target}")
         seen = yield from ex.observe(0.2)
         if not any(o.label == target for o in seen):
-            raise ActionFailed(f"'{target}' not visible from the hover pose", "not_found")
+            # Occluded from above (a tag under an overhang, seen only obliquely): descend on the estimate
+            # that was fresh when the approach began, and say so in the record.
+            ex.context.events.emit("approach_unconfirmed", target=target, estimate_age_s=round(
+                ex.now() - est.last_seen, 2), reason="target not visible from the hover pose")
+            ex.context.data.setdefault("grasp_targets", {})[target] = ex.grasp_pose(target, est)
+            return
         after = ex.require(target)
         drift = float(np.linalg.norm(after.position[:2] - est.position[:2]))
         if drift <= ex.context.data.get("approach_tolerance_mm", 5.0):
