@@ -309,11 +309,17 @@ class LinePath:
         d2 = ((12 * u - 6) * q0 + (6 * u - 4) * h * m0 + (-12 * u + 6) * q1 + (6 * u - 2) * h * m1) / h**2
         return d1, d2
 
-    def tangent_bounds(self) -> tuple[float, float]:
-        """Largest |dq_i/ds| (rad/mm) and |d2q_i/ds2| over the path, from a fine sampling of the interpolant."""
-        s = np.linspace(0.0, self.S, 8 * (len(self.s_grid) - 1) + 1)
+    def tangent_bounds(self) -> tuple[float, float, float]:
+        """Largest |dq_i/ds| (rad/mm), |d2q_i/ds2| and TCP mm per path mm over the path.
+
+        Sampled on the interpolant the arm will actually follow; the last figure is the real
+        ``|d fk(q(s)) / ds|`` (nominally ``|dp| <= 1``; the interpolation adds a fraction of a percent).
+        """
+        s = np.linspace(0.0, self.S, 4 * (len(self.s_grid) - 1) + 1)
         d1, d2 = self.dq(s)
-        return float(np.max(np.abs(d1))), float(np.max(np.abs(d2)))
+        q = self.q(s)
+        g_tcp = max(float(np.linalg.norm(kin.jacobian(qk, self.tcp_offset_mm)[:3] @ dk)) for qk, dk in zip(q, d1))
+        return float(np.max(np.abs(d1))), float(np.max(np.abs(d2))), g_tcp
 
 
 class _Profile1D:
@@ -481,10 +487,14 @@ def _shape_line(path: LinePath, state: tuple[float, float, float], v_req: float,
                 requested: bool) -> LinearTrajectory:
     """Fit the 1-DOF profile on ``path`` from ``state`` = (s, ṡ, s̈) under all caps; verify; slow if needed."""
     # ṡ <= v keeps both the TCP speed (|dp| <= 1) and the rotation lever speed (theta r / S <= 1) under v.
-    scale = float(np.linalg.norm(path.dp))          # TCP mm per path mm (< 1 when rotation dominates)
-    v, a, j = v_req, caps.tcp_acc_mm_s2, caps.tcp_jerk_mm_s3
-    binding = "requested" if requested and v_req < caps.tcp_speed_mm_s else "tcp_speed"
-    g1, g2 = path.tangent_bounds()
+    g1, g2, g_tcp = path.tangent_bounds()
+    # The joints follow an interpolant whose TCP runs up to g_tcp mm per path mm: keep its real speed capped
+    # (with 0.1 % for what the sampling between points may miss).
+    k_tcp = max(1.0, g_tcp * 1.001)
+    v_req = v_req / k_tcp
+    v, a, j = v_req, caps.tcp_acc_mm_s2 / k_tcp, caps.tcp_jerk_mm_s3 / k_tcp
+    a_cap = a
+    binding = "requested" if requested and v_req * k_tcp < caps.tcp_speed_mm_s else "tcp_speed"
     if g1 > 0:
         # Joint speed: |q'| ṡ <= w. Joint acceleration: |q'| s̈ + |q''| ṡ² <= alpha.
         if caps.joint_speed_rad_s / g1 < v:
@@ -528,24 +538,24 @@ def _shape_line(path: LinePath, state: tuple[float, float, float], v_req: float,
     for _ in range(4):
         profile, v, a, j, rv, ra = best
         v2 = min(v_req, v / max(rv, 1e-9) * 0.998) if rv < 0.995 else v
-        a2 = min(caps.tcp_acc_mm_s2, a / max(ra, 1e-9) * 0.998) if ra < 0.995 else a
+        a2 = min(a_cap, a / max(ra, 1e-9) * 0.998) if ra < 0.995 else a
         if v2 <= v * 1.001 and a2 <= a * 1.001:
             break
-        j2 = min(caps.tcp_jerk_mm_s3, a2 * caps.tcp_jerk_mm_s3 / caps.tcp_acc_mm_s2)
+        j2 = a2 * caps.tcp_jerk_mm_s3 / caps.tcp_acc_mm_s2
         p2, rv2, ra2 = attempt(v2, a2, j2)
         if rv2 > 1.0 or ra2 > 1.0 or p2.duration >= profile.duration:
             break
         best = (p2, v2, a2, j2, rv2, ra2)
     profile, v, a, j, rv, ra = best
-    if v >= v_req * 0.999 and a >= caps.tcp_acc_mm_s2 * 0.999:
-        binding = "requested" if requested and v_req < caps.tcp_speed_mm_s else "tcp_speed"
+    if v >= v_req * 0.999 and a >= a_cap * 0.999:
+        binding = "requested" if requested and v_req * k_tcp < caps.tcp_speed_mm_s else "tcp_speed"
     info = MoveInfo(kind="linear", length_mm=path.length_mm, rotation_deg=math.degrees(path.theta),
                     path_mm=path.S, speed_mm_s=v, acc_mm_s2=a, jerk_mm_s3=j, binding=binding,
                     samples=len(path.s_grid), peak_joint_speed_rad_s=rv * caps.joint_speed_rad_s,
                     peak_joint_acc_rad_s2=ra * caps.joint_acc_rad_s2,
                     peak_tcp_speed_mm_s=float(np.max(np.abs(profile.sample(
-                        _sample_times(profile.duration))[1]))) * scale,
-                    extra={"r_rot_mm": path.r_rot_mm})
+                        _sample_times(profile.duration))[1]))) * g_tcp,
+                    extra={"r_rot_mm": path.r_rot_mm, "interpolation_speed_factor": g_tcp})
     return LinearTrajectory(path, profile, info, caps)
 
 
