@@ -11,6 +11,7 @@ from arrc_bt.sim.ports import PHYSICS_HZ, PhysicsStepper, SimClock
 from arrc_bt.sim.robot import load_robot
 
 from arrc_bt import kinematics as kin
+from arrc_bt import ports
 from arrc_bt.config import load_config
 
 pytestmark = pytest.mark.sim
@@ -134,6 +135,17 @@ def rig():
     r = Rig()
     yield r
     pb.disconnect(r.c)
+
+
+def test_robot_implements_the_ports_and_refuses_bad_resets(rig):
+    assert isinstance(rig.robot.arm, ports.Arm)
+    assert isinstance(rig.robot.gripper, ports.Gripper)
+    bad = HOME.copy()
+    bad[2] = 1.0  # J3 upper limit is 0.0611 rad
+    with pytest.raises(ValueError, match="J3"):
+        rig.robot.reset_joints(bad)
+    with pytest.raises(ValueError, match="6 finite"):
+        rig.robot.reset_joints([0.0, 0.0])
 
 
 # --------------------------------------------------------------------------------------- kinematics
