@@ -242,6 +242,8 @@ class CellExecutor:
         q0 = self.q()
         try:
             traj = plan_move(q0)
+            if traj.duration <= 0.0:
+                return
         except MotionError as err:
             raise ActionFailed(f"{what} refused: {err}", "refused") from None
         self.follower = MotionFollower()
@@ -324,7 +326,8 @@ class CellExecutor:
         known = self.world.estimate(label, self.now())
         if known is None:
             raise ActionFailed(f"'{label}' has not been observed", "not_found")
-        raise ActionFailed(f"'{label}' cannot be used: {known.reason}", "not_found")
+        state = "stale" if known.stale else "unreachable"
+        raise ActionFailed(f"'{label}' is {state}: {known.reason}", "not_found")
 
     def spec(self, label: str) -> Any:
         if label not in self.objects:
@@ -365,9 +368,17 @@ class CellExecutor:
         return np.linalg.inv(T_flange_tcp) @ hand_eye_matrix(self.config.camera.hand_eye)
 
     def gated_line(self, goal: np.ndarray, speed: float | None) -> Callable[[np.ndarray], Any]:
+        from arrc_bt.motion import HoldTrajectory
         from arrc_bt.safety import gate_linear
 
-        return lambda q: gate_linear(q, goal, self.config, speed, self.offset, mode=self.mode)
+        def plan(q: np.ndarray) -> Any:
+            here = kin.fk(q, self.offset)
+            turn = float(np.linalg.norm(kin.rotation_log(goal[:3, :3] @ here[:3, :3].T)))
+            if np.linalg.norm(goal[:3, 3] - here[:3, 3]) < 0.5 and turn < math.radians(0.2):
+                return HoldTrajectory(q, self.offset)   # already there: servo settling, not a move
+            return gate_linear(q, goal, self.config, speed, self.offset, mode=self.mode)
+
+        return plan
 
     def gated_joint(self, q_goal: Any, speed_deg_s: float | None) -> Callable[[np.ndarray], Any]:
         from arrc_bt.safety import gate_joint
@@ -389,7 +400,7 @@ class CellExecutor:
         if outcome in GraspOutcome.EMERGENCY:
             self.cell.gripper.emergency_open()
         self.hold()
-        raise ActionFailed(f"lost the grasp on '{held}' ({outcome})", "failed")
+        raise ActionFailed(f"'{held}' slipped: grasp lost while moving ({outcome})", "failed")
 
 
 # ------------------------------------------------------------------------------------------------ scripts
@@ -411,7 +422,7 @@ def scan_horizontal(ex: CellExecutor, step: Step) -> Script:
             return
     if not ex.seen(step.target):
         what = f"'{step.target}'" if step.target else "any tagged object"
-        raise ActionFailed(f"horizontal sweep did not see {what}", "not_found")
+        raise ActionFailed(f"{what} not seen by the horizontal sweep", "not_found")
 
 
 def scan_arc(ex: CellExecutor, step: Step) -> Script:
@@ -435,7 +446,7 @@ def scan_arc(ex: CellExecutor, step: Step) -> Script:
             return
     if not ex.seen(step.target):
         what = f"'{step.target}'" if step.target else "any tagged object"
-        raise ActionFailed(f"arc scan did not see {what}", "not_found")
+        raise ActionFailed(f"{what} not seen by the arc scan", "not_found")
 
 
 def approach_object(ex: CellExecutor, step: Step) -> Script:
@@ -508,7 +519,7 @@ def close_gripper(ex: CellExecutor, step: Step) -> Script:
         ex.context.events.emit("grasp", target=target, width_mm=round(state.width_mm, 1), load=round(state.load, 1))
         return
     if step.params["expect_object"] == "yes":
-        raise ActionFailed(f"nothing grasped (jaws at {state.width_mm:.1f} mm, load {state.load:.1f})")
+        raise ActionFailed(f"grasp failed: nothing held (jaws at {state.width_mm:.1f} mm, load {state.load:.1f})")
 
 
 def _last_target(ex: CellExecutor) -> str | None:

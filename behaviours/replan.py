@@ -58,7 +58,7 @@ class Replan(py_trees.decorators.Decorator):
             plan = self.replanner(failure, self.replans)
             subtree = self.build(plan)
         except Exception as exc:  # a planner that gives up or breaks ends the plan, not the run loop
-            self.context.fail(None, "REPLAN", "planner", f"replanning failed: {exc}")
+            self.context.fail(None, "planner", "planner", str(exc))
             self.feedback_message = f"replanning failed: {exc}"
             return Status.FAILURE
         self.decorated = subtree
