@@ -506,8 +506,12 @@ def embedding_model() -> Any:
     with _MODEL_LOCK:
         if _MODEL is None:
             os.environ.setdefault("HF_HUB_OFFLINE", "1")
+            import torch
             from sentence_transformers import SentenceTransformer
 
+            # One thread by default: a query is a few milliseconds on one core, while several threads on a
+            # small shared machine spin against each other (measured 11 ms vs 73 ms per query on 2 busy cores).
+            torch.set_num_threads(max(1, int(os.environ.get("ARRC_TORCH_THREADS", "1"))))
             _MODEL = SentenceTransformer(_model_path(), device="cpu")
     return _MODEL
 

@@ -1,0 +1,53 @@
+# Labelled retrieval set: an instruction (or paraphrase) -> the knowledge entries a good plan needs.
+# Used by tests/test_knowledge.py (recall floor) and bench/bench_kb.py (recall@k).
+# `scene` (optional) is a list of labels on the table, fused into the query like a world summary.
+- {q: "pick up the screwdriver and place it on the tray", need: [template-pick-and-place, affordance-screwdriver, affordance-tray]}
+- {q: "put the screwdriver in the tray", need: [template-pick-and-place, affordance-screwdriver, affordance-tray]}
+- {q: "move the driver into the bin", need: [template-pick-and-place, affordance-screwdriver, affordance-tray]}
+- {q: "could you stow the tool in the container please", need: [template-pick-and-place, affordance-screwdriver, affordance-tray]}
+- {q: "place the bottle on the tray", need: [template-pick-and-place, affordance-bottle, affordance-tray]}
+- {q: "transfer the water bottle into the tray", need: [template-pick-and-place, affordance-bottle, affordance-tray]}
+- {q: "drop the flask in the basket", need: [template-pick-and-place, affordance-bottle, affordance-tray]}
+- {q: "put the box in the tray", need: [template-pick-and-place, affordance-box, affordance-tray]}
+- {q: "load the carton into the tote", need: [template-pick-and-place, affordance-box, affordance-tray]}
+- {q: "set the cube on top of the box", need: [template-pick-and-place, affordance-cube, affordance-box-as-surface]}
+- {q: "stack the cube onto the carton", need: [template-pick-and-place, affordance-cube, affordance-box-as-surface]}
+- {q: "put the can in the tray", need: [template-pick-and-place, affordance-can, affordance-tray]}
+- {q: "pick up the screwdriver", need: [template-pick, affordance-screwdriver]}
+- {q: "grab the screwdriver", need: [template-pick, affordance-screwdriver]}
+- {q: "lift the tool off the table", need: [template-pick, affordance-screwdriver]}
+- {q: "pick up the bottle", need: [template-pick, affordance-bottle]}
+- {q: "grasp the plastic bottle by its neck", need: [template-pick, affordance-bottle]}
+- {q: "take the box", need: [template-pick, affordance-box]}
+- {q: "lift the cube", need: [template-pick, affordance-cube]}
+- {q: "grab the tin can", need: [template-pick, affordance-can]}
+- {q: "pick up the tall block", need: [template-pick, affordance-block]}
+- {q: "bring me the bottle", need: [template-handover-home, affordance-bottle]}
+- {q: "hand me the screwdriver", need: [template-handover-home, affordance-screwdriver]}
+- {q: "fetch the box for me", need: [template-handover-home, affordance-box]}
+- {q: "give me the tool please", need: [template-handover-home, affordance-screwdriver]}
+- {q: "find the bottle", need: [template-scan, affordance-bottle]}
+- {q: "where is the screwdriver?", need: [template-scan, affordance-screwdriver]}
+- {q: "look for the cube on the table", need: [template-scan, affordance-cube]}
+- {q: "scan the workspace", need: [template-scan, primitive-horizontal-scan]}
+- {q: "is there a can on the table?", need: [template-scan, affordance-can]}
+- {q: "hover over the box", need: [template-approach, affordance-box]}
+- {q: "approach the bottle", need: [template-approach, affordance-bottle]}
+- {q: "go to the screwdriver and hold above it", need: [template-approach, affordance-screwdriver]}
+- {q: "go home", need: [template-go-home]}
+- {q: "return to the home position", need: [template-go-home]}
+- {q: "park the arm", need: [template-go-home]}
+- {q: "let go of it", need: [template-release]}
+- {q: "open the gripper", need: [template-release]}
+- {q: "put it on the tray", need: [template-place-on, affordance-tray]}
+- {q: "place what you are holding in the bin", need: [template-place-on, affordance-tray]}
+- {q: "gently put the bottle in the tray", need: [template-pick-and-place, affordance-bottle, safety-gentle-handling]}
+- {q: "carefully pick up the screwdriver", need: [template-pick, affordance-screwdriver, safety-gentle-handling]}
+- {q: "the bottle was not found by the scan, recover", need: [safety-recovery-missed-detection]}
+- {q: "recovery after the object slipped out of the gripper", need: [safety-recovery-slip]}
+- {q: "the approach step timed out", need: [safety-recovery-timeout]}
+- {q: "how high should the gripper hover above an object", need: [safety-hover-height, primitive-hover-approach]}
+- {q: "how fast may the arm move while carrying an object", need: [safety-carry-speed]}
+- {q: "the cup is in the way, pick up the bottle", need: [template-pick, affordance-bottle, affordance-untagged-clutter]}
+- {q: "pick the screwdriver from the crowded table", need: [template-pick, affordance-screwdriver, safety-clutter-clearance], scene: [screwdriver, cube, can, block]}
+- {q: "something is under the shelf, find the cube", need: [template-scan, affordance-cube, affordance-shelf]}
