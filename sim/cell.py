@@ -172,8 +172,8 @@ class GroundTruth:
                 "label": label,
                 "tag_id": b.spec.tag.id if b.spec.tag else None,
                 "role": b.spec.role,
-                "xyz_mm": [round(float(v), 1) for v in xyz],
-                "tilt_deg": round(self.tilt_deg(label), 1),
+                "xyz_mm": [round(float(v), 1) + 0.0 for v in xyz],
+                "tilt_deg": round(self.tilt_deg(label), 1) + 0.0,
                 "in_tray": bool(len(trays) == 1 and self.in_tray(label)) if b.spec.container is None else None,
             })
         return rows
