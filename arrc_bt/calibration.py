@@ -48,10 +48,11 @@ from arrc_bt.perception import (
     TagPerception,
     TagSpec,
     hand_eye_matrix,
+    make_detector,
     tag_specs_from_objects,
 )
 from arrc_bt.ports import Cell, Frame
-from arrc_bt.tags import FAMILY, pose_tag_size_mm, tag_corners_mm
+from arrc_bt.tags import pose_tag_size_mm, tag_corners_mm
 
 #: OpenCV's hand-eye solvers by name.
 METHODS: dict[str, int] = {
@@ -167,13 +168,10 @@ class TagPoseEstimator:
 
     def __init__(self, tag: TagSpec, options: PerceptionOptions | None = None,
                  depth_range_m: tuple[float, float] = (0.1, 3.0)):
-        from pupil_apriltags import Detector
-
         options = options or PerceptionOptions()
         self.tag = tag
         self._perception = TagPerception(np.eye(4), {tag.tag_id: tag}, options, depth_range_m)
-        self._detector = Detector(families=FAMILY, nthreads=options.nthreads, quad_decimate=options.quad_decimate,
-                                  refine_edges=int(options.refine_edges), decode_sharpening=options.decode_sharpening)
+        self._detector = make_detector(options)
 
     def estimate(self, frame: Frame) -> dict[str, Any] | None:
         """``{"apriltag": T, "depth": T | None, "corners_cam_mm", "decision_margin", "pixel_size"}`` or None."""
@@ -212,7 +210,8 @@ def make_sample(joints: np.ndarray, frame: Frame, estimator: TagPoseEstimator,
     if est is None or (source == "depth" and est["depth"] is None):
         return None
     q = np.asarray(joints, dtype=float)
-    return CalibrationSample(q, kin.fk(q), est[source], est["apriltag"], est["corners_cam_mm"], source,
+    corners = est["corners_cam_mm"] if source == "depth" else None  # "apriltag" means: no depth anywhere
+    return CalibrationSample(q, kin.fk(q), est[source], est["apriltag"], corners, source,
                              est["decision_margin"], est["pixel_size"])
 
 

@@ -428,6 +428,36 @@ def yaw_of(R_base_tag: np.ndarray) -> float:
 # ------------------------------------------------------------------------------------- the perceiver
 
 
+class SafeDetector(Detector):
+    """pupil-apriltags' Detector with its teardown in the right order.
+
+    ``Detector.__del__`` (1.0.4) destroys the tag family *before* the detector, whose destructor then
+    clears the family's quick-decode table through the freed family: a use-after-free that segfaults now
+    and then when a detector is garbage-collected (seen here in about one test run in five). Destroying
+    the detector first, then the family, is libapriltag's documented order.
+    """
+
+    def __del__(self) -> None:
+        ptr = getattr(self, "tag_detector_ptr", None)
+        if ptr is None:
+            return
+        self.tag_detector_ptr = None
+        self.libc.apriltag_detector_destroy.restype = None
+        self.libc.apriltag_detector_destroy(ptr)
+        for family, tf in self.tag_families.items():
+            destroy = getattr(self.libc, f"{family}_destroy")
+            destroy.restype = None
+            destroy(tf)
+        self.tag_families = {}
+
+
+def make_detector(options: PerceptionOptions) -> Detector:
+    """A tagStandard41h12 detector with ``options``' settings (safe to garbage-collect)."""
+    return SafeDetector(families=FAMILY, nthreads=options.nthreads, quad_decimate=options.quad_decimate,
+                        quad_sigma=options.quad_sigma, refine_edges=int(options.refine_edges),
+                        decode_sharpening=options.decode_sharpening)
+
+
 # pupil-apriltags' pose frame has y down and z into the tag; ours (arrc_bt.tags) has y up, z out.
 _APRILTAG_TO_TAG = np.diag([1.0, -1.0, -1.0])
 
@@ -457,11 +487,7 @@ class TagPerception:
         self.tags = dict(tags)
         self.options = options
         self.depth_range_m = depth_range_m
-        self._detector = Detector(
-            families=FAMILY, nthreads=options.nthreads, quad_decimate=options.quad_decimate,
-            quad_sigma=options.quad_sigma, refine_edges=int(options.refine_edges),
-            decode_sharpening=options.decode_sharpening,
-        )
+        self._detector = make_detector(options)
         #: ids decoded in the last frame that are not in ``tags`` (a mislabelled scene shows up here).
         self.unknown_ids: list[int] = []
 

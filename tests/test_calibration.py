@@ -109,3 +109,30 @@ def test_write_hand_eye_keeps_comments_and_checks_the_result(tmp_path, config):
         write_hand_eye(tmp_path, (0, 0, 0), (0, 0, 0))
     with pytest.raises(ValueError, match="3 finite"):
         write_hand_eye(tmp_path, (0, 0), (0, 0, 0))
+
+
+@pytest.mark.sim
+def test_sim_calibration_recovers_the_true_mount_and_writes_only_when_asked(tmp_path, config):
+    """The simulated camera sits 5 mm / 3 deg away from what camera.yaml says; calibration must find it."""
+    from arrc_bt.calibration import calibrate_hand_eye_sim
+
+    cfg_dir = tmp_path / "config"
+    shutil.copytree(config.root, cfg_dir)
+    cfg = load_config(cfg_dir)
+    true = MountConfig((73.0, -4.0, 27.5), (1.5, -2.0, -87.0))
+    before = (cfg_dir / "camera.yaml").read_text()
+    res = calibrate_hand_eye_sim(cfg, n_poses=10, seed=3, true_mount=true, write=False)
+    assert (cfg_dir / "camera.yaml").read_text() == before and res.written_to is None
+    assert res.n_samples >= 8
+    assert res.reference_error_mm < 2.0 and res.reference_error_deg < 0.5, res.report()
+    assert np.median(res.residual_mm) < 1.0 and np.median(res.residual_deg) < 0.5
+    # The configured (wrong) mount does not explain the views: its residuals are far larger.
+    from arrc_bt.calibration import consensus
+
+    _, res_nominal, _ = consensus(res.samples, kin.pose(config.camera.hand_eye.xyz_mm, config.camera.hand_eye.rpy_deg))
+    assert np.median(res_nominal) > 5 * np.median(res.residual_mm)
+    path = write_hand_eye(cfg_dir, res.xyz_mm, res.rpy_deg)
+    written = load_config(cfg_dir).camera.hand_eye
+    assert path == cfg_dir / "camera.yaml"
+    assert np.allclose(written.xyz_mm, true.xyz_mm, atol=2.0)
+    assert np.allclose(written.rpy_deg, true.rpy_deg, atol=0.5)
