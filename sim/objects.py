@@ -527,7 +527,8 @@ class BuiltObject:
     spec: ObjectSpec
     body_id: int
     com_in_object: np.ndarray            # body (COM) frame origin in the object frame
-    tag_in_body: np.ndarray | None       # 4x4, tag frame in the body (COM) frame
+    tag_in_body: np.ndarray | None       # 4x4, the drawn tag's frame in the body (COM) frame (<= 1.6 mm above
+    #                                      the face: see TAG_LIFT_MM)
 
 
 def build_object(client: int, label: str, spec: ObjectSpec, T_world_obj: np.ndarray,
@@ -560,11 +561,13 @@ def build_object(client: int, label: str, spec: ObjectSpec, T_world_obj: np.ndar
         T_body_tag = np.eye(4)
         T_body_tag[:3, :3] = T_obj_tag[:3, :3]
         T_body_tag[:3, 3] = T_obj_tag[:3, 3] - com
-        tag_in_body = T_body_tag
         # The quad's +z is the visible side: it faces out of the surface, i.e. the tag frame's -z.
         R_quad = T_body_tag[:3, :3] @ np.diag([1.0, -1.0, -1.0])
         lift = TAG_LIFT_MM + (CYLINDER_CAP_BULGE_MM if spec.all_parts()[spec.tag.part].shape == "cylinder" else 0.0)
         p_quad = T_body_tag[:3, 3] - T_body_tag[:3, 2] * lift
+        # Ground truth is the tag as drawn (what any camera sees), i.e. at the lifted quad.
+        T_body_tag[:3, 3] = p_quad
+        tag_in_body = T_body_tag
         vis_types.append(p.GEOM_MESH)
         vis_files.append(str(meshes.tag_quad(spec.tag.id, spec.tag.size_mm)))
         vis_half.append([0.0, 0.0, 0.0])
