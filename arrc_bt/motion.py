@@ -186,6 +186,21 @@ class HoldTrajectory:
         return self._T.copy()
 
 
+def _jacobian(q: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
+    """:func:`arrc_bt.kinematics.jacobian`, vectorised (the planners call it thousands of times per move)."""
+    fr = kin.frames(q)
+    F = np.stack(fr)
+    z = F[:, :3, 2]
+    p = fr[5][:3, :3] @ np.asarray(tcp_offset_mm, dtype=float) + fr[5][:3, 3]
+    r = p - F[:, :3, 3]
+    J = np.empty((6, 6))
+    J[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
+    J[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
+    J[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
+    J[3:] = z.T
+    return J
+
+
 def _so3_exp(w: np.ndarray) -> np.ndarray:
     th = float(np.linalg.norm(w))
     if th < 1e-12:
@@ -246,7 +261,9 @@ class LinePath:
             if k == 0:
                 q = q0
             else:
-                res = kin.ik(T, q, self.tcp_offset_mm)
+                # Seeded by the previous sample moved along its tangent: one or two IK iterations.
+                seed = np.clip(q + ms[k - 1] * (sk - s[k - 1]), kin.JOINT_LIMITS_RAD[:, 0], kin.JOINT_LIMITS_RAD[:, 1])
+                res = kin.ik(T, seed, self.tcp_offset_mm)
                 if not res.ok:
                     xyz = np.round(T[:3, 3], 1).tolist()
                     raise MotionError(f"no IK within joint limits at {sk:.1f} of {self.S:.1f} mm along the path "
@@ -257,7 +274,7 @@ class LinePath:
                                       limit="ik_continuity")
                 q = res.q
             qs[k] = q
-            J = kin.jacobian(q, self.tcp_offset_mm)
+            J = _jacobian(q, self.tcp_offset_mm)
             cond = np.linalg.cond(J)
             if not np.isfinite(cond) or cond > 1e6:
                 raise MotionError(f"path passes a singularity at {sk:.1f} mm (Jacobian condition {cond:.3g})",
@@ -318,7 +335,7 @@ class LinePath:
         s = np.linspace(0.0, self.S, 4 * (len(self.s_grid) - 1) + 1)
         d1, d2 = self.dq(s)
         q = self.q(s)
-        g_tcp = max(float(np.linalg.norm(kin.jacobian(qk, self.tcp_offset_mm)[:3] @ dk)) for qk, dk in zip(q, d1))
+        g_tcp = max(float(np.linalg.norm(_jacobian(qk, self.tcp_offset_mm)[:3] @ dk)) for qk, dk in zip(q, d1))
         return float(np.max(np.abs(d1))), float(np.max(np.abs(d2))), g_tcp
 
 
@@ -704,7 +721,7 @@ def _tcp_peaks(traj: _RuckigTrajectory, offset: Vec3) -> tuple[float, float]:
     vel = np.empty((len(ts), 3))
     for i, t in enumerate(ts):
         p, v, _ = traj.at_time(float(t))
-        vel[i] = kin.jacobian(np.array(p), offset)[:3] @ np.array(v)
+        vel[i] = _jacobian(np.array(p), offset)[:3] @ np.array(v)
     speed = np.linalg.norm(vel, axis=1)
     acc = np.linalg.norm(np.diff(vel, axis=0), axis=1) / np.diff(ts) if len(ts) > 1 else np.zeros(1)
     return float(np.max(speed)), float(np.max(acc))

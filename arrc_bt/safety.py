@@ -198,27 +198,27 @@ class ToolEnvelope:
         return float(min(T[2, 3], np.min(P @ T[:3, :3].T[:, 2] + T[2, 3])))
 
 
-def check_tcp_in_workspace(xyz_mm: Any, config: Config, what: str = "target") -> None:
+def check_tcp_in_workspace(xyz_mm: Any, config: Config, what: str = "target", tol_mm: float = 1e-6) -> None:
     """Raise :class:`Refusal` naming the axis, value and bound when ``xyz_mm`` is outside the box."""
     ws = config.robot.limits.workspace_mm
     for name, v, (lo, hi) in zip("xyz", xyz_mm, (ws.x, ws.y, ws.z)):
         v = float(v)
-        if v < lo - 1e-6:
+        if v < lo - tol_mm:
             raise Refusal(f"{what} {name} {v:.1f} mm is below workspace {name} min {lo:.1f} mm",
                           limit=f"workspace_mm.{name}", value=v, limit_value=lo)
-        if v > hi + 1e-6:
+        if v > hi + tol_mm:
             raise Refusal(f"{what} {name} {v:.1f} mm is above workspace {name} max {hi:.1f} mm",
                           limit=f"workspace_mm.{name}", value=v, limit_value=hi)
 
 
 def check_pose(T: np.ndarray, config: Config, envelope: ToolEnvelope | None = None,
-               floor_z_mm: float | None = None, what: str = "target") -> None:
+               floor_z_mm: float | None = None, what: str = "target", tol_mm: float = 1e-6) -> None:
     """The TCP of pose ``T`` inside the box and the envelope's lowest point at or above the floor."""
-    check_tcp_in_workspace(T[:3, 3], config, what)
+    check_tcp_in_workspace(T[:3, 3], config, what, tol_mm)
     if envelope is not None and envelope.points_tcp_mm:
         floor = config.robot.limits.workspace_mm.z[0] if floor_z_mm is None else float(floor_z_mm)
         low = envelope.lowest_z(T)
-        if low < floor - 1e-6:
+        if low < floor - tol_mm:
             raise Refusal(f"{what}: lowest point of the tool/held object z {low:.1f} mm is below the floor "
                           f"{floor:.1f} mm", limit="floor_z_mm", value=low, limit_value=floor)
 
@@ -233,13 +233,21 @@ def check_single_move(p0: Any, p1: Any, config: Config) -> float:
     return d
 
 
+#: How far a sampled trajectory point may sit past a bound (IK tolerance of the path samples, plus margin).
+SAMPLE_TOL_MM = 0.1
+
+
 def check_trajectory(traj: Trajectory, config: Config, tcp_offset_mm: Vec3, envelope: ToolEnvelope | None = None,
                      floor_z_mm: float | None = None, dt: float = 0.02) -> None:
-    """Every sampled point of ``traj`` (FK of the joints the arm will be sent) inside the fence."""
+    """Every sampled point of ``traj`` (FK of the joints the arm will be sent) inside the fence.
+
+    The samples may sit up to the IK tolerance (0.05 mm) off the exact path, so they are allowed
+    ``SAMPLE_TOL_MM`` past a bound the exact target was checked against.
+    """
     n = max(2, math.ceil(traj.duration / dt) + 1)
     for t in np.linspace(0.0, traj.duration, n):
         T = kin.fk(traj.joints_at(float(t)), tcp_offset_mm)
-        check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={t:.2f} s: TCP")
+        check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={t:.2f} s: TCP", tol_mm=SAMPLE_TOL_MM)
 
 
 def _refusal_from(err: MotionError) -> Refusal:
@@ -337,7 +345,8 @@ class Violation:
         return self.message
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """JSON-ready (plain floats)."""
+        return {k: float(v) if isinstance(v, (float, np.floating)) else v for k, v in asdict(self).items()}
 
 
 GRIPPER_KINDS = frozenset({"gripper_force", "gripper_fault"})
@@ -424,7 +433,7 @@ class SafetyMonitor:
         if gripper_state is not None and gripper_state.fault:
             found.append(Violation("gripper_fault", 1.0, 0.0, now, f"gripper fault: {gripper_state.fault}"))
         ws = lim.workspace_mm
-        margin = ws.margin(p)
+        margin = float(ws.margin(p))
         self.min_workspace_margin_mm = min(self.min_workspace_margin_mm, margin)
         if margin < 0:
             axis, val, bound, side = _worst_axis(p, ws)
@@ -490,15 +499,15 @@ class SafetyMonitor:
         """The run's safety report (JSON-ready)."""
         lim = self.config.robot.limits
         return {
-            "peak_tcp_speed_mm_s": round(self.peak_tcp_speed_mm_s, 3),
-            "peak_joint_speed_deg_s": round(self.peak_joint_speed_deg_s, 3),
+            "peak_tcp_speed_mm_s": round(float(self.peak_tcp_speed_mm_s), 3),
+            "peak_joint_speed_deg_s": round(float(self.peak_joint_speed_deg_s), 3),
             "min_workspace_margin_mm": None if math.isinf(self.min_workspace_margin_mm)
-            else round(self.min_workspace_margin_mm, 3),
+            else round(float(self.min_workspace_margin_mm), 3),
             "caps": {"max_tcp_speed_mm_s": lim.max_tcp_speed_mm_s, "max_joint_speed_deg_s": lim.max_joint_speed_deg_s,
                      "gripper_max_force": lim.gripper_max_force, "measurement_tolerance": lim.measurement_tolerance},
             "caps_off": self.mode.caps_off,
             "ticks": self.ticks,
-            "violations": [dict(e.violation.to_dict(), peak=e.peak, ticks=e.ticks, until=e.last_time)
+            "violations": [dict(e.violation.to_dict(), peak=float(e.peak), ticks=e.ticks, until=float(e.last_time))
                            for e in self.episodes],
         }
 
