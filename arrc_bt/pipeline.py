@@ -12,7 +12,7 @@ import contextlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +91,72 @@ class ConfirmGate:
         return None if answer.strip().lower() in ("y", "yes") else "declined by the operator (--confirm)"
 
 
+@dataclass
+class Session:
+    """Everything one run holds: the cell, the shared context, the executor, the monitor and the record.
+
+    ``run_task`` uses it top to bottom; tests open one to tick a compiled plan themselves.
+    """
+
+    config: Config
+    options: RunOptions
+    cell: Any
+    context: TaskContext
+    executor: CellExecutor
+    monitor: Any
+    record: RunRecord
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def open(cls, config: Config, options: RunOptions) -> Session:
+        from arrc_bt.perception import TagPerception
+        from arrc_bt.safety import SafetyMode, SafetyMonitor
+        from arrc_bt.sim.cell import make_sim_cell
+        from arrc_bt.sim.objects import load_objects
+        from arrc_bt.world import WorldModel
+
+        t = time.perf_counter()
+        mode = SafetyMode(caps_off=options.caps_off, backend="sim")
+        record = RunRecord(Path(options.record_dir) if options.record_dir else default_run_dir())
+        cell = make_sim_cell(config, scene=options.scene, seed=options.seed, gui=options.gui,
+                             renderer=options.renderer)
+        context = TaskContext.create(cell.clock, world=WorldModel.from_config(config))
+        context.events.subscribe(record.event)
+        executor = CellExecutor(cell, config, context, TagPerception.from_config(config),
+                                load_objects(config.objects_file), mode)
+        session = cls(config, options, cell, context, executor, SafetyMonitor(config, mode=mode), record)
+        session.timings["startup_s"] = time.perf_counter() - t
+        return session
+
+    @property
+    def period(self) -> float:
+        return 1.0 / (self.options.rate_hz or self.config.robot.control.rate_hz)
+
+    def compile(self, plan: Plan, replanner: Any = None) -> Any:
+        gate = ConfirmGate(self.executor) if self.options.confirm else self.executor
+        compiler = Compiler(self.config, self.executor, self.context, gate)
+        return compiler.compile(plan, replanner, self.options.max_replans)
+
+    def runner(self, task: Any, say: Callable[[str], None] | None = None) -> Runner:
+        """A runner wired to the monitor, the trace, the snapshots file and (optionally) progress lines."""
+        return Runner(task, self.cell.advance, self.period, monitor=CellMonitor(self.monitor, self.cell),
+                      sample=_sampler(self.cell, self.config, self.record, self.period),
+                      on_tick=_progress(say) if say else None, on_interrupt=self.executor.hold,
+                      on_snapshot=lambda snap: self.record.snapshot(snap.text))
+
+    def max_ticks(self) -> int:
+        d = self.config.robot.defaults
+        return self.options.max_ticks or math.ceil((d.plan_timeout_s + 2 * d.retreat_timeout_s) / self.period)
+
+    def finish(self, plan: Plan | None, status: str, reason: str, result: RunResult | None,
+               wall0: float) -> dict[str, Any]:
+        return _finish(self.record, self.config, self.cell, self.context, self.monitor, plan, status, reason,
+                       result, self.timings, wall0, self.options)
+
+    def close(self) -> None:
+        self.cell.close()
+
+
 def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = print) -> RunOutcome:
     """Run one instruction (or plan file) on the simulated cell and write its record.
 
@@ -101,110 +167,76 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
 
     Returns:
         The outcome; ``success`` is judged by the simulator's ground truth, not by the tree alone.
-    """
-    from arrc_bt.perception import TagPerception
-    from arrc_bt.safety import SafetyMode, SafetyMonitor
-    from arrc_bt.sim.cell import make_sim_cell
-    from arrc_bt.sim.objects import load_objects
-    from arrc_bt.world import WorldModel
 
+    Raises:
+        Exception: only for faults of our own (a bug, a broken install); the record is written first.
+    """
     wall0 = time.perf_counter()
-    video: Any = None
-    timings: dict[str, float] = {}
-    folder = Path(options.record_dir) if options.record_dir else default_run_dir()
-    record = RunRecord(folder)
-    mode = SafetyMode(caps_off=options.caps_off, backend="sim")
     if options.caps_off:
         say("!!! SAFETY CAPS OFF: evaluation ablation, simulation only !!!")
-
-    t = time.perf_counter()
-    cell = make_sim_cell(config, scene=options.scene, seed=options.seed, gui=options.gui, renderer=options.renderer)
-    timings["startup_s"] = time.perf_counter() - t
-    world = WorldModel.from_config(config)
-    context = TaskContext.create(cell.clock, world=world)
-    context.events.subscribe(record.event)
-    objects = load_objects(config.objects_file)
-    perception = TagPerception.from_config(config)
-    executor = CellExecutor(cell, config, context, perception, objects, mode)
-    monitor = SafetyMonitor(config, mode=mode)
-    result: RunResult | None = None
+    session = Session.open(config, options)
+    timings, record = session.timings, session.record
     plan: Plan | None = None
-    planning: Any = None
+    result: RunResult | None = None
+    video: Any = None
     status, reason = "FAILURE", ""
     try:
         t = time.perf_counter()
+        planning: Any = None
         if options.plan_file is not None:
             plan = validate(Path(options.plan_file).read_text(encoding="utf-8"), config)
             record.plan(plan, note=f"from {options.plan_file}")
+            record.prompt(f"(no planner: the plan was read from {options.plan_file} and validated)\n")
             say(f"plan: {options.plan_file} (validated, no planner)")
         else:
-            planning = _planning(config, options, context, record, say)
+            planning = _planning(config, options, session.context, record, say)
             plan = planning.first_plan()
         timings["planning_s"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        gate = ConfirmGate(executor) if options.confirm else executor
-        compiler = Compiler(config, executor, context, gate)
-        replanner = None if planning is None else planning.replanner(compiler)
-        task = compiler.compile(plan, replanner, options.max_replans)
+        task = session.compile(plan, None if planning is None else planning.replanner())
         timings["compile_s"] = time.perf_counter() - t
         say(review_text(task.root, plan).rstrip())
 
-        period = 1.0 / (options.rate_hz or config.robot.control.rate_hz)
-        sample = _sampler(cell, config, record, period)
+        runner = session.runner(task, say)
         if options.video is not None:
             from arrc_bt.video import VideoRecorder
 
-            video = VideoRecorder(cell, options.video)
-            trace_only = sample
+            video = VideoRecorder(session.cell, options.video)
+            trace = runner.sample
 
             def sample() -> None:
-                trace_only()
+                trace()
                 video.sample()
-        runner = Runner(task, cell.advance, period, monitor=CellMonitor(monitor, cell), sample=sample,
-                        on_tick=_progress(say))
-        written = 0
 
-        def flush_snapshots(r: Runner) -> None:
-            nonlocal written
-            for snap in r.snapshots[written:]:
-                record.snapshot(snap.text)
-            written = len(r.snapshots)
-
-        progress = runner.on_tick
-        runner.on_tick = lambda r: (flush_snapshots(r), progress(r) if progress else None)
-        runner.on_interrupt = executor.hold
-        max_ticks = options.max_ticks or math.ceil((config.robot.defaults.plan_timeout_s
-                                                         + 2 * config.robot.defaults.retreat_timeout_s) / period)
+            runner.sample = sample
         t = time.perf_counter()
-        result = runner.run(max_ticks=max_ticks)
-        flush_snapshots(runner)
+        result = runner.run(max_ticks=session.max_ticks())
         timings["execution_s"] = time.perf_counter() - t
         status, reason = result.status, result.reason
     except KeyboardInterrupt:
-        executor.hold()
+        session.executor.hold()
         status, reason = "INTERRUPTED", "interrupted by the operator (Ctrl-C) before execution"
     except Exception as exc:
-        executor.hold()
         from arrc_bt.plan import PlanError
 
-        status = "FAILURE"
+        session.executor.hold()
         reason = f"invalid plan: {exc}" if isinstance(exc, PlanError) else f"{type(exc).__name__}: {exc}"
         if not isinstance(exc, PlanError) and not _is_planner_error(exc):
-            record.event({"t": cell.clock.now(), "event": "error", "error": reason})
-            _finish(record, config, cell, context, monitor, plan, status, reason, result, timings, wall0, options)
-            cell.close()
+            record.event({"t": session.cell.clock.now(), "event": "error", "error": reason})
+            session.finish(plan, "ERROR", reason, result, wall0)
+            session.close()
             raise
-    if video is not None:
-        video.close()
-        say(f"video: {options.video} ({video.frames} frames)")
-    success, judged = _judge(cell, context, plan, status)
+    finally:
+        if video is not None:
+            video.close()
+            say(f"video: {options.video} ({video.frames} frames)")
+    success, judged = _judge(session.cell, session.context, plan, status)
     if status == "SUCCESS" and not success:
-        reason = judged
-    summary = _finish(record, config, cell, context, monitor, plan, "SUCCESS" if success else status,
-                      reason, result, timings, wall0, options)
-    cell.close()
-    return RunOutcome(success=success, reason=reason or judged, record_dir=folder, summary=summary, result=result)
+        status, reason = "FAILURE", judged
+    summary = session.finish(plan, status, reason, result, wall0)
+    session.close()
+    return RunOutcome(success=success, reason=reason, record_dir=record.folder, summary=summary, result=result)
 
 
 def _is_planner_error(exc: Exception) -> bool:

@@ -45,6 +45,7 @@ class Planning:
         self.context, self.k, self.use_rag, self.flags = context, k, use_rag, flags or {}
         self.record, self.say = record, say
         self.results: list[Any] = []
+        self.prompts: list[str] = []
         self.current: Plan | None = None
 
     @classmethod
@@ -79,10 +80,11 @@ class Planning:
             self.say("retrieved: " + ", ".join(f"{h.id} ({h.score:.2f})" for h in hits))
         elif not self.use_rag:
             self.say("retrieval off (--no-rag): generic defaults")
+        request = self.request(hits)
         try:
-            plan = self.planner.plan(self.request(hits))
+            plan = self.planner.plan(request)
         finally:
-            self._keep("first plan")
+            self._keep("first plan", request)
         self.current = plan
         return plan
 
@@ -98,27 +100,40 @@ class Planning:
             context = Failure(reason=failure.reason, step_index=failure.step, action=failure.action, target=target,
                               world=self.world(), attempt=attempt, plan=current)
             self.say(f"replanning ({attempt}) after: {failure}")
+            request = self.request(self.retrieve())
             try:
-                plan = self.planner.replan(self.request(self.retrieve()), context)
+                plan = self.planner.replan(request, context)
             finally:
-                self._keep(f"replan {attempt} after: {failure}")
+                self._keep(f"replan {attempt} after: {failure}", request, context)
             self.current = plan
             return plan
 
         return replan
 
-    def _keep(self, note: str) -> None:
+    def _keep(self, note: str, request: Any, failure: Any = None) -> None:
+        """Record the planner's attempts, the plan and the prompt of one planning call."""
         result = getattr(self.planner, "last_result", None)
-        if result is None:
+        if result is not None:
+            self.results.append(result)
+            stats = self.context.data.setdefault("planning_stats", {"calls": []})
+            stats["calls"].append({"note": note, **{k: v for k, v in result.to_json().items() if k != "plan"}})
+            stats["first_try_valid"] = self.results[0].first_try_valid
+        if self.record is None:
             return
-        self.results.append(result)
-        stats = self.context.data.setdefault("planning_stats", {"calls": []})
-        stats["calls"].append({"note": note, **{k: v for k, v in result.to_json().items() if k != "plan"}})
-        stats["first_try_valid"] = self.results[0].first_try_valid
-        if self.record is not None:
-            if result.prompt:
-                self.record.prompt(result.prompt if len(self.results) == 1 else
-                                   (self.record.folder / "prompt.txt").read_text(encoding="utf-8")
-                                   + f"\n\n===== {note} =====\n" + result.prompt)
-            if result.plan is not None:
-                self.record.plan(result.plan, note=note)
+        self.prompts.append(f"===== {note} =====\n{self._prompt(request, failure, result)}")
+        self.record.prompt("\n\n".join(self.prompts) + "\n")
+        if result is not None and result.plan is not None:
+            self.record.plan(result.plan, note=note)
+
+    def _prompt(self, request: Any, failure: Any, result: Any) -> str:
+        """The prompt sent to the model; for the offline planner, the one an LLM would have been given."""
+        if result is not None and result.prompt:
+            return result.prompt
+        from arrc_bt.prompt import build_prompt, build_replan_prompt
+
+        hits = request.knowledge_hits
+        if failure is None:
+            prompt = build_prompt(request.instruction, hits, request.world, self.config)
+        else:
+            prompt = build_replan_prompt(request.instruction, hits, self.config, failure, request.world)
+        return f"(offline planner: no model was called; this is the prompt an LLM planner would get)\n{prompt.text()}"

@@ -56,6 +56,7 @@ class Runner:
         sample: called after each tick to record the trace (time, TCP, joints, gripper).
         on_tick: called after each tick with the runner (progress display).
         on_interrupt: called on Ctrl-C after the tree is stopped (hold the arm).
+        on_snapshot: called with each new snapshot as it is taken (the run record writes it at once).
     """
 
     task: CompiledTask
@@ -65,6 +66,7 @@ class Runner:
     sample: Callable[[], None] | None = None
     on_tick: Callable[[Runner], None] | None = None
     on_interrupt: Callable[[], None] | None = None
+    on_snapshot: Callable[[Snapshot], None] | None = None
     snapshots: list[Snapshot] = field(default_factory=list)
     tick_count: int = 0
     _last: dict[Any, Status] = field(default_factory=dict)
@@ -104,9 +106,12 @@ class Runner:
     def _snapshot_if_changed(self, now: float) -> None:
         current = {node.id: node.status for node in self.task.root.iterate()}
         if current != self._last:
-            self.snapshots.append(Snapshot(self.tick_count, now,
-                                           snapshot_text(self.task.root, self.tick_count, now, self._visitor.visited)))
+            snap = Snapshot(self.tick_count, now, snapshot_text(self.task.root, self.tick_count, now,
+                                                                self._visitor.visited))
+            self.snapshots.append(snap)
             self._last = current
+            if self.on_snapshot is not None:
+                self.on_snapshot(snap)
 
     def run(self, max_ticks: int | None = None) -> RunResult:
         """Tick until the task finishes (or ``max_ticks``); Ctrl-C stops the arm and returns INTERRUPTED."""
@@ -120,7 +125,7 @@ class Runner:
                     reason = "" if s == Status.SUCCESS else self.failure_reason()
                     break
         except KeyboardInterrupt:
-            self.task.tree.interrupt()
+            self.task.root.stop(Status.INVALID)        # cancels the running action
             if self.on_interrupt is not None:
                 self.on_interrupt()
             status, reason = "INTERRUPTED", "interrupted by the operator (Ctrl-C): arm stopped"
