@@ -923,3 +923,19 @@ class Retriever:
         """Top-``k`` entries for an instruction in the current scene (a world ``summary()`` list)."""
         return query_collection(self.collection(), instruction, k, kind, objects, scene=scene_text(scene_summary),
                                 scene_weight=self.scene_weight, lexicon=self.lexicon, hybrid=self.hybrid)
+
+    def retrieve_for_planning(self, instruction: str, scene_summary: Iterable[Mapping[str, Any]] | None = None,
+                              k: int = 8, templates: int = 3) -> list[Hit]:
+        """The top-``k`` entries plus the best ``templates`` task templates, best first, without duplicates.
+
+        A planner needs a task template whatever else ranks high: an instruction about a heavily described
+        object can fill the top ``k`` with that object's notes. The extra templates are ranked by the same
+        query, so the choice among them still comes from retrieval.
+        """
+        hits = self.retrieve(instruction, scene_summary, k=k)
+        if templates > 0:
+            seen = {h.id for h in hits}
+            extra = [h for h in self.retrieve(instruction, scene_summary, k=templates, kind="template")
+                     if h.id not in seen]
+            hits = sorted(hits + extra, key=lambda h: (-round(h.score, 6), h.id))
+        return hits

@@ -109,7 +109,7 @@ def plan_instruction(instruction: str, config: Config, planner: str | Planner = 
     hits: list[Hit] = []
     if use_rag:
         retriever = retriever or Retriever(config, knowledge=knowledge, store=store, chroma_url=chroma_url)
-        hits = retriever.retrieve(instruction, rows, k=k)
+        hits = retriever.retrieve_for_planning(instruction, rows, k=k)
     p = make_planner(planner, retriever=retriever, knowledge=knowledge, **options) if isinstance(planner, str) \
         else planner
     request = PlanRequest(instruction=instruction, config=config, hits=tuple(hits), world=rows, use_rag=use_rag,

@@ -1,0 +1,410 @@
+"""Planners: offline (grounded in retrieval), Claude through the real SDK on recorded-style responses
+(httpx2 mock transport), an OpenAI-compatible fake server on loopback, and the re-prompt loop."""
+# ruff: noqa: F811  (session fixtures are imported from kb_fixtures)
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import httpx2
+import pytest
+from kb_fixtures import cfg, indexed, kb_copy, kb_store, retriever  # noqa: F401
+
+from arrc_bt.knowledge import Hit, Retriever, load_entries
+from arrc_bt.plan import validate
+from arrc_bt.planners import make_planner, plan_instruction
+from arrc_bt.planners.anthropic import TOOL_NAME, AnthropicPlanner
+from arrc_bt.planners.base import Failure, PlannerError, PlanRequest, extract_json
+from arrc_bt.planners.offline import OfflinePlanner
+from arrc_bt.planners.openai_compat import OpenAICompatPlanner
+
+GOOD = {"goal": "pick up the bottle", "steps": [
+    {"action": "SCAN_AREA", "params": {"target": "bottle"}},
+    {"action": "APPROACH_OBJECT", "params": {"target": "bottle", "hover_mm": 150}},
+    {"action": "DESCEND_TO_GRASP", "params": {"target": "bottle", "speed_mm_s": 40}},
+    {"action": "CLOSE_GRIPPER", "params": {"force_sdk": 40}},
+    {"action": "RETREAT_Z", "params": {"distance_mm": 120}}]}
+TOO_FAST = json.loads(json.dumps(GOOD))
+TOO_FAST["steps"][2]["params"]["speed_mm_s"] = 500
+UNKNOWN_ACTION = {"goal": "g", "steps": [{"action": "TELEPORT", "params": {"target": "bottle"}}]}
+WORLD = ({"label": "bottle", "position_mm": [400.0, 100.0, 230.0], "yaw_deg": 0.0, "confidence": 0.9, "age_s": 0.5,
+          "stale": False, "reachable": True},
+         {"label": "tray", "position_mm": [450.0, -200.0, 46.0], "yaw_deg": 0.0, "confidence": 0.9, "age_s": 0.5,
+          "stale": False, "reachable": True})
+
+
+@pytest.fixture(autouse=True)
+def _no_env_endpoints(monkeypatch):
+    for var in ("ANTHROPIC_BASE_URL", "ANTHROPIC_API_KEY", "ARRC_LLM_URL", "ARRC_ANTHROPIC_MODEL"):
+        monkeypatch.delenv(var, raising=False)
+
+
+def _request(cfg, instruction="pick up the bottle", hits=(), use_rag=True):
+    return PlanRequest(instruction=instruction, config=cfg, hits=tuple(hits), world=WORLD, use_rag=use_rag)
+
+
+# ------------------------------------------------------------------------------------- Claude (mocked)
+
+
+def _message(content, stop="tool_use"):
+    return {"id": "msg_01", "type": "message", "role": "assistant", "model": "claude-sonnet-4-5",
+            "content": content, "stop_reason": stop, "stop_sequence": None,
+            "usage": {"input_tokens": 1200, "output_tokens": 300}}
+
+
+def _tool(plan, n=1):
+    return {"type": "tool_use", "id": f"toolu_{n:02d}", "name": TOOL_NAME, "input": plan}
+
+
+class Script:
+    """A recorded conversation: answers in order, and every request body seen."""
+
+    def __init__(self, *answers):
+        self.answers = list(answers)
+        self.requests: list[dict] = []
+
+    def __call__(self, request: httpx2.Request) -> httpx2.Response:
+        self.requests.append(json.loads(request.content))
+        status, body = self.answers.pop(0)
+        if isinstance(body, Exception):
+            raise body
+        return httpx2.Response(status, json=body)
+
+
+def _claude(script, **kw):
+    return AnthropicPlanner(api_key="sk-test", max_retries=0, timeout_s=5,
+                            http_client=httpx2.Client(transport=httpx2.MockTransport(script)), **kw)
+
+
+def test_claude_valid_plan_first_try_with_the_schema_forced(cfg):
+    script = Script((200, _message([_tool(GOOD)])))
+    planner = _claude(script, model="claude-test")
+    plan = planner.plan(_request(cfg))
+    assert [s.action for s in plan.steps][:3] == ["SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP"]
+    assert planner.last_result.first_try_valid and planner.last_result.reprompts == 0
+    body = script.requests[0]
+    assert body["model"] == "claude-test"
+    assert body["tool_choice"] == {"type": "tool", "name": TOOL_NAME}
+    schema = {k: v for k, v in json.loads(json.dumps(
+        __import__("arrc_bt.plan", fromlist=["plan_schema"]).plan_schema(cfg, for_llm=True))).items() if k != "$schema"}
+    assert body["tools"][0]["input_schema"] == schema
+    assert "pick up the bottle" in body["messages"][0]["content"]
+
+
+def test_claude_invalid_json_then_repair(cfg):
+    script = Script((200, _message([{"type": "text", "text": '{"goal": "pick", "steps": [{"action": '}], "end_turn")),
+                    (200, _message([_tool(GOOD, 2)])))
+    planner = _claude(script)
+    planner.plan(_request(cfg))
+    res = planner.last_result
+    assert [a.valid for a in res.attempts] == [False, True] and res.valid_after_reprompts
+    assert "not valid JSON" in res.attempts[0].errors[0]
+    retry = script.requests[1]["messages"]
+    assert [m["role"] for m in retry] == ["user", "assistant", "user"]
+    assert res.attempts[0].errors[0] in retry[-1]["content"]
+
+
+def test_claude_schema_violation_then_repair_via_tool_result(cfg):
+    script = Script((200, _message([_tool(UNKNOWN_ACTION)])), (200, _message([_tool(GOOD, 2)])))
+    planner = _claude(script)
+    planner.plan(_request(cfg))
+    res = planner.last_result
+    assert not res.first_try_valid and res.valid
+    assert any("unknown action 'TELEPORT'" in e for e in res.attempts[0].errors)
+    result_block = script.requests[1]["messages"][-1]["content"][0]
+    assert result_block["type"] == "tool_result" and result_block["tool_use_id"] == "toolu_01"
+    assert result_block["is_error"] is True
+    assert all(e in result_block["content"] for e in res.attempts[0].errors)
+
+
+def test_claude_over_limit_speed_then_repair(cfg):
+    script = Script((200, _message([_tool(TOO_FAST)])), (200, _message([_tool(GOOD, 2)])))
+    planner = _claude(script)
+    plan = planner.plan(_request(cfg))
+    err = planner.last_result.attempts[0].errors
+    assert err == ["step 3 DESCEND_TO_GRASP at $.steps[2].params.speed_mm_s: 500 is above the maximum 150.0 "
+                   "(limits.max_tcp_speed_mm_s)"]
+    assert err[0] in script.requests[1]["messages"][-1]["content"][0]["content"]
+    assert plan.steps[2].params["speed_mm_s"] == 40          # the repaired plan, never a clamped one
+
+
+def test_claude_always_invalid_fails_with_every_attempt_recorded(cfg):
+    script = Script(*[(200, _message([_tool(TOO_FAST, n)])) for n in range(1, 4)])
+    planner = _claude(script)
+    with pytest.raises(PlannerError) as err:
+        planner.plan(_request(cfg))
+    n = cfg.robot.defaults.max_reprompts + 1
+    assert len(err.value.result.attempts) == n == len(script.requests)
+    assert f"in {n} attempts" in str(err.value) and str(err.value).count("500 is above the maximum") == n
+    assert planner.last_result is err.value.result and not planner.last_result.valid
+
+
+def test_claude_overload_is_a_clear_planner_error(cfg):
+    body = {"type": "error", "error": {"type": "overloaded_error", "message": "Overloaded"}}
+    with pytest.raises(PlannerError, match=r"overloaded \(HTTP 529: Overloaded\)"):
+        _claude(Script((529, body))).plan(_request(cfg))
+
+
+def test_claude_timeout_refusal_and_missing_key(cfg):
+    with pytest.raises(PlannerError, match="did not answer within 5 s"):
+        _claude(Script((0, httpx2.ReadTimeout("slow")))).plan(_request(cfg))
+    refusal = _message([{"type": "text", "text": "I can't help with that."}], "refusal")
+    with pytest.raises(PlannerError, match="refused to plan this instruction: I can't help with that"):
+        _claude(Script((200, refusal))).plan(_request(cfg))
+    with pytest.raises(PlannerError, match="ANTHROPIC_API_KEY is not set"):
+        AnthropicPlanner().plan(_request(cfg))
+
+
+def test_claude_replan_sends_the_failure_context(cfg):
+    script = Script((200, _message([_tool(GOOD)])))
+    planner = _claude(script)
+    plan = validate(GOOD, cfg)
+    planner.replan(_request(cfg), Failure("target 'bottle' not observed", 1, "APPROACH_OBJECT", "bottle",
+                                          WORLD, 1, plan))
+    text = script.requests[0]["messages"][0]["content"]
+    assert "failed at step 2 (APPROACH_OBJECT): target 'bottle' not observed" in text
+
+
+# ------------------------------------------------------------------------------ OpenAI-compatible server
+
+
+class FakeChat:
+    """A tiny OpenAI-compatible server on 127.0.0.1 that only supports json_object responses."""
+
+    def __init__(self, replies):
+        self.replies = list(replies)
+        self.requests: list[dict] = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args):
+                pass
+
+            def do_POST(self):
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                outer.requests.append(body)
+                fmt = (body.get("response_format") or {}).get("type")
+                if fmt == "json_schema":
+                    self._send(400, {"error": {"message": "response_format json_schema is not supported"}})
+                    return
+                content = outer.replies.pop(0)
+                self._send(200, {"id": "c1", "object": "chat.completion", "created": 0, "model": body["model"],
+                                 "choices": [{"index": 0, "finish_reason": "stop",
+                                              "message": {"role": "assistant", "content": content}}]})
+
+            def _send(self, status, obj):
+                data = json.dumps(obj).encode()
+                self.send_response(status)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+        self.thread.join(timeout=5)
+
+
+def test_openai_compatible_falls_back_to_json_mode_and_repairs(cfg):
+    fenced = "Here is the plan:\n```json\n" + json.dumps(TOO_FAST) + "\n```"
+    with FakeChat([fenced, json.dumps(GOOD)]) as server:
+        planner = OpenAICompatPlanner(llm_url=server.url, model="qwen-test", timeout_s=10, max_retries=0)
+        plan = planner.plan(_request(cfg))
+    assert plan.steps[2].params["speed_mm_s"] == 40
+    formats = [(r.get("response_format") or {}).get("type") for r in server.requests]
+    assert formats == ["json_schema", "json_object", "json_object"]
+    assert planner.mode == "json_object"
+    assert server.requests[1]["messages"][0]["role"] == "system"
+    assert "500 is above the maximum 150" in server.requests[2]["messages"][-1]["content"]
+    res = planner.last_result
+    assert [a.valid for a in res.attempts] == [False, True]
+
+
+def test_openai_compatible_hostile_answers_never_pass(cfg):
+    hostile = ["import os; os.system('rm -rf /')", '{"goal": "x", "steps": [], "__import__": "os"}',
+               json.dumps({"goal": "x", "steps": [{"action": "MOVE_TO_POSE",
+                                                   "params": {"xyz_mm": [2000, 0, -50]}}]})]
+    with FakeChat(hostile) as server:
+        planner = OpenAICompatPlanner(llm_url=server.url, mode="json_object", timeout_s=10, max_retries=0)
+        with pytest.raises(PlannerError) as err:
+            planner.plan(_request(cfg))
+    errors = [e for a in err.value.result.attempts for e in a.errors]
+    assert any("not valid JSON" in e for e in errors)
+    assert any("unknown key(s) '__import__'" in e for e in errors)
+    assert any("2000 is above the maximum 650" in e for e in errors)
+
+
+def test_openai_compatible_unreachable_endpoint(cfg):
+    planner = OpenAICompatPlanner(llm_url="http://127.0.0.1:9/v1", timeout_s=2, max_retries=0)
+    with pytest.raises(PlannerError, match="cannot reach the model endpoint"):
+        planner.plan(_request(cfg))
+    with pytest.raises(PlannerError, match="--llm-url"):
+        OpenAICompatPlanner().plan(_request(cfg))
+
+
+def test_extract_json_from_chatty_replies():
+    assert json.loads(extract_json('Sure! {"a": {"b": "}"}} trailing')) == {"a": {"b": "}"}}
+    assert json.loads(extract_json("```json\n{\"a\": 1}\n```")) == {"a": 1}
+
+
+# ------------------------------------------------------------------------------------- offline planner
+
+
+def _entry_hits(cfg, ids, score=0.5):
+    entries = {e.id: e for e in load_entries(cfg)}
+    return [Hit.from_entry(entries[i], score - n * 0.01) for n, i in enumerate(ids)]
+
+
+def test_offline_without_retrieval_uses_generic_defaults(cfg):
+    planner = OfflinePlanner()
+    hits = _entry_hits(cfg, ["template-pick", "affordance-screwdriver"])
+    rag = planner.plan(_request(cfg, "pick up the screwdriver", hits))
+    off = planner.plan(_request(cfg, "pick up the screwdriver", hits, use_rag=False))
+    d_rag = next(s for s in rag.steps if s.action == "DESCEND_TO_GRASP")
+    d_off = next(s for s in off.steps if s.action == "DESCEND_TO_GRASP")
+    assert d_rag.params["speed_mm_s"] == 20 and d_off.params["speed_mm_s"] == cfg.robot.defaults.speed_mm_s
+    assert next(s for s in rag.steps if s.action == "CLOSE_GRIPPER").params["force_sdk"] == 45
+    assert "affordance-screwdriver" in rag.reasoning and "retrieval off" in off.reasoning
+    assert planner.last_result.first_try_valid
+
+
+def test_offline_replan_not_found_arc_scan_then_gives_up(cfg):
+    planner = OfflinePlanner()
+    hits = _entry_hits(cfg, ["template-pick-and-place", "safety-recovery-missed-detection"])
+    req = _request(cfg, "put the bottle in the tray", hits)
+    plan = planner.plan(req)
+    new = planner.replan(req, Failure("target 'bottle' not observed", 2, "APPROACH_OBJECT", "bottle", plan=plan))
+    assert new.steps[0].action == "SCAN_AREA" and new.steps[0].params["strategy"] == "arc"
+    assert new.steps[0].params["target"] == "bottle" and new.steps[1].action == "APPROACH_OBJECT"
+    assert "safety-recovery-missed-detection" in new.reasoning
+    with pytest.raises(PlannerError, match="the bottle cannot be found"):
+        planner.replan(req, Failure("target 'bottle' not observed", 0, "SCAN_AREA", "bottle", attempt=2, plan=new))
+
+
+def test_offline_replan_slip_regrasps_deeper_and_slower(cfg):
+    planner = OfflinePlanner()
+    hits = _entry_hits(cfg, ["template-pick-and-place", "affordance-box", "safety-recovery-slip"])
+    req = _request(cfg, "put the box in the tray", hits)
+    plan = planner.plan(req)
+    close = next(s.index for s in plan.steps if s.action == "CLOSE_GRIPPER")
+    new = planner.replan(req, Failure("grasp check failed: no object held", close, "CLOSE_GRIPPER", plan=plan))
+    actions = [s.action for s in new.steps]
+    assert actions[:4] == ["OPEN_GRIPPER", "RETREAT_Z", "SCAN_AREA", "APPROACH_OBJECT"]
+    old_d = next(s for s in plan.steps if s.action == "DESCEND_TO_GRASP")
+    new_d = next(s for s in new.steps if s.action == "DESCEND_TO_GRASP")
+    assert new_d.params["offset_mm"] == old_d.params["offset_mm"] - 8
+    assert new_d.params["speed_mm_s"] <= 30
+    assert actions[-1] == "GO_HOME" and "PLACE_ON" in actions
+
+
+def test_offline_replan_refuses_violations_and_unreachable_targets(cfg):
+    planner = OfflinePlanner()
+    req = _request(cfg, "pick up the bottle", _entry_hits(cfg, ["template-pick"]))
+    plan = planner.plan(req)
+    with pytest.raises(PlannerError, match="no recovery"):
+        planner.replan(req, Failure("safety violation: TCP speed 180 mm/s over the cap", 3, "DESCEND_TO_GRASP",
+                                    plan=plan))
+    far = ({**WORLD[0], "reachable": False, "reason": "x=700 mm is outside the workspace"},)
+    with pytest.raises(PlannerError, match="unreachable: x=700 mm is outside the workspace"):
+        planner.plan(PlanRequest("pick up the bottle", cfg, req.hits, far))
+
+
+@pytest.mark.kb
+@pytest.mark.parametrize("instruction, template, targets, dest", [
+    ("Could you pop the screwdriver into the bin for me?", "template-pick-and-place", ["screwdriver"], "tray"),
+    ("transfer both the cube and the can onto the tray", "template-pick-and-place", ["cube", "can"], "tray"),
+    ("I need the water bottle, bring it over to me", "template-handover-home", ["bottle"], None),
+    ("grab the carton off the tray", "template-pick", ["box"], None),
+    ("where did the tin go?", "template-scan", ["can"], None),
+    ("move above the tall block and hold there", "template-approach", ["block"], None),
+    ("please park the robot", "template-go-home", [], None),
+    ("drop what you hold into the basket", "template-place-on", [], "tray"),
+    ("very gently lift the flask", "template-pick", ["bottle"], None),
+    ("set the little cube down on top of the box", "template-pick-and-place", ["cube"], "box"),
+])
+def test_offline_plans_unseen_instructions(cfg, retriever, instruction, template, targets, dest):
+    out = plan_instruction(instruction, cfg, "offline", world=WORLD, retriever=retriever)
+    plan = out.plan
+    validate(plan.to_json(), cfg)
+    assert f"template: {template}" in plan.reasoning
+    grasped = [s.target for s in plan.steps if s.action == "DESCEND_TO_GRASP"]
+    scanned = [s.target for s in plan.steps if s.action in ("SCAN_AREA", "APPROACH_OBJECT")]
+    assert grasped == targets or (not grasped and all(t in scanned for t in targets))
+    places = [s.target for s in plan.steps if s.action == "PLACE_ON"]
+    assert places == ([dest] * max(1, len(grasped)) if dest else [])
+    assert out.result.first_try_valid
+
+
+@pytest.mark.kb
+def test_offline_gentle_instruction_is_slower_than_the_plain_one(cfg, retriever):
+    plain = plan_instruction("pick up the bottle", cfg, world=WORLD, retriever=retriever).plan
+    gentle = plan_instruction("gently pick up the bottle", cfg, world=WORLD, retriever=retriever).plan
+    plain_v, gentle_v = (next(s.params["speed_mm_s"] for s in p.steps if s.action == "DESCEND_TO_GRASP")
+                         for p in (plain, gentle))
+    assert gentle_v < plain_v
+    assert "safety-gentle-handling" in gentle.reasoning and "safety-gentle-handling" not in plain.reasoning
+
+
+@pytest.mark.kb
+def test_offline_is_deterministic(cfg, retriever):
+    a = plan_instruction("put the screwdriver in the tray", cfg, world=WORLD, retriever=retriever).plan
+    b = plan_instruction("put the screwdriver in the tray", cfg, world=WORLD, retriever=retriever).plan
+    assert a.to_json() == b.to_json()
+
+
+MUG = """---
+id: affordance-mug
+kind: affordance
+title: "Mug: grasp the rim, descend very slowly"
+objects: [mug]
+tags: [affordance, mug, ceramic, fragile]
+aliases:
+  mug: [mug, coffee mug, cup of coffee]
+params:
+  APPROACH_OBJECT: {hover_mm: 140}
+  DESCEND_TO_GRASP: {speed_mm_s: 15, offset_mm: -12}
+  CLOSE_GRIPPER: {force_sdk: 30}
+---
+The mug is ceramic and chips when the fingers hit it. Approach from 140 mm above the rim, descend very
+slowly at 15 mm/s, grasp 12 mm below the rim across the mug's body and close with only 30 force units: a
+mug is rigid, so more force does not help and the glaze cracks. Carry it upright.
+"""
+
+
+@pytest.mark.kb
+def test_adding_one_entry_changes_retrieval_and_the_plan_with_no_code_change(cfg, kb_copy, tmp_path):
+    kb = tmp_path / "knowledge"
+    shutil.copytree(kb_copy, kb)
+    store = tmp_path / "store"
+    r = Retriever(cfg, knowledge=kb, store=store)
+    before = plan_instruction("put the coffee mug in the tray", cfg, world=WORLD, retriever=r, knowledge=kb)
+    assert "mug" not in before.plan.targets()
+    assert "affordance-mug" not in [h.id for h in before.hits]
+    (kb / "affordance-mug.md").write_text(MUG)
+    r = Retriever(cfg, knowledge=kb, store=store)
+    after = plan_instruction("put the coffee mug in the tray", cfg, world=WORLD, retriever=r, knowledge=kb)
+    assert r.report.added == ("affordance-mug",)
+    assert "affordance-mug" in [h.id for h in after.hits]
+    descend = next(s for s in after.plan.steps if s.action == "DESCEND_TO_GRASP")
+    assert descend.target == "mug" and descend.params["speed_mm_s"] == 15 and descend.params["offset_mm"] == -12
+    assert next(s for s in after.plan.steps if s.action == "CLOSE_GRIPPER").params["force_sdk"] == 30
+
+
+def test_make_planner_names():
+    assert make_planner("offline").name == "offline"
+    assert make_planner("anthropic", api_key="x").name == "anthropic"
+    assert make_planner("openai", llm_url="http://127.0.0.1:1/v1").name == "openai"
+    with pytest.raises(ValueError, match="unknown planner"):
+        make_planner("gpt")
