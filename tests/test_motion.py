@@ -344,3 +344,26 @@ def test_cancel_with_brake_stops_on_the_path_within_the_caps():
     assert line_deviation(P, kin.fk(Q_HOME, OFFSET)[:3, 3], np.array([550.0, 0.0, 350.0])).max() < 0.5
     assert np.allclose(f.setpoint(t_cancel + stop.duration + 1.0), end_q)
     assert speeds(P[-3:]).max() < 0.5
+
+
+# ------------------------------------------------------------------------------------ singularities
+
+
+def test_path_through_the_wrist_singularity_is_slowed_to_the_joint_cap():
+    # The UF850's wrist singularity (J5 = 0, tool down) sits at TCP (150, 0, 66) mm: inside the box.
+    q0 = start_q((300.0, -100.0, 100.0), 0.0)
+    goal = kin.down_pose((155.0, 100.0, 60.0))
+    traj = plan_linear(q0, goal, CONFIG)
+    assert traj.info.binding.startswith("joint")
+    assert traj.info.speed_mm_s < 0.5 * LIM.max_tcp_speed_mm_s
+    _, Q, P = sample(traj, dt=0.004)
+    assert np.degrees(np.abs(Q[:, 4])).min() < 1.0                     # it really passes J5 ~ 0
+    assert (np.abs(np.diff(Q, axis=0)) / 0.004).max() <= CAPS.joint_speed_rad_s * 1.002
+    assert line_deviation(P, kin.fk(q0, OFFSET)[:3, 3], goal[:3, 3]).max() < 0.5
+
+
+def test_path_along_the_singular_line_is_refused_before_it_starts():
+    q0 = start_q((155.0, -250.0, 60.0), 0.0)
+    with pytest.raises(MotionError, match=r"singularity|min_speed_mm_s") as e:
+        plan_linear(q0, kin.down_pose((155.0, 250.0, 60.0)), CONFIG)
+    assert e.value.limit in ("singularity", "min_speed_mm_s")

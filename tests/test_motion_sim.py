@@ -76,6 +76,7 @@ def speeds(ts, ps):
 @pytest.mark.parametrize("start, goal", [
     ((260.0, -140.0, 370.0), (480.0, 110.0, 190.0)),     # long diagonal through x, y and z (378 mm)
     ((620.0, -170.0, 70.0), (620.0, 180.0, 60.0)),       # low and far out, near full reach
+    ((300.0, 0.0, 200.0), (155.0, 0.0, 70.0)),           # into the wrist singularity (J5 = 0 at x 150, z 66)
 ])
 def test_measured_tcp_speed_stays_under_the_cap_on_long_moves(cell, start, goal):
     q0 = place_arm(cell, start)
