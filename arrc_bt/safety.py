@@ -366,6 +366,8 @@ class SafetyMonitor:
     """The runtime monitor: call :meth:`update` once per control tick with the measured state.
 
     Speeds are finite differences between consecutive updates (so call it every tick, at the clock's time).
+    ``limits.check_interval_s`` is an upper bound on the spacing of updates: a longer gap is logged and the
+    longest one is in the report (it is not a violation: the arm may be at rest while a planner thinks).
     A violation is returned on every tick it holds; the report keeps one entry per episode (a run of
     consecutive ticks with the same kind) with its peak value.
 
@@ -382,6 +384,7 @@ class SafetyMonitor:
     peak_joint_speed_deg_s: float = 0.0
     min_workspace_margin_mm: float = math.inf
     ticks: int = 0
+    max_update_gap_s: float = 0.0
     episodes: list[_Episode] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -447,6 +450,11 @@ class SafetyMonitor:
                                        f"exceeds max_single_move_mm {lim.max_single_move_mm:.1f}"))
         if self._prev is not None and now > self._prev[0]:
             dt = now - self._prev[0]
+            if dt > self.max_update_gap_s:
+                self.max_update_gap_s = dt
+                if dt > lim.check_interval_s:
+                    log.warning("safety monitor not updated for %.3f s (check_interval_s %.3f)", dt,
+                                lim.check_interval_s)
             v_tcp = float(np.linalg.norm(p - self._prev[2])) / dt
             qd = np.abs(q - self._prev[1]) / dt
             v_joint = math.degrees(float(np.max(qd)))
@@ -507,6 +515,8 @@ class SafetyMonitor:
                      "gripper_max_force": lim.gripper_max_force, "measurement_tolerance": lim.measurement_tolerance},
             "caps_off": self.mode.caps_off,
             "ticks": self.ticks,
+            "max_update_gap_s": round(float(self.max_update_gap_s), 4),
+            "check_interval_s": lim.check_interval_s,
             "violations": [dict(e.violation.to_dict(), peak=float(e.peak), ticks=e.ticks, until=float(e.last_time))
                            for e in self.episodes],
         }

@@ -322,3 +322,23 @@ def test_caps_off_is_loud_loosens_rate_caps_and_keeps_the_fence(caplog):
     assert m.update(DT, q_at((400.0, 0.0, 45.0), seed=q)).kind == "workspace"     # 750 mm/s: only the fence
     assert [e["kind"] for e in m.report()["violations"]] == ["workspace"]
     assert m.report()["caps_off"] is True
+
+
+def test_module_examples_run():
+    import textwrap
+
+    from arrc_bt import motion, safety
+
+    for mod in (motion, safety):
+        code = textwrap.dedent(mod.__doc__.split("::", 1)[1])
+        exec(compile(code, f"{mod.__name__} docstring", "exec"), {})
+
+
+def test_report_records_the_longest_gap_between_updates():
+    m = SafetyMonitor(CONFIG)
+    q = q_at((400.0, 0.0, 250.0))
+    m.update(0.0, q)
+    m.update(DT, q)
+    m.update(DT + 0.5, q)
+    rep = m.report()
+    assert rep["max_update_gap_s"] == pytest.approx(0.5) and rep["check_interval_s"] == LIM.check_interval_s
