@@ -13,6 +13,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from arrc_bt.config import Config, ConfigError, load_config
 from arrc_bt.plan import PlanError, plan_schema, validate
 
@@ -115,6 +117,135 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     return EXIT_OK if outcome.success else EXIT_FAILED
 
 
+def cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt import render
+    from arrc_bt.ports import ManualClock
+
+    context = _context_with_a_look(cfg, args.scene) if args.scene else None
+    if context is None:
+        from arrc_bt.context import TaskContext
+
+        context = TaskContext.create(ManualClock())
+    planning = _planning_for_cli(args, cfg, context)
+    say = (lambda line: print(line, file=sys.stderr)) if args.json else print
+    planning.say = say
+    try:
+        plan = planning.first_plan()
+    except Exception as exc:
+        if type(exc).__name__ != "PlannerError":
+            raise
+        print(f"arrc: planner {args.planner}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    if args.show_prompt:
+        print(planning.prompts[-1] if planning.prompts else "(no prompt)", file=sys.stderr if args.json else sys.stdout)
+    if args.json:
+        print(json.dumps(plan.to_json(), indent=2))
+        return EXIT_OK
+    print(json.dumps(plan.to_json(), indent=2))
+    print(render.review_text(review_tree(plan, cfg).root, plan), end="")
+    return EXIT_OK
+
+
+def _planning_for_cli(args: argparse.Namespace, cfg: Config, context):
+    from arrc_bt.pipeline import RunOptions
+    from arrc_bt.planning import Planning
+
+    options = RunOptions(instruction=args.instruction, scene=args.scene or "default", planner=args.planner,
+                         rag=not args.no_rag, k=args.k, chroma_url=args.chroma_url, llm_url=args.llm_url,
+                         model=args.model)
+
+    class _Prompts:
+        """Collects prompts without a run folder."""
+
+        folder = Path(".")
+
+        def prompt(self, text: str) -> None:
+            pass
+
+        def plan(self, plan, note: str = "") -> None:
+            pass
+
+    return Planning.create(cfg, options, context, _Prompts())
+
+
+def _context_with_a_look(cfg: Config, scene: str):
+    """A context whose world model holds what the camera sees from home in ``scene`` (one frame)."""
+    from arrc_bt.context import TaskContext
+    from arrc_bt.perception import TagPerception
+    from arrc_bt.sim.cell import make_sim_cell
+    from arrc_bt.world import WorldModel
+
+    if scene not in cfg.scene_names():
+        raise UsageError(f"unknown scene {scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    cell = make_sim_cell(cfg, scene=scene)
+    try:
+        world = WorldModel.from_config(cfg)
+        world.update(TagPerception.from_config(cfg).observe(cell.camera.capture()))
+        return TaskContext.create(cell.clock, world=world)
+    finally:
+        cell.close()
+
+
+def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt import knowledge as kb
+
+    try:
+        if args.kb_command == "index":
+            report = kb.kb_index(cfg, args.store, args.chroma_url, args.knowledge)
+            print(report.summary())
+            for what in ("added", "updated", "deleted"):
+                ids = getattr(report, what)
+                if ids:
+                    print(f"  {what}: {', '.join(ids)}")
+            return EXIT_OK
+        if args.kb_command == "query":
+            hits = kb.kb_query(args.text, k=args.k, kind=args.kind, objects=args.objects, cfg=cfg, store=args.store,
+                               chroma_url=args.chroma_url, knowledge=args.knowledge)
+        else:
+            hits = kb.kb_list(args.store, args.chroma_url, args.knowledge, kind=args.kind, cfg=cfg)
+    except kb.KnowledgeError as err:
+        print(f"arrc: knowledge base: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.json:
+        print(json.dumps([h.to_json() for h in hits], indent=2))
+        return EXIT_OK
+    for h in hits:
+        if args.kb_command == "query":
+            print(f"{h.score:6.3f}  {h.id}  [{h.kind}]  {h.path}")
+            print("        " + " ".join(h.text.split())[:300])
+        else:
+            print(f"{h.kind:<11} {h.id:<40} {', '.join(h.objects)}")
+    return EXIT_OK
+
+
+def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt.sim.show import scene_show
+
+    if args.name not in cfg.scene_names():
+        raise UsageError(f"unknown scene {args.name!r} (scenes: {', '.join(cfg.scene_names())})")
+    for path in scene_show(cfg, args.name, args.seed, args.out, renderer=args.renderer):
+        print(path)
+    return EXIT_OK
+
+
+def cmd_calibrate(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt.calibration import calibrate_hand_eye_sim
+
+    result = calibrate_hand_eye_sim(cfg, n_poses=args.poses, seed=args.seed, write=args.write, scene=args.scene)
+    print(f"hand-eye ({result.method}, {len(result.samples)} views): xyz_mm "
+          f"{[round(v, 2) for v in result.xyz_mm]}, rpy_deg {[round(v, 3) for v in result.rpy_deg]}")
+    print(f"  residuals: median {float(np.median(result.residual_mm)):.2f} mm, "
+          f"max {float(np.max(result.residual_mm)):.2f} mm, median {float(np.median(result.residual_deg)):.2f} deg")
+    if result.reference_error_mm is not None:
+        print(f"  distance from the simulated mount: {result.reference_error_mm:.2f} mm, "
+              f"{result.reference_error_deg:.3f} deg")
+    for name, m in sorted(result.methods.items()):
+        err = f", error {m['error_mm']:.2f} mm / {m['error_deg']:.3f} deg" if "error_mm" in m else ""
+        print(f"  {name:<11} residual median {m['residual_mm_median']:.2f} mm{err}")
+    print(f"  written to {result.written_to}" if result.written_to else "  (not written: add --write)")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------------ parser
 
 
@@ -151,6 +282,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--safety-caps-off", action="store_true",
                    help="evaluation ablation: loosen the rate caps (simulation only, printed loudly)")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plan", help="retrieve and plan an instruction; print the plan and its tree (no motion)")
+    p.add_argument("instruction")
+    p.add_argument("--scene", help="plan with what the camera sees from home in this simulated scene")
+    _planner_options(p)
+    p.add_argument("--json", action="store_true", help="print only the plan JSON on stdout")
+    p.add_argument("--show-prompt", action="store_true", help="print the prompt (the one an LLM gets)")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("kb", help="the knowledge base: index, query, list")
+    kb_sub = p.add_subparsers(dest="kb_command", required=True, metavar="KB_COMMAND")
+    for name, text in (("index", "embed new and changed entries (incremental)"),
+                       ("query", "top-k entries for a text"), ("list", "every indexed entry")):
+        q = kb_sub.add_parser(name, help=text)
+        if name == "query":
+            q.add_argument("text")
+            q.add_argument("-k", type=int, default=5)
+            q.add_argument("--objects", nargs="+", metavar="LABEL", help="only entries about these objects")
+        if name != "index":
+            q.add_argument("--kind", choices=("primitive", "template", "safety", "affordance"))
+            q.add_argument("--json", action="store_true")
+        q.add_argument("--knowledge", metavar="DIR", help="knowledge folder (default: ./knowledge)")
+        q.add_argument("--store", metavar="DIR", help="embedded store folder (default: per-user cache)")
+        q.add_argument("--chroma-url", metavar="URL", help="a Chroma server instead of the embedded store")
+        q.set_defaults(func=cmd_kb)
+
+    p = sub.add_parser("scene", help="simulated scenes")
+    scene_sub = p.add_subparsers(dest="scene_command", required=True, metavar="SCENE_COMMAND")
+    q = scene_sub.add_parser("show", help="write pictures and the object list of a scene")
+    q.add_argument("name")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--out", default=".", metavar="DIR")
+    q.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
+    q.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("calibrate", help="calibration")
+    cal_sub = p.add_subparsers(dest="calibrate_command", required=True, metavar="WHAT")
+    q = cal_sub.add_parser("hand-eye", help="eye-in-hand calibration from tag views (simulated cell)")
+    q.add_argument("--poses", type=int, default=12, help="number of arm poses (default 12)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--scene", default="default")
+    q.add_argument("--write", action="store_true", help="write the result into config/camera.yaml")
+    q.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("schema", help="print the plan JSON Schema as handed to an LLM")
     p.add_argument("--full", action="store_true", help="include the limit annotations the validator uses")
