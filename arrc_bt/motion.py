@@ -532,7 +532,7 @@ def _shape_line(path: LinePath, state: tuple[float, float, float], v_req: float,
 
     best = None
     for _ in range(12):
-        if v < caps.min_speed_mm_s:
+        if v < caps.min_speed_mm_s and v < 0.99 * v_req:
             raise MotionError(f"joint caps would slow this move to {v:.2f} mm/s, below plan_bounds."
                               f"min_speed_mm_s {caps.min_speed_mm_s} (a near-singular path)",
                               limit="min_speed_mm_s", value=v, limit_value=caps.min_speed_mm_s)

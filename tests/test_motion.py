@@ -367,3 +367,11 @@ def test_path_along_the_singular_line_is_refused_before_it_starts():
     with pytest.raises(MotionError, match=r"singularity|min_speed_mm_s") as e:
         plan_linear(q0, kin.down_pose((155.0, 250.0, 60.0)), CONFIG)
     assert e.value.limit in ("singularity", "min_speed_mm_s")
+
+
+def test_the_slowest_speed_a_plan_may_ask_for_is_honoured():
+    v_min = CONFIG.robot.plan_bounds.min_speed_mm_s
+    traj = plan_linear(Q_HOME, kin.down_pose((320.0, 0.0, 340.0)), CONFIG, speed_mm_s=v_min)
+    _, _, P = sample(traj, dt=0.01)
+    assert speeds(P, 0.01).max() <= v_min * 1.002
+    assert traj.info.binding == "requested"
