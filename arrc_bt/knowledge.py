@@ -48,7 +48,7 @@ MIN_TOKENS, MAX_TOKENS = 50, 400
 SCHEMA_VERSION = 1                     # bump when the stored metadata layout changes: forces a re-embed
 MODEL_NAME = "all-MiniLM-L6-v2"
 EMBEDDING_FUNCTION_NAME = "arrc_minilm_l6_v2"
-_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_.-]{2,63}$")
+_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _LABEL_RE = re.compile(LABEL_PATTERN)
 _PLACEHOLDER_RE = re.compile(r"^\$(" + "|".join(ROLES) + r")$")
 _FRONT_KEYS = ("id", "kind", "objects", "tags", "title", "params", "aliases",
@@ -105,6 +105,7 @@ class Entry:
     cues: tuple[str, ...] = ()
     steps: tuple[Mapping[str, Any], ...] = ()
     recovery: Recovery | None = None
+    warnings: tuple[str, ...] = ()
 
     def document(self) -> str:
         """The text that is embedded: title, objects and tags first, since the model reads 256 word pieces."""
@@ -206,21 +207,51 @@ def _check_value(action: str, name: str, value: Any, cfg: Config, where: str, al
     return [f"{where}: unsupported parameter kind {p.kind}"]
 
 
-def _check_params(raw: Any, cfg: Config, where: str, allow_roles: bool = False) -> list[str]:
+def expand_params(raw: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """Params by action, from either form an author may write.
+
+    ``{DESCEND_TO_GRASP: {speed_mm_s: 20}}`` sets one action's parameter; a flat ``{speed_mm_s: 20}`` sets
+    that parameter for every action that has it (a per-object speed limit, say). Per-action values win
+    over flat ones.
+
+    Returns:
+        ``(params, problems)``; problems name unknown actions and parameters.
+    """
     if raw is None:
-        return []
+        return {}, []
     if not isinstance(raw, dict):
-        return [f"{where} must map action names to parameter mappings, got {raw!r}"]
-    out = []
+        return {}, [f"params must map action names (or parameter names) to values, got {raw!r}"]
+    out: dict[str, dict[str, Any]] = {}
+    problems = []
+    flat = {str(k): v for k, v in raw.items() if str(k) not in ACTIONS}
+    for name, value in flat.items():
+        actions = [a for a, spec in ACTIONS.items() if name in spec.params]
+        if not actions:
+            known = sorted({n for spec in ACTIONS.values() for n in spec.params})
+            problems.append(f"params: {name!r} is neither an action ({', '.join(ACTIONS)}) nor a parameter "
+                            f"of one ({', '.join(known)})")
+        for a in actions:
+            out.setdefault(a, {})[name] = value
     for action, values in raw.items():
-        if action not in ACTIONS:
-            out.append(f"{where}: unknown action {action!r} (known: {', '.join(ACTIONS)})")
+        if str(action) not in ACTIONS:
             continue
         if not isinstance(values, dict):
-            out.append(f"{where}.{action} must be a mapping of parameters, got {values!r}")
+            problems.append(f"params.{action} must be a mapping of parameters, got {values!r}")
             continue
+        out.setdefault(str(action), {}).update({str(k): v for k, v in values.items()})
+    return out, problems
+
+
+def _check_params(raw: Any, cfg: Config, where: str, allow_roles: bool = False) -> list[str]:
+    params, out = expand_params(raw)
+    seen = set()
+    for action, values in params.items():
         for name, value in values.items():
-            out += _check_value(action, str(name), value, cfg, where, allow_roles)
+            for msg in _check_value(action, name, value, cfg, where, allow_roles):
+                flat_msg = msg.replace(f"{action}.{name}", name) if name in (raw or {}) else msg
+                if flat_msg not in seen:
+                    seen.add(flat_msg)
+                    out.append(flat_msg)
     return out
 
 
@@ -287,24 +318,34 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entr
         return None, [f"bad front matter{where}: {getattr(exc, 'problem', exc)}"]
     if not isinstance(fm, dict):
         return None, [f"bad front matter: expected YAML keys, got {fm!r}"]
-    problems = [f"unknown front-matter key {k!r} (known: {', '.join(_FRONT_KEYS)})"
+    problems: list[str] = []
+    # Unknown keys are kept out of the index but do not fail it: authors add their own notes (source,
+    # reviewer, ...). They are reported, since a typo such as `parms` would otherwise go unnoticed.
+    warnings = [f"unknown front-matter key {k!r} ignored (known: {', '.join(_FRONT_KEYS)})"
                 for k in sorted(map(str, fm)) if k not in _FRONT_KEYS]
     entry_id = fm.get("id")
-    if entry_id is None:
+    if isinstance(entry_id, int) and not isinstance(entry_id, bool):
+        entry_id = str(entry_id)
+    if entry_id is None or entry_id == "":
         problems.append("missing 'id'")
     elif not isinstance(entry_id, str) or not _ID_RE.match(entry_id):
-        problems.append(f"id {entry_id!r} must be 3-64 characters of a-z, 0-9, '-', '_', '.'")
+        problems.append(f"id {entry_id!r} must be 1-128 characters of letters, digits, '-', '_', '.'")
     kind = fm.get("kind")
     if kind not in KINDS:
         problems.append(f"unknown kind {kind!r} (known: {', '.join(KINDS)})" if kind is not None
                         else f"missing 'kind' (one of {', '.join(KINDS)})")
-    objects, p = _str_list(fm.get("objects"), "objects", _LABEL_RE)
+    raw_objects = fm.get("objects")
+    if isinstance(raw_objects, str):
+        raw_objects = [raw_objects]
+    if isinstance(raw_objects, list):
+        raw_objects = [o.strip().lower().replace(" ", "_") if isinstance(o, str) else o for o in raw_objects]
+    objects, p = _str_list(raw_objects, "objects", _LABEL_RE)
     problems += p
     tags, p = _str_list(fm.get("tags"), "tags")
     problems += p
     title = fm.get("title", "")
     if not isinstance(title, str):
-        problems.append(f"title must be a string, got {title!r}")
+        title = str(title)
     problems += _check_params(fm.get("params"), cfg, "params")
 
     aliases: dict[str, tuple[str, ...]] = {}
@@ -346,21 +387,21 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entr
             if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 0:
                 problems.append(f"recovery.attempts must be an integer >= 0, got {attempts!r}")
             else:
-                recovery = Recovery(raw_rec["failure"], raw_rec.get("params") or {}, attempts)
+                recovery = Recovery(raw_rec["failure"], expand_params(raw_rec.get("params"))[0], attempts)
 
     body = parts[1].strip()
     tokens = count_tokens(body)
     if tokens > MAX_TOKENS:
         problems.append(f"too long: {tokens} tokens, the maximum is {MAX_TOKENS}")
     elif tokens < MIN_TOKENS:
-        problems.append(f"too short: {tokens} tokens, the minimum is {MIN_TOKENS}")
+        warnings.append(f"short: {tokens} tokens, entries should have at least {MIN_TOKENS} to retrieve well")
     if problems:
         return None, problems
     return Entry(
         id=entry_id, kind=kind, objects=objects, tags=tags, title=title, body=body, path=rel,
-        sha256=hashlib.sha256(raw).hexdigest(), tokens=tokens, params=fm.get("params") or {},
+        sha256=hashlib.sha256(raw).hexdigest(), tokens=tokens, params=expand_params(fm.get("params"))[0],
         aliases=aliases, task=task, requires=requires, cues=tuple(c.lower() for c in cues),
-        steps=tuple(fm.get("steps") or ()), recovery=recovery,
+        steps=tuple(fm.get("steps") or ()), recovery=recovery, warnings=tuple(warnings),
     ), []
 
 
@@ -373,7 +414,7 @@ def kb_dir(path: str | Path | None = None) -> Path:
 
 
 def load_entries(cfg: Config, knowledge: str | Path | None = None) -> list[Entry]:
-    """Parse every ``*.md`` directly in the knowledge folder (README.md excepted), sorted by file name.
+    """Parse every ``*.md`` in the knowledge folder and its sub-folders (README.md excepted), sorted by path.
 
     Raises:
         KnowledgeError: every malformed file with its reason, including duplicate ids (naming both files).
@@ -384,7 +425,7 @@ def load_entries(cfg: Config, knowledge: str | Path | None = None) -> list[Entry
     problems: list[tuple[str, str]] = []
     entries: list[Entry] = []
     seen: dict[str, str] = {}
-    for path in sorted(root.glob("*.md")):
+    for path in sorted(root.rglob("*.md")):
         if path.name.lower() == "readme.md":
             continue
         entry, why = parse_entry(path, cfg, root)
@@ -642,15 +683,17 @@ class IndexReport:
     seconds: float
     collection: str
     location: str
+    warnings: tuple[tuple[str, str], ...] = ()
 
     @property
     def embedded(self) -> tuple[str, ...]:
         return self.added + self.updated
 
     def summary(self) -> str:
+        warn = "".join(f"\nwarning: {f}: {w}" for f, w in self.warnings)
         return (f"indexed {self.total} entries into {self.collection} at {self.location}: "
                 f"{len(self.added)} added, {len(self.updated)} updated, {len(self.deleted)} deleted, "
-                f"{self.unchanged} unchanged in {self.seconds:.2f} s")
+                f"{self.unchanged} unchanged in {self.seconds:.2f} s{warn}")
 
 
 def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | None = None,
@@ -687,7 +730,7 @@ def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | 
     location = chroma_url or str(Path(store) if store else default_store_dir())
     return IndexReport(tuple(e.id for e in added), tuple(e.id for e in updated), tuple(deleted),
                        len(entries) - len(changed), len(entries), time.perf_counter() - t0,
-                       col.name, location)
+                       col.name, location, tuple((e.path, w) for e in entries for w in e.warnings))
 
 
 # ------------------------------------------------------------------------------------------------- query

@@ -85,13 +85,18 @@ def _write(folder: Path, name: str, text: str) -> Path:
     ("noid.md", "---\nkind: safety\n---\n" + BODY, "missing 'id'"),
     ("kind.md", "---\nid: odd-kind\nkind: recipe\n---\n" + BODY, "unknown kind 'recipe'"),
     ("long.md", "---\nid: too-long\nkind: safety\n---\n" + BODY * 12, "too long"),
-    ("short.md", "---\nid: too-short\nkind: safety\n---\nHover high.", "too short"),
+    ("flat.md", "---\nid: flat-fast\nkind: safety\nobjects: [mug]\nparams: {speed_mm_s: 400}\n---\n" + BODY,
+     "speed_mm_s = 400 is above the limit 150 (limits.max_tcp_speed_mm_s)"),
+    ("force.md", "---\nid: strong\nkind: affordance\nparams:\n  CLOSE_GRIPPER: {force_sdk: 150}\n---\n" + BODY,
+     "CLOSE_GRIPPER.force_sdk = 150 is above the limit 100 (limits.gripper_max_force)"),
+    ("hover.md", "---\nid: low-hover\nkind: safety\nparams: {hover_mm: 10}\n---\n" + BODY,
+     "hover_mm = 10 is below the minimum 40 (plan_bounds.hover_mm)"),
     ("fast.md", GOOD.format(id="fast-mug", speed=500, body=BODY),
      "DESCEND_TO_GRASP.speed_mm_s = 500 is above the limit 150 (limits.max_tcp_speed_mm_s)"),
     ("yaml.md", "---\nid: bad-yaml\nkind: [safety\n---\n" + BODY, "bad front matter"),
     ("nofm.md", BODY, "no front matter"),
     ("action.md", "---\nid: bad-action\nkind: primitive\nparams:\n  FLY: {speed_mm_s: 10}\n---\n" + BODY,
-     "unknown action 'FLY'"),
+     "'FLY' is neither an action"),
     ("param.md", "---\nid: bad-param\nkind: primitive\nparams:\n  RETREAT_Z: {height_mm: 10}\n---\n" + BODY,
      "RETREAT_Z has no parameter 'height_mm'"),
     ("tpl.md", "---\nid: bad-template\nkind: template\ntask: fly\nsteps:\n  - {action: APPROACH_OBJECT}\n---\n"
@@ -105,6 +110,16 @@ def test_malformed_entries_fail_with_file_and_reason(cfg, tmp_path, name, text, 
     assert [f for f, _ in err.value.problems] == [str(bad)]
     assert reason in err.value.problems[0][1]
     assert str(bad) in str(err.value)
+
+
+def test_flat_params_apply_to_every_action_that_has_them_and_extra_keys_only_warn(cfg, tmp_path):
+    _write(tmp_path, "mug.md", "---\nid: mug-slow\nkind: safety\nobjects: [Mug]\nsource: ISO 10218\n"
+           "params:\n  speed_mm_s: 30\n  DESCEND_TO_GRASP: {speed_mm_s: 10}\n---\nMove slowly near the mug.")
+    (e,) = load_entries(cfg, tmp_path)
+    assert e.objects == ("mug",)
+    assert e.params["APPROACH_OBJECT"]["speed_mm_s"] == 30 and e.params["PLACE_ON"]["speed_mm_s"] == 30
+    assert e.params["DESCEND_TO_GRASP"]["speed_mm_s"] == 10
+    assert any("'source' ignored" in w for w in e.warnings) and any("short" in w for w in e.warnings)
 
 
 def test_duplicate_ids_name_both_files(cfg, tmp_path):

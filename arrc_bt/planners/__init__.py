@@ -114,9 +114,10 @@ def plan_instruction(instruction: str, config: Config, planner: str | Planner = 
         else planner
     request = PlanRequest(instruction=instruction, config=config, hits=tuple(hits), world=rows, use_rag=use_rag,
                           knowledge=knowledge)
-    prompt = ""
     if hasattr(p, "prompt_for"):
         prompt = p.prompt_for(request).text()
+    else:       # the offline planner needs no prompt; --show-prompt still shows what a model would get
+        prompt = show_prompt(instruction, config, hits, rows, knowledge)
     plan = p.plan(request)
     return PlanOutcome(plan=plan, hits=hits, result=p.last_result, request=request, prompt=prompt)
 

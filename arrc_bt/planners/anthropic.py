@@ -137,6 +137,7 @@ def _read(resp: Any) -> tuple[Any, str | None, list[dict[str, Any]]]:
     stop = getattr(resp, "stop_reason", None)
     blocks = list(getattr(resp, "content", None) or [])
     texts, content, answer, tool_id = [], [], None, None
+    other: tuple[Any, str] | None = None
     for b in blocks:
         kind = getattr(b, "type", None)
         if kind == "tool_use":
@@ -144,12 +145,16 @@ def _read(resp: Any) -> tuple[Any, str | None, list[dict[str, Any]]]:
                             "input": b.input if isinstance(b.input, dict) else {}})
             if b.name == TOOL_NAME and answer is None:
                 answer, tool_id = b.input, str(b.id)
+            elif other is None:
+                other = (b.input, str(b.id))   # a call of some other tool: still only data to validate
         elif kind == "text":
             texts.append(str(b.text))
             content.append({"type": "text", "text": str(b.text)})
     if stop == "refusal":
         why = " ".join(texts).strip()
         raise PlannerError("Claude refused to plan this instruction" + (f": {why[:300]}" if why else ""))
+    if answer is None and other is not None:
+        answer, tool_id = other
     if answer is None:
         answer = "\n".join(texts)
     elif isinstance(answer, str):
