@@ -77,7 +77,11 @@ class PerceptionOptions:
     Attributes:
         quad_decimate: 1.0 keeps full resolution: a 45 mm tag at 60 cm spans only ~25 px of black ring
             and decimation costs both detections and corner accuracy; 640x480 still detects in ~10 ms.
-        quad_sigma, refine_edges, decode_sharpening, nthreads: passed to the libapriltag detector.
+        quad_sigma: Gaussian blur (px) before quad detection only (edges are refined on the original image).
+            0.8 lifts detection of aliased renders from 82 % to 93 % of visible tags at the same accuracy,
+            and of mildly blurred (realistic) frames from 93 % to 94 %; on already heavily blurred frames it
+            costs a few % (bench/bench_perception.py).
+        refine_edges, decode_sharpening, nthreads: passed to the libapriltag detector.
         max_hamming: corrected bits accepted (tagStandard41h12 has minimum distance 12; 0-1 is safe).
         min_decision_margin: detections below this are dropped as likely false positives.
         good_decision_margin: margin at and above which it no longer lowers confidence.
@@ -99,7 +103,7 @@ class PerceptionOptions:
     """
 
     quad_decimate: float = 1.0
-    quad_sigma: float = 0.0
+    quad_sigma: float = 0.8
     refine_edges: bool = True
     decode_sharpening: float = 0.25
     nthreads: int = 1

@@ -296,10 +296,9 @@ def test_tag_catalogue_reads_objects_and_names_bad_entries(tmp_path):
 
 # ----------------------------------------------------------------------------------- in the PyBullet cell
 
-#: Agreement with the simulator's ground truth on clean renders. The visible tag quad floats
-#: ``sim.objects.TAG_LIFT_MM`` (0.4 mm) above its face, and on the bottle's cap it renders ~1.6 mm above
-#: (a sim artefact, measured with the depth of the quad itself), so 2 mm is the honest clean bound.
-SIM_POS_TOL_MM = 2.0
+#: Agreement with the simulator's ground truth (the drawn tag quad) on clean renders. Measured over 60
+#: random views: median 0.03 mm, max 0.5 mm (bench/bench_perception.py); 1 mm leaves room for other seeds.
+SIM_POS_TOL_MM = 1.0
 SIM_YAW_TOL_DEG = 1.5
 
 
