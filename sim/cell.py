@@ -118,7 +118,7 @@ class GroundTruth:
         return math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
 
     def contacts(self, label: str) -> list[str]:
-        """Names of what ``label`` touches now: other labels, ``"table"``, ``"robot"`` (sorted, unique)."""
+        """Names of what ``label`` touched in the last physics step: labels, ``"table"``, ``"robot"`` (sorted)."""
         b = self._built(label)
         pts = pb.getContactPoints(bodyA=b.body_id, physicsClientId=self._c)
         return sorted({self._names.get(p[2], f"body{p[2]}") for p in pts})

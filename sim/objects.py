@@ -19,6 +19,7 @@ Frames (lengths in mm here; PyBullet gets metres):
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -260,15 +261,17 @@ class ObjectSpec:
         h = self.size_mm[2] if self.shape == "box" else self.size_mm[1]
         return (PartSpec(self.shape, self.size_mm, (0.0, 0.0, h / 2.0)),)
 
+    @functools.cached_property
+    def _corners(self) -> np.ndarray:
+        return np.concatenate([p.corners_mm() for p in self.all_parts()])
+
     def bounds_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounding box (min, max) of the object in its own frame."""
-        pts = np.concatenate([p.corners_mm() for p in self.all_parts()])
-        return pts.min(axis=0), pts.max(axis=0)
+        return self._corners.min(axis=0), self._corners.max(axis=0)
 
     def footprint_radius_mm(self) -> float:
         """Radius of the circle about the object origin that covers its footprint (for non-overlap)."""
-        pts = np.concatenate([p.corners_mm() for p in self.all_parts()])
-        return float(np.max(np.hypot(pts[:, 0], pts[:, 1])))
+        return float(np.max(np.hypot(self._corners[:, 0], self._corners[:, 1])))
 
     def footprint_corners_mm(self) -> np.ndarray:
         """The 4 corners of the footprint rectangle in the object frame (x, y), (4, 2)."""

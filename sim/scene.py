@@ -13,6 +13,7 @@ with the scene, seed and object.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,6 +114,7 @@ class PlacedObject:
         c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
         return np.array([[c, -s], [s, c]])
 
+    @functools.cached_property
     def part_volumes(self) -> list[tuple[np.ndarray, float, float]]:
         """Per part: its footprint as a convex polygon in the world (k, 2) and its z range above the table.
 
@@ -186,11 +188,18 @@ def _hull(pts: np.ndarray) -> np.ndarray:
     return np.asarray(lower[:-1] + upper[:-1], float)
 
 
-def clearance_mm(a: PlacedObject, b: PlacedObject) -> float:
-    """Horizontal gap (mm) between the closest pair of parts whose heights overlap; negative = collision."""
+def clearance_mm(a: PlacedObject, b: PlacedObject, enough: float = math.inf) -> float:
+    """Horizontal gap (mm) between the closest pair of parts whose heights overlap; negative = collision.
+
+    ``enough``: when the bounding circles alone show a gap of at least this much, that lower bound is
+    returned without the exact test (the answer to "is the gap >= enough?" is the same).
+    """
+    bound = math.dist(a.xy_mm, b.xy_mm) - a.spec.footprint_radius_mm() - b.spec.footprint_radius_mm()
+    if bound >= enough:
+        return bound
     best = math.inf
-    for pa, za0, za1 in a.part_volumes():
-        for pb_, zb0, zb1 in b.part_volumes():
+    for pa, za0, za1 in a.part_volumes:
+        for pb_, zb0, zb1 in b.part_volumes:
             if za1 <= zb0 or zb1 <= za0:
                 continue  # one passes over the other
             best = min(best, _gap(pa, pb_))
@@ -292,15 +301,37 @@ def _reach_problems(key: str, p: PlacedObject, library: ObjectLibrary, config: C
     return problems
 
 
+#: Whole-layout redraws before a crowded random scene is declared impossible.
+RESTARTS = 20
+
+
 def resolve(spec: SceneSpec, library: ObjectLibrary, config: Config, seed: int, name: str = "",
             path: str | Path = "") -> Layout:
     """Draw the random parts of ``spec`` with ``seed``: a layout with no overlaps, all on the table.
 
+    Objects are drawn one after another by rejection sampling. When one cannot be placed in ``max_tries``
+    draws, the whole layout is redrawn (up to :data:`RESTARTS` times) from a stream derived from
+    ``(seed, attempt)``, so the result still depends on the seed alone.
+
     Raises:
-        ConfigError: an object could not be placed in ``max_tries`` draws (the region is too crowded).
+        ConfigError: the objects cannot be placed (the region is too crowded for them).
     """
-    rng = np.random.default_rng(seed)
-    placed = [PlacedObject(f.object, library[f.object], tuple(f.xy_mm), f.yaw_deg) for f in spec.fixed]
+    fixed = [PlacedObject(f.object, library[f.object], tuple(f.xy_mm), f.yaw_deg) for f in spec.fixed]
+    failure: tuple[str, str, Region] | None = None
+    for attempt in range(RESTARTS):
+        rng = np.random.default_rng([seed, attempt]) if attempt else np.random.default_rng(seed)
+        placed, failure = _draw(spec, library, config, rng, list(fixed))
+        if failure is None:
+            return Layout(name=name, seed=seed, objects=tuple(placed), library=library)
+    assert failure is not None
+    key, obj, region = failure
+    raise ConfigError(path or name, [(key, f"scene {name!r} seed {seed}: could not place {obj!r} without overlap "
+                                          f"({spec.max_tries} draws x {RESTARTS} layouts) in region x "
+                                          f"{list(region.x_mm)}, y {list(region.y_mm)}; widen it or place fewer")])
+
+
+def _draw(spec: SceneSpec, library: ObjectLibrary, config: Config, rng: np.random.Generator,
+          placed: list[PlacedObject]) -> tuple[list[PlacedObject], tuple[str, str, Region] | None]:
     todo: list[tuple[str, str, Region, tuple[float, float]]] = []
     for i, rp in enumerate(spec.random):
         region = rp.region or spec.region
@@ -319,18 +350,14 @@ def resolve(spec: SceneSpec, library: ObjectLibrary, config: Config, seed: int, 
             xy = (float(rng.uniform(*region.x_mm)), float(rng.uniform(*region.y_mm)))
             yaw = float(rng.uniform(*yaw_range))
             cand = PlacedObject(obj, ospec, xy, yaw)
-            if _off_table(cand, library) is not None:
+            if _off_table(cand, library) is not None or _reach_problems(key, cand, library, config):
                 continue
-            if _reach_problems(key, cand, library, config):
-                continue
-            if all(clearance_mm(cand, q) >= spec.min_gap_mm for q in placed):
+            if all(clearance_mm(cand, q, spec.min_gap_mm) >= spec.min_gap_mm for q in placed):
                 placed.append(cand)
                 break
         else:
-            raise ConfigError(path or name, [(key, f"scene {name!r} seed {seed}: could not place {obj!r} without "
-                                                  f"overlap in {spec.max_tries} draws (region x {list(region.x_mm)}"
-                                                  f", y {list(region.y_mm)}); widen the region or place fewer")])
-    return Layout(name=name, seed=seed, objects=tuple(placed), library=library)
+            return placed, (key, obj, region)
+    return placed, None
 
 
 def load_layout(config: Config, name: str, seed: int = 0, library: ObjectLibrary | None = None) -> Layout:
