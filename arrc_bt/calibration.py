@@ -110,6 +110,7 @@ class HandEyeResult:
             residual_mm_median, [error_mm, error_deg]}.
         reference_error_mm, reference_error_deg: distance from a known mount (the sim's), when given.
         samples: the views used.
+        tag: the calibration tag, when known.
         written_to: the file updated, when written.
     """
 
@@ -124,6 +125,7 @@ class HandEyeResult:
     reference_error_mm: float | None = None
     reference_error_deg: float | None = None
     samples: tuple[CalibrationSample, ...] = ()
+    tag: TagSpec | None = None
     written_to: Path | None = None
 
     @property
@@ -525,7 +527,7 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
     samples = collect_samples(cell, configs, estimator, speed, period, source)
     if len(samples) < 4:
         raise RuntimeError(f"the tag was measured in only {len(samples)} of {len(configs)} views")
-    return solve_hand_eye(samples, method, refine_corners, tag.printed_mm, reference)
+    return replace(solve_hand_eye(samples, method, refine_corners, tag.printed_mm, reference), tag=tag)
 
 
 def calibrate_hand_eye_sim(config: Config, n_poses: int = 12, seed: int = 0, write: bool = False,

@@ -13,10 +13,16 @@ Ground truth is ``cell.ground_truth.tag_world_pose``. The sim's tag quads float 
 A tag counts as *visible* when its four corners project inside the image, the segmentation at its centre
 is the object (not occluded), it faces the camera (< 70 deg) and its black ring spans >= 10 px.
 
+``--calibration`` instead benchmarks hand-eye calibration: for several seeds the simulated camera is mounted
+at a random offset (up to 5 mm, 3 deg) from the configured mount, ``calibrate_hand_eye_sim`` visits 12 views,
+and every OpenCV method (plus the corner refinement) is scored against the true mount, with target poses from
+depth (default) and from pupil-apriltags alone, on clean and realistic frames.
+
 Usage::
 
     .venv/bin/python bench/bench_perception.py                      # 60 poses, default scene, 3 cases
     .venv/bin/python bench/bench_perception.py --poses 100 --scene default --seed 7 --cases clean
+    .venv/bin/python bench/bench_perception.py --calibration --seeds 5
 """
 
 from __future__ import annotations
@@ -155,6 +161,51 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
         cell.close()
 
 
+def bench_calibration(config, seeds, n_views):
+    from arrc_bt.sim.camera import CameraNoise
+
+    from arrc_bt.calibration import METHODS, calibrate_hand_eye_sim, solve_hand_eye
+    from arrc_bt.config import MountConfig
+
+    base = config.camera.hand_eye
+    table: dict[tuple[str, str, str], list[tuple[float, float]]] = {}
+    t0 = time.perf_counter()
+    for noise_name in ("clean", "realistic"):
+        for seed in range(seeds):
+            rng = np.random.default_rng(100 + seed)
+            true = MountConfig(tuple(float(v) for v in np.add(base.xyz_mm, rng.uniform(-5, 5, 3))),
+                               tuple(float(v) for v in np.add(base.rpy_deg, rng.uniform(-3, 3, 3))))
+            noise = CameraNoise.realistic(seed) if noise_name == "realistic" else None
+            res = calibrate_hand_eye_sim(config, n_poses=n_views, seed=seed, true_mount=true, camera_noise=noise)
+            apr = [replace(s, T_cam_tag=s.T_cam_tag_apriltag, corners_cam_mm=None, source="apriltag")
+                   for s in res.samples]
+            res_apr = solve_hand_eye(apr, printed_mm=None, refine_corners=False, reference=true)
+            res_apr_ref = solve_hand_eye(apr, printed_mm=res.tag.printed_mm, reference=true,
+                                         compare=False)
+            for source, r in (("depth", res), ("apriltag", res_apr)):
+                for m, e in r.methods.items():
+                    if "error_mm" in e:
+                        table.setdefault((noise_name, source, m), []).append((e["error_mm"], e["error_deg"]))
+            table.setdefault((noise_name, "apriltag", "park+refine"), []).append(
+                (res_apr_ref.reference_error_mm, res_apr_ref.reference_error_deg))
+    print(f"\nhand-eye calibration: {seeds} seeds x {n_views} views, true mount up to 5 mm / 3 deg off the "
+          f"configured one ({time.perf_counter() - t0:.0f} s)")
+    head = (f"{'frames':<10} {'target pose':<11} {'method':<13} {'err mm mean':>11} {'max':>6} "
+            f"{'err deg mean':>12} {'max':>6}")
+    print(head)
+    print("-" * len(head))
+    order = [*METHODS, "park+refine"]
+    for noise_name in ("clean", "realistic"):
+        for source in ("depth", "apriltag"):
+            for m in order:
+                v = table.get((noise_name, source, m))
+                if not v:
+                    continue
+                a = np.array(v)
+                print(f"{noise_name:<10} {source:<11} {m:<13} {a[:, 0].mean():>11.2f} {a[:, 0].max():>6.2f} "
+                      f"{a[:, 1].mean():>12.3f} {a[:, 1].max():>6.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=60)
@@ -164,8 +215,14 @@ def main() -> None:
     ap.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"])
     ap.add_argument("--quad-sigma", type=float, default=None, help="override PerceptionOptions.quad_sigma")
     ap.add_argument("--quad-decimate", type=float, default=None, help="override PerceptionOptions.quad_decimate")
+    ap.add_argument("--calibration", action="store_true", help="benchmark hand-eye calibration instead")
+    ap.add_argument("--seeds", type=int, default=5, help="calibration: seeds (random true mounts)")
+    ap.add_argument("--views", type=int, default=12, help="calibration: views per run")
     args = ap.parse_args()
     config = load_config()
+    if args.calibration:
+        bench_calibration(config, args.seeds, args.views)
+        return
     opts = PerceptionOptions()
     if args.quad_sigma is not None:
         opts = replace(opts, quad_sigma=args.quad_sigma)
