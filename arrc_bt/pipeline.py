@@ -190,8 +190,11 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
             say(f"plan: {options.plan_file} (validated, no planner)")
         else:
             planning = _planning(config, options, session.context, record, say)
-            plan = planning.first_plan()
-        timings["planning_s"] = time.perf_counter() - t
+            timings["planner_setup_s"] = time.perf_counter() - t
+            try:
+                plan = planning.first_plan()
+            finally:
+                timings.update(planning.timings)
 
         t = time.perf_counter()
         task = session.compile(plan, None if planning is None else planning.replanner())

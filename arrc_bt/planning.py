@@ -8,6 +8,7 @@ plan version, the prompt and the planning statistics go into the run record.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -46,6 +47,7 @@ class Planning:
         self.record, self.say = record, say
         self.results: list[Any] = []
         self.prompts: list[str] = []
+        self.timings: dict[str, float] = {}
         self.current: Plan | None = None
 
     @classmethod
@@ -75,15 +77,19 @@ class Planning:
 
     def first_plan(self) -> Plan:
         """Retrieve, plan and record the first plan (raises the planner's error when there is none)."""
+        t = time.perf_counter()
         hits = self.retrieve()
+        self.timings["retrieval_s"] = time.perf_counter() - t
         if hits:
             self.say("retrieved: " + ", ".join(f"{h.id} ({h.score:.2f})" for h in hits))
         elif not self.use_rag:
             self.say("retrieval off (--no-rag): generic defaults")
         request = self.request(hits)
+        t = time.perf_counter()
         try:
             plan = self.planner.plan(request)
         finally:
+            self.timings["planning_s"] = time.perf_counter() - t
             self._keep("first plan", request)
         self.current = plan
         return plan
