@@ -54,8 +54,8 @@ def main() -> None:
     print(f"{'phase':<18}{'cold (s)':>10}{'warm median (s)':>18}")
     for key in [*PHASES, "process"]:
         print(f"{key:<18}{cold[key]:>10.2f}{statistics.median(w[key] for w in warm):>18.2f}")
-    print(f"{'sim time (s)':<18}{cold['sim_time_s']:>10.1f}{statistics.median(w['sim_time_s'] for w in warm):>18.1f}")
-    print(f"{'sim/wall in exec':<18}{cold['sim_per_wall']:>10.2f}{statistics.median(w['sim_per_wall'] for w in warm):>18.2f}")
+    for key, label in (("sim_time_s", "sim time (s)"), ("sim_per_wall", "sim/wall in exec")):
+        print(f"{label:<18}{cold[key]:>10.2f}{statistics.median(w[key] for w in warm):>18.2f}")
 
 
 if __name__ == "__main__":
