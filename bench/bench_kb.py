@@ -67,7 +67,10 @@ def query_latency(r: Retriever, n: int) -> tuple[float, float]:
 
 OBJECTS = ["bottle", "box", "screwdriver", "tray", "cube", "can", "block", "cup", "tape", "sponge", "marker"]
 VERBS = ["grasp", "approach", "lift", "carry", "place", "release", "scan for", "hover above", "inspect", "avoid"]
-WORDS = ["slowly", "carefully", "firmly", "gently", "above", "below", "across", "along", "the", "handle", "rim", "lid", "neck", "body", "edge", "wall", "surface", "table", "tray", "gripper", "fingers", "pads", "force", "speed", "height", "clearance", "tag", "camera", "depth", "view", "scan", "approach", "retreat", "descend", "motion", "path", "collision", "safety", "limit", "margin", "object", "target"]
+_WORD_TEXT = ("slowly carefully firmly gently above below across along the handle rim lid neck body edge wall "
+         "surface table tray gripper fingers pads force speed height clearance tag camera depth view "
+         "scan approach retreat descend motion path collision safety limit margin object target")
+WORDS = _WORD_TEXT.split()
 
 
 def write_synthetic(folder: Path, n: int, seed: int = 0) -> None:
