@@ -139,10 +139,12 @@ def depth_from_buffer(buf: np.ndarray, near: float = NEAR_M, far: float = FAR_M)
 def render(client: int, renderer: str, intr: Intrinsics, T_world_cam_mm: np.ndarray,
            near: float = NEAR_M, far: float = FAR_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render colour (H, W, 3 uint8), metric depth (H, W float32, m) and the segmentation mask."""
-    _, _, rgba, dbuf, seg = pb.getCameraImage(
-        intr.width, intr.height, viewMatrix=view_matrix(T_world_cam_mm),
-        projectionMatrix=projection_matrix(intr, renderer, near, far), renderer=_pb_renderer(renderer),
-        shadow=0, lightDirection=[0.3, 0.2, 1.0], physicsClientId=client)
+    # The EGL plugin prints to stdout on its first frame: keep stdout clean for JSON-printing commands.
+    with quiet_stdout() if renderer == "egl" else contextlib.nullcontext():
+        _, _, rgba, dbuf, seg = pb.getCameraImage(
+            intr.width, intr.height, viewMatrix=view_matrix(T_world_cam_mm),
+            projectionMatrix=projection_matrix(intr, renderer, near, far), renderer=_pb_renderer(renderer),
+            shadow=0, lightDirection=[0.3, 0.2, 1.0], physicsClientId=client)
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[:, :, :3].copy()
     depth = depth_from_buffer(np.asarray(dbuf).reshape(intr.height, intr.width), near, far)
     return rgb, depth, np.asarray(seg).reshape(intr.height, intr.width)
@@ -187,10 +189,12 @@ class CameraNoise:
 
             rgb = cv2.GaussianBlur(rgb, (0, 0), self.blur_sigma_px)
         if self.colour_sigma > 0:
-            rgb = np.clip(rgb + rng.normal(0.0, self.colour_sigma, rgb.shape), 0, 255).astype(np.uint8)
+            noise = rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(self.colour_sigma)
+            rgb = np.clip(rgb + noise, 0, 255).astype(np.uint8)
         if self.depth_sigma_m > 0:
             valid = depth > 0
-            depth = depth + (rng.normal(0.0, 1.0, depth.shape) * self.depth_sigma_m * depth**2).astype(np.float32)
+            noise = rng.standard_normal(depth.shape, dtype=np.float32) * np.float32(self.depth_sigma_m)
+            depth = depth + noise * depth * depth
             depth[~valid] = 0.0
         if self.depth_dropout > 0:
             depth = depth.copy()

@@ -272,7 +272,8 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
         stepper.step(round(SETTLE_S / stepper.dt))
         gt.mark_rest()
     except BaseException:
-        pb.disconnect(physicsClientId=client)
+        with quiet_stdout():
+            pb.disconnect(physicsClientId=client)
         meshes.cleanup()
         raise
 
@@ -284,7 +285,8 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
             return
         closed = True
         try:
-            pb.disconnect(physicsClientId=client)
+            with quiet_stdout():  # the EGL plugin says goodbye on stdout
+                pb.disconnect(physicsClientId=client)
         finally:
             meshes.cleanup()
 
