@@ -8,6 +8,9 @@ here (``summary``), so it must be hard to fool:
   from the estimate is held as a *candidate* instead of being fused. Only ``confirm_n`` consecutive
   candidates that agree with each other replace the window (a genuine move); any in-gate observation in
   between discards the candidates.
+- **Doubt is reported.** While candidates are held the estimate is *disputed*: it has not moved, but the
+  latest evidence says it may be wrong, so ``get`` withholds it until an in-gate observation clears the
+  doubt or enough candidates agree to move it. Re-observing (a few frames) resolves either way.
 - **Weak evidence is not fused.** Observations below ``min_confidence`` (e.g. depth and tag disagreeing)
   are counted and ignored.
 - **Old news is flagged.** Age is clock time since the last fused observation's capture stamp; ``get``
@@ -89,6 +92,8 @@ class ObjectEstimate:
         n_obs: observations in the fused window.
         stale: older than the threshold asked for.
         reachable: see the module docstring; ``reason`` says why not.
+        disputed: newer observations, not fused, put the object elsewhere (``pending_mm`` away).
+        pending: how many such observations are held.
     """
 
     label: str
@@ -102,11 +107,14 @@ class ObjectEstimate:
     stale: bool
     reachable: bool
     reason: str | None = None
+    disputed: bool = False
+    pending: int = 0
+    pending_mm: float = 0.0
 
     @property
     def usable(self) -> bool:
-        """Fresh and reachable: the only estimates a behaviour may act on."""
-        return not self.stale and self.reachable
+        """Fresh, reachable and undisputed: the only estimates a behaviour may act on."""
+        return not self.stale and self.reachable and not self.disputed
 
     @property
     def position(self) -> np.ndarray:
@@ -122,6 +130,7 @@ class ObjectEstimate:
             "age_s": round(self.age_s, 2),
             "stale": self.stale,
             "reachable": self.reachable,
+            **({"disputed": True} if self.disputed else {}),
             **({"reason": self.reason} if self.reason else {}),
         }
 
@@ -266,7 +275,7 @@ class WorldModel:
         return sorted(self._tracks)
 
     def estimate(self, label: str, now: float, max_age_s: float | None = None) -> ObjectEstimate | None:
-        """Everything known about ``label`` (stale or unreachable included), or None if never seen."""
+        """Everything known about ``label`` (stale, unreachable or disputed included), or None if never seen."""
         track = self._tracks.get(label)
         if track is None or not track.window:
             return None
@@ -277,18 +286,26 @@ class WorldModel:
             track.reach = self._reachable(track.position, track.yaw_deg)
         reachable, why = track.reach
         stale = age > max_age
-        reason = why
+        reasons = [why] if why else []
         if stale:
-            reason = f"last seen {age:.1f} s ago (max {max_age:g} s)" + (f"; {why}" if why else "")
+            reasons.insert(0, f"last seen {age:.1f} s ago (max {max_age:g} s)")
+        pending_mm = 0.0
+        if track.pending:
+            pend = np.median(np.array([o.position_mm for o in track.pending]), axis=0)
+            pending_mm = float(np.linalg.norm(pend - track.position))
+            reasons.append(f"{len(track.pending)} newer observation(s) put it {pending_mm:.0f} mm away: "
+                           f"re-observe to confirm ({self.options.confirm_n} agreeing move it)")
         return ObjectEstimate(
             label=label, tag_id=track.tag_id,
             position_mm=(float(track.position[0]), float(track.position[1]), float(track.position[2])),
             yaw_deg=float(track.yaw_deg), confidence=float(np.median([o.confidence for o in track.window])),
-            last_seen=last, age_s=age, n_obs=len(track.window), stale=stale, reachable=reachable, reason=reason,
+            last_seen=last, age_s=age, n_obs=len(track.window), stale=stale, reachable=reachable,
+            reason="; ".join(reasons) or None, disputed=bool(track.pending), pending=len(track.pending),
+            pending_mm=pending_mm,
         )
 
     def get(self, label: str, now: float, max_age_s: float | None = None) -> ObjectEstimate | None:
-        """The estimate a behaviour may act on: None when ``label`` is unknown, stale or unreachable.
+        """The estimate a behaviour may act on: None when ``label`` is unknown, stale, unreachable or disputed.
 
         Use :meth:`estimate` (``.reason``) to say why in a failure message.
         """
@@ -301,7 +318,8 @@ class WorldModel:
         return est is None or est.stale
 
     def summary(self, now: float, max_age_s: float | None = None) -> list[dict[str, Any]]:
-        """One dict per known object (label, position_mm, yaw_deg, confidence, age_s, stale, reachable[, reason])."""
+        """One dict per known object: label, position_mm, yaw_deg, confidence, age_s, stale, reachable
+        [, disputed, reason]."""
         out = []
         for label in self.labels():
             est = self.estimate(label, now, max_age_s)

@@ -389,10 +389,14 @@ def test_world_rejects_an_injected_outlier_frame(clean_run, sim_config):
     results = world.update(perception.observe(replace(home, joints=bad_q, stamp=home.stamp + 0.4)))
     assert results and {r.outcome for r in results} == {"candidate"}
     for lab, p in before.items():
-        est = world.get(lab, home.stamp + 0.5)
-        assert np.linalg.norm(est.position - p) < 1e-9
+        est = world.estimate(lab, home.stamp + 0.5)
+        assert np.linalg.norm(est.position - p) < 1e-9 and est.disputed
+        assert world.get(lab, home.stamp + 0.5) is None      # doubt: not acted on until re-observed
+    world.update(perception.observe(replace(home, stamp=home.stamp + 0.6)))
+    for lab in before:
+        est = world.get(lab, home.stamp + 0.7)
         truth = cell.ground_truth.tag_world_pose(lab)[:3, 3]
-        assert np.linalg.norm(est.position - truth) < SIM_POS_TOL_MM
+        assert est is not None and np.linalg.norm(est.position - truth) < SIM_POS_TOL_MM
 
 
 @pytest.mark.sim

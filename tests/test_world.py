@@ -49,9 +49,12 @@ def test_one_outlier_frame_cannot_move_an_object(world):
     before = world.get("screwdriver", 0.5).position
     (r,) = world.update(obs(xyz=(440, 20, 70), stamp=0.6))          # 5 cm off: a wrong depth patch
     assert r.outcome == "candidate"
-    after = world.get("screwdriver", 0.7).position
-    assert np.linalg.norm(after - before) < 1e-9
-    world.update(noisy_stream(rng, (400, 50, 70), 3, t0=0.7))       # back to normal: candidate dropped
+    est = world.estimate("screwdriver", 0.7)
+    assert np.linalg.norm(est.position - before) < 1e-9              # not moved ...
+    assert est.disputed and est.pending == 1 and est.pending_mm == pytest.approx(50, abs=2)
+    assert "re-observe" in est.reason
+    assert world.get("screwdriver", 0.7) is None                     # ... but not acted on either
+    world.update(noisy_stream(rng, (400, 50, 70), 1, t0=0.7))       # back to normal: doubt cleared
     assert world.stats("screwdriver")["pending"] == 0
     assert np.linalg.norm(world.get("screwdriver", 1.0).position - (400, 50, 70)) < 1.0
 
@@ -62,7 +65,7 @@ def test_alternating_outliers_never_move_the_estimate(world):
     for i in range(10):
         far = (420 + 60 * math.cos(i), -30 + 60 * math.sin(i), 65)
         world.update([obs(xyz=far, stamp=1 + i * 0.2), *noisy_stream(rng, (420, -30, 65), 1, t0=1.1 + i * 0.2)])
-    assert np.linalg.norm(world.get("screwdriver", 3.0).position - (420, -30, 65)) < 1.0
+        assert np.linalg.norm(world.get("screwdriver", 3.0).position - (420, -30, 65)) < 1.0
 
 
 def test_a_genuine_move_is_accepted_after_consistent_evidence(world):
@@ -78,7 +81,7 @@ def test_inconsistent_candidates_do_not_make_a_move(world):
     outs = world.update([obs(xyz=(460, 50, 70), stamp=1), obs(xyz=(400, 120, 70), stamp=2),
                          obs(xyz=(340, 50, 70), stamp=3)])
     assert {r.outcome for r in outs} == {"candidate"}
-    assert world.get("screwdriver", 3).position_mm == pytest.approx((400, 50, 70))
+    assert world.estimate("screwdriver", 3).position_mm == pytest.approx((400, 50, 70))
 
 
 def test_yaw_outliers_are_gated_and_yaw_wraps(world):
