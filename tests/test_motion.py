@@ -37,7 +37,7 @@ Q_HOME = np.radians(CONFIG.robot.poses.home_joints_deg)
 CAPS = MotionCaps.from_config(CONFIG)
 #: Joint caps far above anything a 150 mm/s TCP move needs: the path-length problem alone decides.
 LOOSE_JOINTS = replace(CAPS, joint_speed_rad_s=50.0, joint_acc_rad_s2=1e4, joint_jerk_rad_s3=1e6)
-DT = 0.002
+DT = 0.004
 #: Each example plans and samples a whole move: shrinking a failure would take minutes, so report it as found.
 NO_SHRINK = (Phase.explicit, Phase.reuse, Phase.generate)
 WS = LIM.workspace_mm
