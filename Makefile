@@ -10,7 +10,7 @@ demo:
 test:
 	@bash scripts/setup.sh --dev
 	.venv/bin/ruff check .
-	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest
+	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest -q
 
 bench:
 	@bash scripts/setup.sh --dev
