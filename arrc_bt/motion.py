@@ -407,11 +407,14 @@ class JointTrajectory:
 
     kind = "joint"
 
-    def __init__(self, traj: _RuckigTrajectory, tcp_offset_mm: Vec3, info: MoveInfo):
+    def __init__(self, traj: _RuckigTrajectory, tcp_offset_mm: Vec3, info: MoveInfo, goal: np.ndarray | None = None):
         self.traj, self.tcp_offset_mm, self.info = traj, tuple(tcp_offset_mm), info
         self.duration = float(traj.duration)
+        self.goal = None if goal is None else np.array(goal, dtype=float)
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if t >= self.duration and self.goal is not None:
+            return self.goal.copy(), np.zeros(6), np.zeros(6)     # exactly the goal, not ruckig's 1e-9 off it
         p, v, a = self.traj.at_time(min(max(t, 0.0), self.duration))
         return np.array(p), np.array(v), np.array(a)
 
@@ -761,7 +764,7 @@ def plan_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | N
                             extra={"joint_speed_rad_s": v, "joint_acc_rad_s2": a, "peak_tcp_acc_mm_s2": pa,
                                    "length_mm": float(np.linalg.norm(kin.fk(q1, offset)[:3, 3]
                                                                      - kin.fk(q0, offset)[:3, 3]))})
-            return JointTrajectory(traj, offset, info)
+            return JointTrajectory(traj, offset, info, goal=q1)
         k = max(rv, math.sqrt(ra)) * 1.01
         v, a, j = v / k, a / k**2, j / k**3
         binding = "tcp"
@@ -791,6 +794,9 @@ def brake(traj: Trajectory, t: float, config: Config, caps: MotionCaps | None = 
         return brake(seg.seg if isinstance(seg, _Shifted) else seg,
                      tl + (seg.t0 if isinstance(seg, _Shifted) else 0.0), config, caps)
     return HoldTrajectory(traj.joints_at(t))
+
+
+_brake_any = brake      # MotionFollower.cancel's ``brake`` flag shadows the name
 
 
 # ------------------------------------------------------------------------------------------ follower
@@ -849,7 +855,7 @@ class MotionFollower:
         if brake:
             if config is None:
                 raise ValueError("cancel(brake=True) needs the config for the caps")
-            stop = globals()["brake"](self.traj, now - self.t0, config)
+            stop = _brake_any(self.traj, now - self.t0, config)
             self.start(stop, now)
             return stop.joints_at(stop.duration)
         if self._last is None:

@@ -233,6 +233,20 @@ def test_joint_moves_finish_together_within_joint_and_tcp_caps(view):
     assert speeds(P, 0.004).max() <= LIM.max_tcp_speed_mm_s * 1.002
 
 
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow], phases=NO_SHRINK)
+@given(st.lists(st.floats(-0.7, 0.7), min_size=6, max_size=6), st.lists(st.floats(-0.7, 0.7), min_size=6, max_size=6))
+def test_random_joint_moves_respect_joint_and_tcp_caps(d0, d1):
+    lo, hi = kin.JOINT_LIMITS_RAD[:, 0], kin.JOINT_LIMITS_RAD[:, 1]
+    q0, q1 = np.clip(Q_HOME + d0, lo, hi), np.clip(Q_HOME + d1, lo, hi)
+    assume(np.max(np.abs(q1 - q0)) > 1e-3)
+    traj = plan_joint(q0, q1, CONFIG)
+    _, Q, P = sample(traj)
+    assert np.array_equal(traj.joints_at(traj.duration), q1)
+    assert (np.abs(np.diff(Q, axis=0)) / DT).max() <= CAPS.joint_speed_rad_s * 1.002
+    assert (np.abs(np.diff(Q, 2, axis=0)) / DT**2).max() <= CAPS.joint_acc_rad_s2 * 1.02
+    assert speeds(P).max() <= LIM.max_tcp_speed_mm_s * 1.002
+
+
 def test_long_joint_move_is_slowed_by_the_tcp_cap():
     q1 = Q_HOME.copy()
     q1[0] = math.radians(60.0)         # J1 swing: the TCP at ~300 mm radius would run at ~157 mm/s at 30 deg/s

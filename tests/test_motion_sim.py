@@ -196,3 +196,21 @@ def test_cancel_stops_the_simulated_arm_within_one_tick(cell):
     v_after = speeds(np.concatenate([ts[-1:], ts2]), np.vstack([ps[-1:], ps2]))
     assert v_after[1:].max() < 0.05 * LIM.max_tcp_speed_mm_s, v_after
     assert all(x is None for x in vs2)
+
+
+def test_caps_off_ablation_runs_faster_in_simulation_without_faults(cell):
+    from arrc_bt.safety import SafetyMode
+
+    with pytest.warns(UserWarning, match="SAFETY CAPS OFF"):
+        mode = SafetyMode.for_cell(cell, caps_off=True)
+    q0 = place_arm(cell, (260.0, -140.0, 370.0))
+    goal = kin.down_pose((480.0, 110.0, 190.0))
+    capped = gate_linear(q0, goal, CONFIG)
+    fast = gate_linear(q0, goal, CONFIG, mode=mode)
+    assert fast.duration < 0.5 * capped.duration
+    f, m = MotionFollower(), SafetyMonitor(CONFIG, mode=mode)
+    f.start(fast, cell.clock.now())
+    ts, ps, vs = follow(cell, f, m, int(fast.duration / P) + 30)
+    assert cell.arm.fault() is None and all(v is None for v in vs)
+    assert speeds(ts, ps).max() > 2 * LIM.max_tcp_speed_mm_s          # the caps really were off
+    assert np.linalg.norm(ps[-1] - goal[:3, 3]) < 1.0
