@@ -19,6 +19,7 @@ from arrc_bt.config import Config, ConfigError, load_config
 from arrc_bt.plan import PlanError, plan_schema, validate
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+PHYSICS_HZ = 240.0          # arrc_bt.sim.ports.PHYSICS_HZ, without importing PyBullet for every command
 
 
 class UsageError(Exception):
@@ -103,6 +104,12 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
         raise UsageError("give an instruction, or --plan FILE to run a reviewed plan")
     if args.scene not in cfg.scene_names():
         raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    rate = args.rate or cfg.robot.control.rate_hz
+    steps = PHYSICS_HZ / rate if rate > 0 else 0.0
+    if steps < 1 or abs(steps - round(steps)) > 1e-6:
+        divisors = ", ".join(f"{PHYSICS_HZ / n:g}" for n in (1, 2, 3, 4, 5, 6, 8, 10))
+        raise UsageError(f"control rate {rate:g} Hz: the simulator steps physics at {PHYSICS_HZ:g} Hz, so the rate "
+                         f"must divide it (e.g. {divisors}); an uneven tick makes measured speeds jitter")
     if args.plan:
         _read_plan(args.plan, cfg)              # a bad plan file is a usage error: report it before any set-up
     options = RunOptions(

@@ -112,3 +112,16 @@ def test_confirm_asks_only_for_risky_steps(answer, allowed):
     assert (verdict is None) == allowed
     if not allowed:
         assert "declined by the operator" in verdict
+
+
+def test_run_refuses_a_rate_that_does_not_divide_the_physics_rate(capsys):
+    code, _, err = run(capsys, "run", "--plan", str(EXAMPLES / "screwdriver_to_tray.json"), "--rate", "50")
+    assert code == 2 and "must divide" in err and "60" in err
+
+
+def test_the_cli_physics_rate_is_the_simulators():
+    from arrc_bt.sim.ports import PHYSICS_HZ as SIM_HZ
+
+    from arrc_bt.cli import PHYSICS_HZ
+
+    assert PHYSICS_HZ == SIM_HZ
