@@ -453,6 +453,7 @@ class Lexicon:
     destination_markers: tuple[str, ...] = ()
     source_markers: tuple[str, ...] = ()
     determiners: tuple[str, ...] = ()
+    ignore_phrases: tuple[str, ...] = ()
     failure_classes: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def check(self) -> list[tuple[str, str]]:
@@ -497,13 +498,19 @@ class Mention:
     name: str
 
 
-def find_mentions(text: str, names: Mapping[str, Iterable[str]]) -> list[Mention]:
+def find_mentions(text: str, names: Mapping[str, Iterable[str]], ignore: Iterable[str] = ()) -> list[Mention]:
     """Non-overlapping object mentions, longest name first, in order of appearance.
 
     Whole words only, with an optional plural ``s``/``es``. When one name belongs to several labels
     (say "container" for a tray and a box), every label is reported at that position; callers disambiguate.
+    Words inside an ``ignore`` phrase (the lexicon's ``ignore_phrases``, e.g. "can you") name nothing.
     """
     words = normalise(text).split()
+    for phrase in ignore:
+        pw = normalise(phrase).split()
+        for i in range(len(words) - len(pw) + 1):
+            if pw and words[i:i + len(pw)] == pw:
+                words[i:i + len(pw)] = ["\x00"] * len(pw)
     by_name: dict[tuple[str, ...], list[str]] = {}
     for label, al in names.items():
         for n in al:
@@ -819,7 +826,7 @@ def scene_text(world: Iterable[Mapping[str, Any]] | None) -> str:
 
 
 #: Re-ranking weights of the lexical signals added to the cosine similarity (see :func:`rerank`).
-OBJECT_BONUS, OBJECT_MISMATCH, CUE_BONUS, TAG_BONUS, TAG_CAP = 0.25, 0.08, 0.15, 0.03, 0.09
+OBJECT_BONUS, OBJECT_MISMATCH, CUE_BONUS, CUE_WORD_BONUS, TAG_BONUS, TAG_CAP = 0.25, 0.08, 0.15, 0.05, 0.03, 0.09
 
 
 def rerank(hits: list[Hit], text: str, lexicon: Lexicon | None = None) -> list[Hit]:
@@ -829,7 +836,8 @@ def rerank(hits: list[Hit], text: str, lexicon: Lexicon | None = None) -> list[H
     about placing things above the one entry about the object named. Exact evidence fixes that: an entry
     about an object the instruction names (by label or alias) gains ``OBJECT_BONUS``; an entry about only
     other objects, when the instruction names some, loses ``OBJECT_MISMATCH``; a cue phrase of the entry
-    found in the instruction adds ``CUE_BONUS``; each tag found adds ``TAG_BONUS`` (at most ``TAG_CAP``).
+    found in the instruction adds ``CUE_BONUS`` (plus ``CUE_WORD_BONUS`` per extra word of the longest one,
+    at most twice ``CUE_BONUS``); each tag found adds ``TAG_BONUS`` (at most ``TAG_CAP``).
     """
     names: dict[str, set[str]] = {}
     for h in hits:
@@ -838,15 +846,16 @@ def rerank(hits: list[Hit], text: str, lexicon: Lexicon | None = None) -> list[H
     if lexicon is not None:
         for o, al in lexicon.objects.items():
             names.setdefault(o, set()).update([o.replace("_", " "), *al])
-    mentioned = {m.label for m in find_mentions(text, names)}
+    mentioned = {m.label for m in find_mentions(text, names, lexicon.ignore_phrases if lexicon else ())}
     low = " " + normalise(text) + " "
     out = []
     for h in hits:
         bonus = 0.0
         if h.objects and mentioned:
             bonus += OBJECT_BONUS if mentioned & set(h.objects) else -OBJECT_MISMATCH
-        if any(_has_phrase(low, c) for c in h.cues):
-            bonus += CUE_BONUS
+        cue_words = [len(normalise(c).split()) for c in h.cues if _has_phrase(low, c)]
+        if cue_words:       # a longer matching phrase is more specific evidence ("hand it to me" > "hand")
+            bonus += min(2 * CUE_BONUS, CUE_BONUS + CUE_WORD_BONUS * (max(cue_words) - 1))
         bonus += min(TAG_CAP, TAG_BONUS * sum(1 for t in h.tags if _has_phrase(low, t.lower())))
         out.append(replace(h, score=h.score + bonus))
     out.sort(key=lambda h: (-round(h.score, 6), h.id))   # deterministic order for equal scores

@@ -10,7 +10,7 @@ objects:
   tray: [tray, bin, basket, container, tote, drop-off, drop off area, the dish]
 
 # Words that make the object after them the destination ("put the box INTO the tray").
-destination_markers: [onto, on to, on top of, into, in to, inside, in, "on", to, over to, towards, toward, at,
+destination_markers: ["->", onto, on to, on top of, into, in to, inside, in, "on", to, over to, towards, toward, at,
                       over, above]
 
 # Failure classes the planners' replan understands, with the phrases that identify them in a runtime
@@ -29,3 +29,7 @@ source_markers: [from, "off", out of, off of, away from, next to, near, beside, 
 # Words skipped between a marker and the object's name ("into THE tray", "onto THAT blue box").
 determiners: [the, a, an, that, this, my, your, its, our, their, some, blue, red, green, yellow, purple, white,
               small, big, large, little, empty, grey, gray, orange, plastic, metal]
+
+# Phrases whose words name no object ("CAN you ..." is not the can).
+ignore_phrases: [can you, can i, can we, can it, you can, i can, we can, it can, can be, can not, cannot,
+                 "can't", can the robot, can the arm]

@@ -91,7 +91,7 @@ def resolve_roles(instruction: str, names: Mapping[str, Iterable[str]], lexicon:
     skip = {normalise(d) for d in lexicon.determiners}
     scene = set(scene_labels)
     by_pos: dict[int, list[Mention]] = {}
-    for m in find_mentions(instruction, names):
+    for m in find_mentions(instruction, names, lexicon.ignore_phrases):
         by_pos.setdefault(m.start, []).append(m)
     targets: list[str] = []
     ignored: list[str] = []
@@ -480,7 +480,7 @@ class OfflinePlanner:
         return self._finish(doc, request, notes, t0)
 
     def _label_in(self, reason: str, request: PlanRequest) -> str | None:
-        ms = find_mentions(reason, self.names(request))
+        ms = find_mentions(reason, self.names(request), self.lexicon.ignore_phrases)
         return ms[0].label if ms else None
 
     @staticmethod
