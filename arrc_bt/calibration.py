@@ -530,6 +530,29 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
     return replace(solve_hand_eye(samples, method, refine_corners, tag.printed_mm, reference), tag=tag)
 
 
+def calibration_tag(config: Config, label: str | None = None, among: Iterable[str] | None = None) -> TagSpec:
+    """The tag to calibrate on: ``label``'s from ``config/objects.yaml``, else the largest one (of ``among``).
+
+    A bigger tag gives better corner geometry; on hardware pass the label of the tag you fixed to the table.
+
+    Raises:
+        ValueError: ``label`` has no tag, or there is no tagged object to choose from.
+    """
+    specs = list(tag_specs_from_objects(config.objects_file).values())
+    if among is not None:
+        allowed = set(among)
+        specs = [s for s in specs if s.label in allowed]
+    if label is not None:
+        hit = [s for s in specs if s.label == label]
+        if not hit:
+            known = ", ".join(sorted(s.label for s in specs)) or "none"
+            raise ValueError(f"no tagged object {label!r} to calibrate on (tagged objects: {known})")
+        return hit[0]
+    if not specs:
+        raise ValueError(f"no tagged object to calibrate on ({config.objects_file})")
+    return max(specs, key=lambda s: s.printed_mm)
+
+
 def calibrate_hand_eye_sim(config: Config, n_poses: int = 12, seed: int = 0, write: bool = False,
                            scene: str = "default", tag_label: str | None = None, method: str = DEFAULT_METHOD,
                            source: str = "depth", refine_corners: bool = True,
@@ -554,16 +577,7 @@ def calibrate_hand_eye_sim(config: Config, n_poses: int = 12, seed: int = 0, wri
         sim_config = replace(config, camera=replace(config.camera, hand_eye=true_mount))
     cell = make_sim_cell(sim_config, scene=scene, seed=seed, camera_noise=camera_noise)
     try:
-        specs = tag_specs_from_objects(config.objects_file)
-        in_scene = set(cell.ground_truth.labels()) if cell.ground_truth is not None else None
-        candidates = [s for s in specs.values() if in_scene is None or s.label in in_scene]
-        if tag_label is not None:
-            candidates = [s for s in candidates if s.label == tag_label]
-            if not candidates:
-                raise ValueError(f"no tagged object {tag_label!r} in scene {scene!r}")
-        if not candidates:
-            raise ValueError(f"scene {scene!r} has no tagged object to calibrate on")
-        tag = max(candidates, key=lambda s: s.printed_mm)
+        tag = calibration_tag(config, tag_label, cell.ground_truth.labels())
         reference = true_mount if true_mount is not None else config.camera.hand_eye
         result = calibrate_hand_eye(cell, config, tag, n_poses, seed, method, source, refine_corners, reference)
     finally:

@@ -16,6 +16,7 @@ from arrc_bt.calibration import (
     write_hand_eye,
 )
 from arrc_bt.config import CameraConfig, ConfigError, MountConfig, load_config, load_dataclass
+from arrc_bt.perception import tag_specs_from_objects
 from arrc_bt.tags import tag_corners_mm
 
 MOUNT = kin.pose((70.0, 0.0, 30.0), (0.0, 0.0, -90.0))
@@ -90,6 +91,17 @@ def test_degenerate_views_are_refused(views):
         solve_hand_eye(same[:2])
     with pytest.raises(ValueError, match="unknown hand-eye method"):
         solve_hand_eye(samples_for(views, MOUNT), method="magic", compare=False, refine_corners=False)
+
+
+def test_calibration_tag_is_chosen_by_label_or_size(config):
+    from arrc_bt.calibration import calibration_tag
+
+    biggest = calibration_tag(config)
+    assert biggest.printed_mm == max(s.printed_mm for s in tag_specs_from_objects(config.objects_file).values())
+    assert calibration_tag(config, "screwdriver").label == "screwdriver"
+    assert calibration_tag(config, among=["bottle", "screwdriver"]).label == "screwdriver"
+    with pytest.raises(ValueError, match="no tagged object 'cup'"):
+        calibration_tag(config, "cup")
 
 
 def test_write_hand_eye_keeps_comments_and_checks_the_result(tmp_path, config):
