@@ -135,6 +135,25 @@ def hits_text(hits: Sequence[Hit]) -> str:
     return "\n\n".join(blocks)
 
 
+def object_labels(cfg: Config) -> list[str]:
+    """Labels of ``config/objects.yaml`` with their role, sorted (empty if the file is missing or unreadable)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(cfg.objects_file.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError):
+        return []
+    objects = data.get("objects") if isinstance(data, dict) else None
+    if not isinstance(objects, dict):
+        return []
+    out = []
+    for label in sorted(map(str, objects)):
+        spec = objects[label] if isinstance(objects[label], dict) else {}
+        role = spec.get("role", "object")
+        out.append(f"{label} ({role})" if role != "object" else label)
+    return out
+
+
 def load_exemplars(knowledge: str | Path | None = None) -> list[dict[str, Any]]:
     """Few-shot examples: ``exemplars/*.json`` in the knowledge folder, each ``{"instruction", "plan"}``."""
     folder = kb_dir(knowledge) / "exemplars"
@@ -198,6 +217,7 @@ def build_prompt(instruction: str, hits: Sequence[Hit], world: Iterable[Mapping[
     user = "\n\n".join([
         f"Instruction: {instruction.strip()}",
         "Environment (latest observations):\n" + world_text(world),
+        "Object labels of this cell: " + (", ".join(object_labels(cfg)) or "(unknown)"),
         "Retrieved knowledge:\n" + hits_text(hits),
         "Write the plan.",
     ])

@@ -416,7 +416,7 @@ class OfflinePlanner:
         if request.use_rag and self.retriever is not None:
             try:
                 hits += self.retriever.retrieve(f"recovery after failure: {failure.reason}", failure.world or
-                                                request.world, k=5, kind="safety")
+                                                request.world, k=8)
             except Exception as exc:       # retrieval trouble must not hide the failure being handled
                 raise PlannerError(f"could not retrieve recovery knowledge: {exc}") from exc
         found = [h for h in hits if h.recovery is not None and h.recovery.failure == cls]
