@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -408,3 +409,64 @@ def test_make_planner_names():
     assert make_planner("openai", llm_url="http://127.0.0.1:1/v1").name == "openai"
     with pytest.raises(ValueError, match="unknown planner"):
         make_planner("gpt")
+
+
+class FakeMessagesServer:
+    """A loopback server answering POST /v1/messages with canned (status, content type, body) replies."""
+
+    def __init__(self, replies):
+        self.replies = list(replies)
+        self.paths: list[str] = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args):
+                pass
+
+            def do_POST(self):
+                self.rfile.read(int(self.headers["Content-Length"]))
+                outer.paths.append(self.path)
+                status, ctype, data = outer.replies.pop(0)
+                self.send_response(status)
+                self.send_header("Content-Type", ctype)
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}"
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+        self.thread.join(timeout=5)
+
+
+def _body(content, stop="tool_use"):
+    return (200, "application/json", json.dumps(_message(content, stop)).encode())
+
+
+@pytest.mark.parametrize("replies, outcome", [
+    ([(200, "text/html", b"<html>gateway</html>")], "did not answer with a Messages API message"),
+    ([(200, "application/json", b"{not json")], "unusable response from the Anthropic API"),
+    ([_body([_tool('{"goal": "g", "steps": []}')]), _body([_tool(GOOD, 2)])], [False, True]),
+    ([_body([{"type": "tool_use", "id": "t1", "name": "run_shell", "input": {"cmd": "rm -rf /"}}])] * 3,
+     "unknown key(s) 'cmd'"),
+])
+def test_claude_behind_anthropic_base_url_survives_broken_bodies(cfg, monkeypatch, replies, outcome):
+    with FakeMessagesServer(replies) as server:
+        monkeypatch.setenv("ANTHROPIC_BASE_URL", server.url)
+        monkeypatch.setenv("ANTHROPIC_API_KEY", "sk-local")
+        planner = AnthropicPlanner(max_retries=0, timeout_s=5)
+        if isinstance(outcome, list):
+            planner.plan(_request(cfg))
+            assert [a.valid for a in planner.last_result.attempts] == outcome
+        else:
+            with pytest.raises(PlannerError, match=re.escape(outcome)):
+                planner.plan(_request(cfg))
+    assert server.paths and all(p == "/v1/messages" for p in server.paths)

@@ -118,6 +118,9 @@ class AnthropicPlanner(LLMPlanner):
             raise PlannerError(f"cannot reach the Anthropic API at {client.base_url}: {exc}") from None
         except anthropic.APIError as exc:     # e.g. a body the SDK cannot read
             raise PlannerError(f"unusable response from the Anthropic API: {exc}") from None
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:   # a body that is not JSON at all
+            raise PlannerError(f"unusable response from the Anthropic API at {client.base_url}: "
+                               f"{type(exc).__name__}: {exc}") from None
 
 
 def _msg(exc: Any) -> str:
@@ -135,7 +138,10 @@ def _read(resp: Any) -> tuple[Any, str | None, list[dict[str, Any]]]:
     A refusal is an error, not an invalid plan: re-prompting a refusal would only argue with it.
     """
     stop = getattr(resp, "stop_reason", None)
-    blocks = list(getattr(resp, "content", None) or [])
+    raw_blocks = getattr(resp, "content", None)
+    if not isinstance(raw_blocks, list):
+        raise PlannerError(f"the endpoint did not answer with a Messages API message (got {str(resp)[:120]!r})")
+    blocks = list(raw_blocks)
     texts, content, answer, tool_id = [], [], None, None
     other: tuple[Any, str] | None = None
     for b in blocks:

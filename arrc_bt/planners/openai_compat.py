@@ -108,6 +108,8 @@ class OpenAICompatPlanner(LLMPlanner):
                 raise PlannerError(f"cannot reach the model endpoint {self.llm_url}: {exc}") from None
             except openai.APIError as exc:
                 raise PlannerError(f"unusable response from {self.llm_url}: {exc}") from None
+            except (ValueError, TypeError, KeyError, AttributeError) as exc:   # not a chat completion at all
+                raise PlannerError(f"unusable response from {self.llm_url}: {type(exc).__name__}: {exc}") from None
             self.mode = mode
             return _text(resp)
         raise PlannerError(f"the model endpoint {self.llm_url} rejected every request format: {last}")
@@ -125,7 +127,9 @@ def _msg(exc: Any) -> str:
 
 
 def _text(resp: Any) -> str:
-    choices = getattr(resp, "choices", None) or []
+    choices = getattr(resp, "choices", None)
+    if not isinstance(choices, list):
+        raise PlannerError(f"the endpoint did not answer with a chat completion (got {str(resp)[:120]!r})")
     if not choices:
         return ""
     choice = choices[0]
