@@ -290,6 +290,34 @@ def gate_linear(q_start: Any, goal_T: np.ndarray, config: Config, speed_mm_s: fl
     return traj
 
 
+def gate_retarget(traj: Trajectory, t: float, goal_T: np.ndarray, config: Config, speed_mm_s: float | None = None,
+                  tcp_offset_mm: Vec3 | None = None, envelope: ToolEnvelope | None = None,
+                  floor_z_mm: float | None = None, mode: SafetyMode | None = None) -> Trajectory:
+    """:func:`gate_linear` for a new goal while ``traj`` runs (``t`` seconds in): the same checks, from the
+    state at ``t``, and the result (:func:`arrc_bt.motion.retarget`) starts at that instant.
+
+    Raises:
+        Refusal: naming the limit and the value; the current trajectory is unchanged.
+    """
+    mode = _mode(mode)
+    offset = tuple(config.gripper.tcp_offset_mm if tcp_offset_mm is None else tcp_offset_mm)
+    goal_T = np.asarray(goal_T, dtype=float)
+    check_pose(goal_T, config, envelope, floor_z_mm)
+    q_now = traj.joints_at(t)
+    check_single_move(kin.fk(q_now, offset)[:3, 3], goal_T[:3, 3], config)
+    res = kin.ik(goal_T, q_now, offset)
+    if not res.ok:
+        xyz = np.round(goal_T[:3, 3], 1).tolist()
+        raise Refusal(f"target pose {xyz} mm is unreachable within the joint limits: {res.reason}", limit="ik",
+                      value=res.pos_err_mm)
+    try:
+        new = motion.retarget(traj, t, goal_T, config, speed_mm_s, offset, caps=mode.motion_caps(config))
+    except MotionError as err:
+        raise _refusal_from(err) from None
+    check_trajectory(new, config, offset, envelope, floor_z_mm)
+    return new
+
+
 def gate_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | None = None,
                tcp_offset_mm: Vec3 | None = None, envelope: ToolEnvelope | None = None,
                floor_z_mm: float | None = None, mode: SafetyMode | None = None) -> Trajectory:

@@ -342,3 +342,16 @@ def test_report_records_the_longest_gap_between_updates():
     m.update(DT + 0.5, q)
     rep = m.report()
     assert rep["max_update_gap_s"] == pytest.approx(0.5) and rep["check_interval_s"] == LIM.check_interval_s
+
+
+def test_gated_retarget_checks_the_new_goal_and_continues_from_the_current_state():
+    from arrc_bt.safety import gate_retarget
+
+    traj = gate_linear(Q_HOME, kin.down_pose((450.0, 100.0, 250.0)), CONFIG)
+    t = 0.5 * traj.duration
+    with pytest.raises(Refusal, match=r"target z 20\.0 mm is below workspace z min 50\.0 mm"):
+        gate_retarget(traj, t, kin.down_pose((450.0, 100.0, 20.0)), CONFIG)
+    new = gate_retarget(traj, t, kin.down_pose((400.0, -50.0, 150.0)), CONFIG)
+    assert np.allclose(new.joints_at(0.0), traj.joints_at(t), atol=1e-9)
+    end = kin.fk(new.joints_at(new.duration), OFFSET)[:3, 3]
+    assert np.linalg.norm(end - [400.0, -50.0, 150.0]) < 0.1
