@@ -3,7 +3,8 @@
 Defence in depth (DESIGN §5): the plan validator bounds a plan's numbers, :mod:`arrc_bt.motion` makes every
 trajectory respect the caps by construction, and this module
 
-1. **gates** each motion before it starts (:func:`gate_linear`, :func:`gate_joint`): the target TCP inside
+1. **gates** each motion before it starts (:func:`gate_linear`, :func:`gate_joint`, and
+   :func:`gate_retarget` for a new goal mid-motion): the target TCP inside
    the workspace box, the tool and any held object above the floor, the single move no longer than
    ``max_single_move_mm``, IK within the joint limits, and every sampled point of the planned trajectory
    (through forward kinematics of the joints the arm will be sent) inside the box. A refusal is a
