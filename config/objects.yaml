@@ -56,34 +56,36 @@ objects:
     grasp: {height_mm: 65.0, yaw_deg: 90.0, width_mm: 50.0}   # jaws across the 50 mm side
 
   screwdriver:
-    description: screwdriver lying flat, chunky 36 x 40 mm handle (tag near the butt) and a 7 mm shaft
+    description: >-
+      screwdriver lying flat: a chunky 150 mm handle, 36 x 40 mm (tag near the butt) and a 7 mm shaft.
+      The grasp is near the handle's front, 115 mm from the tag, so the tag end can sit under a shelf.
     role: object
     shape: compound
     parts:
-      - {shape: box, size_mm: [130.0, 36.0, 40.0], xyz_mm: [-35.0, 0.0, 20.0]}                 # handle
-      - {shape: cylinder, size_mm: [7.0, 80.0], xyz_mm: [70.0, 0.0, 20.0], rpy_deg: [0.0, 90.0, 0.0],
-         colour: [0.75, 0.75, 0.78, 1.0]}                                                       # shaft
+      - {shape: box, size_mm: [150.0, 36.0, 40.0], xyz_mm: [-35.0, 0.0, 20.0]}                 # handle x -110..40
+      - {shape: cylinder, size_mm: [7.0, 80.0], xyz_mm: [80.0, 0.0, 20.0], rpy_deg: [0.0, 90.0, 0.0],
+         colour: [0.75, 0.75, 0.78, 1.0]}                                                       # shaft x 40..120
     mass_kg: 0.12
     friction: 1.0
     colour: [0.85, 0.15, 0.15, 1.0]
-    tag: {id: 3, size_mm: 30.0, part: 0, face: top, offset_mm: [-45.0, 0.0]}   # tag centre at x = -80
-    grasp: {height_mm: 24.0, yaw_deg: 90.0, width_mm: 36.0, offset_mm: [0.0, 0.0]}   # handle front, jaws across
+    tag: {id: 3, size_mm: 30.0, part: 0, face: top, offset_mm: [-58.0, 0.0]}   # tag centre at x = -93
+    grasp: {height_mm: 24.0, yaw_deg: 90.0, width_mm: 36.0, offset_mm: [22.0, 0.0]}   # jaws across the handle
 
   tray:
-    description: low-walled tray, 240 x 170 mm outside, tag on the floor
+    description: low-walled tray, 270 x 180 mm outside (the screwdriver fits lying straight), tag on the floor
     role: container
     shape: compound
     parts:
-      - {shape: box, size_mm: [240.0, 170.0, 6.0], xyz_mm: [0.0, 0.0, 3.0]}        # floor
-      - {shape: box, size_mm: [5.0, 170.0, 35.0], xyz_mm: [117.5, 0.0, 17.5]}      # +x wall
-      - {shape: box, size_mm: [5.0, 170.0, 35.0], xyz_mm: [-117.5, 0.0, 17.5]}     # -x wall
-      - {shape: box, size_mm: [230.0, 5.0, 35.0], xyz_mm: [0.0, 82.5, 17.5]}       # +y wall
-      - {shape: box, size_mm: [230.0, 5.0, 35.0], xyz_mm: [0.0, -82.5, 17.5]}      # -y wall
+      - {shape: box, size_mm: [270.0, 180.0, 6.0], xyz_mm: [0.0, 0.0, 3.0]}        # floor
+      - {shape: box, size_mm: [5.0, 180.0, 35.0], xyz_mm: [132.5, 0.0, 17.5]}      # +x wall
+      - {shape: box, size_mm: [5.0, 180.0, 35.0], xyz_mm: [-132.5, 0.0, 17.5]}     # -x wall
+      - {shape: box, size_mm: [260.0, 5.0, 35.0], xyz_mm: [0.0, 87.5, 17.5]}       # +y wall
+      - {shape: box, size_mm: [260.0, 5.0, 35.0], xyz_mm: [0.0, -87.5, 17.5]}      # -y wall
     mass_kg: 0.8
     friction: 0.8
     colour: [0.30, 0.65, 0.35, 1.0]
-    tag: {id: 10, size_mm: 40.0, part: 0, face: top, offset_mm: [-70.0, 0.0]}   # near the -x end, clear of the centre
-    container: {inner_size_mm: [230.0, 160.0], floor_mm: 6.0, wall_height_mm: 35.0}
+    tag: {id: 10, size_mm: 40.0, part: 0, face: top, offset_mm: [-80.0, 0.0]}   # near the -x end, clear of the centre
+    container: {inner_size_mm: [260.0, 170.0], floor_mm: 6.0, wall_height_mm: 35.0}
 
   # ---- clutter: distractors for randomised scenes (some tagged, some not)
   cube:
@@ -152,15 +154,15 @@ objects:
   # ---- obstacles: static furniture
   shelf:
     description: >-
-      low bracket shelf, open towards its +y: a back wall at -y carries a 6 mm plate whose underside is 95 mm
+      bracket shelf, open towards its +y: a back wall at -y carries a 6 mm plate whose underside is 150 mm
       above the table. Things under the plate are hidden from a camera looking down; an oblique view from the
-      open side sees under it. The plate top (101 mm) stays below a gripper body grasping at 24 mm (its
-      bottom is 87 mm above the TCP), so the body may pass over the plate's edge.
+      open side sees under it. 150 mm: a screwdriver grasped outside the plate can be lifted 100 mm (the
+      usual retreat) before its butt would touch the plate.
     role: obstacle
     shape: compound
     parts:
-      - {shape: box, size_mm: [180.0, 10.0, 95.0], xyz_mm: [0.0, -55.0, 47.5]}      # back wall
-      - {shape: box, size_mm: [180.0, 120.0, 6.0], xyz_mm: [0.0, 0.0, 98.0]}        # plate, y -60..60
+      - {shape: box, size_mm: [180.0, 10.0, 150.0], xyz_mm: [0.0, -70.0, 75.0]}     # back wall, y -75..-65
+      - {shape: box, size_mm: [180.0, 150.0, 6.0], xyz_mm: [0.0, 0.0, 153.0]}       # plate, y -75..75
     mass_kg: 0.0
     friction: 0.8
     colour: [0.45, 0.45, 0.50, 1.0]
