@@ -110,8 +110,8 @@ class PerceptionOptions:
     max_hamming: int = 1
     min_decision_margin: float = 20.0
     good_decision_margin: float = 60.0
-    min_side_px: float = 10.0
-    good_side_px: float = 24.0
+    min_side_px: float = 8.0
+    good_side_px: float = 20.0
     region_shrink: float = 0.8
     mad_k: float = 3.5
     mad_floor_mm: float = 0.5

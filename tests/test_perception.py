@@ -116,6 +116,19 @@ def test_backprojection_is_the_exact_inverse_of_the_pinhole_model():
         assert np.allclose(backproject(u / w, v / w, X[2], INTR), X, atol=1e-9)
 
 
+def test_backprojection_matches_librealsense_on_device_intrinsics():
+    """RealSense frames use the same pixel convention: librealsense deprojects pixel indices as we do."""
+    rs = pytest.importorskip("pyrealsense2")
+    ri = rs.intrinsics()
+    ri.width, ri.height, ri.fx, ri.fy, ri.ppx, ri.ppy = 640, 480, 613.8, 613.9, 317.1, 248.8
+    ri.model = rs.distortion.none
+    ri.coeffs = [0.0] * 5
+    intr = Intrinsics(ri.width, ri.height, ri.fx, ri.fy, ri.ppx, ri.ppy)
+    for u, v, z in [(0, 0, 0.4), (639, 479, 0.55), (317, 249, 0.3), (100.25, 400.75, 1.2)]:
+        theirs = np.array(rs.rs2_deproject_pixel_to_point(ri, [u, v], z)) * 1000.0
+        assert np.allclose(backproject(u, v, z * 1000.0, intr), theirs, atol=1e-3)
+
+
 def test_top_down_tags_are_placed_to_a_tenth_of_a_millimetre(perception):
     """Sub-pixel geometry exact: a half-pixel convention slip alone would cost 0.33 mm at 45 cm."""
     T_cam = look_at((400, 0, 500), (400, 0, 0))
