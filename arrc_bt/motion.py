@@ -335,6 +335,13 @@ class LinePath:
         s = np.linspace(0.0, self.S, 4 * (len(self.s_grid) - 1) + 1)
         d1, d2 = self.dq(s)
         q = self.q(s)
+        lo, hi = kin.JOINT_LIMITS_RAD[:, 0], kin.JOINT_LIMITS_RAD[:, 1]
+        out = (q < lo - 1e-9) | (q > hi + 1e-9)
+        if out.any():
+            k, i = (int(v[0]) for v in np.nonzero(out))
+            raise MotionError(f"the path needs J{i + 1} = {math.degrees(q[k, i]):.2f} deg at {s[k]:.1f} mm, outside "
+                              f"the joint limits [{math.degrees(lo[i]):.2f}, {math.degrees(hi[i]):.2f}] deg",
+                              limit="joint_limits", value=math.degrees(q[k, i]))
         g_tcp = max(float(np.linalg.norm(_jacobian(qk, self.tcp_offset_mm)[:3] @ dk)) for qk, dk in zip(q, d1))
         return float(np.max(np.abs(d1))), float(np.max(np.abs(d2))), g_tcp
 

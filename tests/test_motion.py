@@ -135,7 +135,7 @@ def test_linear_moves_respect_caps_stay_straight_end_at_goal(p0, p1, yaw0, yaw1,
     try:
         traj = plan_linear(q0, goal, CONFIG, speed_mm_s=speed)
     except MotionError as err:
-        assume(err.limit in ("ik", "ik_continuity", "min_speed_mm_s", "singularity"))
+        assume(err.limit in ("ik", "ik_continuity", "min_speed_mm_s", "singularity", "joint_limits"))
         return
     v_req = LIM.max_tcp_speed_mm_s if speed is None else speed
     check_linear(traj, q0, goal, v_req, CAPS)
@@ -158,7 +158,7 @@ def test_duration_is_the_path_length_optimum_when_joint_caps_do_not_bind(p0, p1,
     try:
         traj = plan_linear(q0, goal, CONFIG, caps=LOOSE_JOINTS)
     except MotionError as err:
-        assume(err.limit in ("ik", "ik_continuity", "singularity"))
+        assume(err.limit in ("ik", "ik_continuity", "singularity", "joint_limits"))
         return
     check_linear(traj, q0, goal, LIM.max_tcp_speed_mm_s, LOOSE_JOINTS)
     bound = time_optimal_duration(traj.info.path_mm, LIM.max_tcp_speed_mm_s, LIM.max_tcp_acc_mm_s2,
@@ -298,7 +298,7 @@ def test_retarget_mid_motion_keeps_caps_and_continuity(frac, p2):
     try:
         new = retarget(traj, t_switch, goal, CONFIG)
     except MotionError as err:
-        assume(err.limit in ("ik", "ik_continuity", "min_speed_mm_s", "singularity"))
+        assume(err.limit in ("ik", "ik_continuity", "min_speed_mm_s", "singularity", "joint_limits"))
         return
     assert np.allclose(new.joints_at(0.0), q_switch, atol=1e-9)
     whole = np.vstack([sample_until(traj, t_switch), sample(new)[2]])
