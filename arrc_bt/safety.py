@@ -251,6 +251,15 @@ def check_trajectory(traj: Trajectory, config: Config, tcp_offset_mm: Vec3, enve
         check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={t:.2f} s: TCP", tol_mm=SAMPLE_TOL_MM)
 
 
+def _fence_dt(mode: SafetyMode, config: Config) -> float:
+    """Fence sampling step: the TCP moves at most ``FENCE_STEP_MM`` between samples at the speed cap in force."""
+    return min(0.02, FENCE_STEP_MM / mode.motion_caps(config).tcp_speed_mm_s)
+
+
+#: Largest TCP travel between two fence samples of a planned trajectory.
+FENCE_STEP_MM = 3.0
+
+
 def _refusal_from(err: MotionError) -> Refusal:
     return err if isinstance(err, Refusal) else Refusal(err.reason, limit=err.limit, value=err.value,
                                                        limit_value=err.limit_value)
@@ -287,7 +296,7 @@ def gate_linear(q_start: Any, goal_T: np.ndarray, config: Config, speed_mm_s: fl
         traj = motion.plan_linear(q0, goal_T, config, speed_mm_s, offset, caps=mode.motion_caps(config))
     except MotionError as err:
         raise _refusal_from(err) from None
-    check_trajectory(traj, config, offset, envelope, floor_z_mm)
+    check_trajectory(traj, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
     return traj
 
 
@@ -315,7 +324,7 @@ def gate_retarget(traj: Trajectory, t: float, goal_T: np.ndarray, config: Config
         new = motion.retarget(traj, t, goal_T, config, speed_mm_s, offset, caps=mode.motion_caps(config))
     except MotionError as err:
         raise _refusal_from(err) from None
-    check_trajectory(new, config, offset, envelope, floor_z_mm)
+    check_trajectory(new, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
     return new
 
 
@@ -344,7 +353,7 @@ def gate_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | N
         traj = motion.plan_joint(q0, q1, config, speed_deg_s, offset, caps=mode.motion_caps(config))
     except MotionError as err:
         raise _refusal_from(err) from None
-    check_trajectory(traj, config, offset, envelope, floor_z_mm)
+    check_trajectory(traj, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
     return traj
 
 
