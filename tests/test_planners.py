@@ -470,3 +470,30 @@ def test_claude_behind_anthropic_base_url_survives_broken_bodies(cfg, monkeypatc
             with pytest.raises(PlannerError, match=re.escape(outcome)):
                 planner.plan(_request(cfg))
     assert server.paths and all(p == "/v1/messages" for p in server.paths)
+
+
+def test_offline_never_emits_an_invalid_plan_for_arbitrary_instructions(cfg):
+    """Whatever the words and whatever entries rank first: a validated plan or a PlannerError, nothing else."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    entries = load_entries(cfg)
+    words = ["pick", "up", "put", "place", "the", "into", "on", "onto", "from", "bring", "me", "find", "gently",
+             "go", "home", "let", "go", "hover", "over", "and", "it", "can", "you", "tray", "bin", "bottle", "box",
+             "screwdriver", "cube", "can", "block", "cup", "tool", "carton", "flask", "banana", "->", "?", ","]
+    planner = OfflinePlanner()
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(st.lists(st.sampled_from(words), min_size=1, max_size=14), st.randoms(use_true_random=False),
+           st.booleans())
+    def check(tokens, rnd, use_rag):
+        order = list(entries)
+        rnd.shuffle(order)
+        hits = [Hit.from_entry(e, 0.9 - i * 0.01) for i, e in enumerate(order[:10])]
+        try:
+            plan = planner.plan(PlanRequest(" ".join(tokens), cfg, tuple(hits), WORLD, use_rag=use_rag))
+        except PlannerError:
+            return
+        validate(plan.to_json(), cfg)
+
+    check()

@@ -176,8 +176,10 @@ class OfflinePlanner:
         return plan
 
     def names(self, request: PlanRequest) -> dict[str, set[str]]:
-        """Every name the planner understands: lexicon, scene labels, and (with RAG) retrieved aliases."""
+        """Every name the planner understands: lexicon, objects.yaml and scene labels, (with RAG) retrieved aliases."""
         names = self.lexicon.names()
+        for label in _catalogue(request.config):       # the cell's own labels are always understood
+            names.setdefault(str(label), set()).add(str(label).replace("_", " "))
         for row in request.world:
             label = str(row.get("label", ""))
             if label:
@@ -210,6 +212,7 @@ class OfflinePlanner:
                 notes.append(f"only one object can be held: planning for the {targets[0]}, not {list(targets[1:])}")
                 targets = targets[:1]
             steps = self._instantiate(tpl.steps, targets, dest, cfg)
+        notes += _catalogue_notes(cfg, targets, dest, steps)
         steps, provenance = self._fill(steps, hits, request.instruction, targets, dest)
         if provenance:
             notes.append("params: " + "; ".join(provenance))
@@ -499,6 +502,35 @@ class OfflinePlanner:
             else:
                 params[name] = v
         return {"action": step["action"], "params": params}
+
+
+def _catalogue(cfg: Config) -> Mapping[str, Any]:
+    import yaml
+
+    try:
+        data = yaml.safe_load(cfg.objects_file.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError):
+        return {}
+    objects = data.get("objects") if isinstance(data, dict) else None
+    return objects if isinstance(objects, dict) else {}
+
+
+def _catalogue_notes(cfg: Config, targets: Sequence[str], dest: str | None,
+                     steps: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Warnings from ``config/objects.yaml``: a target without a tag cannot be observed, one without a grasp
+    hint cannot be picked. Notes, not errors: the catalogue may lag behind a new knowledge entry."""
+    cat = _catalogue(cfg)
+    grasps = any(s["action"] == "DESCEND_TO_GRASP" for s in steps)
+    out = []
+    for label in [*targets, *([dest] if dest else [])]:
+        spec = cat.get(label)
+        if not isinstance(spec, dict):
+            continue
+        if "tag" not in spec:
+            out.append(f"warning: the {label} carries no AprilTag in objects.yaml, so no scan can observe it")
+        elif grasps and label in targets and "grasp" not in spec:
+            out.append(f"warning: the {label} has no grasp hint in objects.yaml")
+    return out
 
 
 def _fmt(v: Any) -> str:
