@@ -8,9 +8,9 @@ hang the run.
 from __future__ import annotations
 
 import py_trees
+
 from arrc_bt.behaviours.action import ActionLeaf
 from arrc_bt.behaviours.guards import Timeout
-
 from arrc_bt.context import TaskContext
 from arrc_bt.executor import EMERGENCY_RETREAT, ActionFactory
 

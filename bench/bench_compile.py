@@ -10,25 +10,39 @@ actions, so the difference is what our guards cost per tick.
 from __future__ import annotations
 
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import py_trees
 from py_trees.common import Status
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
-from scripted import ScriptedFactory  # noqa: E402
-
-from arrc_bt.behaviours.action import ActionLeaf  # noqa: E402
-from arrc_bt.compiler import compile_plan  # noqa: E402
-from arrc_bt.config import load_config  # noqa: E402
-from arrc_bt.context import TaskContext  # noqa: E402
-from arrc_bt.plan import validate  # noqa: E402
-from arrc_bt.ports import ManualClock  # noqa: E402
+from arrc_bt.behaviours.action import ActionLeaf
+from arrc_bt.compiler import compile_plan
+from arrc_bt.config import load_config
+from arrc_bt.context import TaskContext
+from arrc_bt.executor import Action, Progress
+from arrc_bt.plan import validate
+from arrc_bt.ports import ManualClock
 
 CFG = load_config()
+
+
+class Steps(Action):
+    """Succeeds after ``n`` ticks: the cheapest possible leaf, so the tree's own cost is what is measured."""
+
+    def __init__(self, kind: str, n: int):
+        super().__init__(kind)
+        self.n, self.i = n, 0
+
+    def on_start(self, now: float) -> None:
+        self.i = 0
+
+    def on_step(self, now: float) -> Progress:
+        self.i += 1
+        return Progress.SUCCESS if self.i >= self.n else Progress.RUNNING
+
+
+def factory(n: int = 2):
+    return lambda kind, step: Steps(kind, n)
 STEPS = 20
 TICKS_PER_STEP = 50
 
@@ -56,12 +70,12 @@ def main() -> None:
     doc = plan_doc()
     plan = validate(doc, CFG)
     validate_t = timed(lambda: validate(doc, CFG), 50)
-    compile_t = timed(lambda: compile_plan(plan, CFG, ScriptedFactory(), TaskContext.create(ManualClock())), 50)
+    compile_t = timed(lambda: compile_plan(plan, CFG, factory(), TaskContext.create(ManualClock())), 50)
 
     def run_compiled() -> tuple[float, int]:
         clock = ManualClock()
         ctx = TaskContext.create(clock)
-        task = compile_plan(plan, CFG, ScriptedFactory(default=(TICKS_PER_STEP, "SUCCESS")), ctx)
+        task = compile_plan(plan, CFG, factory(TICKS_PER_STEP), ctx)
         n, t = 0, time.perf_counter()
         while task.root.status in (Status.RUNNING, Status.INVALID) or n == 0:
             task.tree.tick()
@@ -72,8 +86,8 @@ def main() -> None:
     def run_bare() -> tuple[float, int]:
         clock = ManualClock()
         ctx = TaskContext.create(clock)
-        factory = ScriptedFactory(default=(TICKS_PER_STEP, "SUCCESS"))
-        leaves = [ActionLeaf(s.action, factory(s.action, s), ctx, s) for s in plan.steps]
+        make = factory(TICKS_PER_STEP)
+        leaves = [ActionLeaf(s.action, make(s.action, s), ctx, s) for s in plan.steps]
         tree = py_trees.trees.BehaviourTree(py_trees.composites.Sequence("bare", memory=True, children=leaves))
         n, t = 0, time.perf_counter()
         while tree.root.status in (Status.RUNNING, Status.INVALID) or n == 0:

@@ -20,10 +20,9 @@ import numpy as np
 
 
 def bench(renderer: str, frames: int, scene: str) -> dict:
+    from arrc_bt.config import load_config
     from arrc_bt.sim.camera import CameraNoise, SimCamera
     from arrc_bt.sim.cell import make_sim_cell
-
-    from arrc_bt.config import load_config
 
     config = load_config()
     t0 = time.perf_counter()

@@ -20,11 +20,11 @@ import time
 
 import numpy as np
 import pybullet as pb
-from arrc_bt.sim.ports import PHYSICS_HZ, PhysicsStepper
-from arrc_bt.sim.robot import load_robot
 
 from arrc_bt import kinematics as kin
 from arrc_bt.config import load_config
+from arrc_bt.sim.ports import PHYSICS_HZ, PhysicsStepper
+from arrc_bt.sim.robot import load_robot
 
 TABLE_TOP_M = 0.04
 

@@ -20,13 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
+
+from arrc_bt.config import Config
+from arrc_bt.ports import Cell
 from arrc_bt.sim.camera import CameraNoise, SimCamera, load_renderer, quiet_stdout
 from arrc_bt.sim.objects import BuiltObject, MeshDir, build_object, build_table, quat_to_matrix
 from arrc_bt.sim.ports import PhysicsStepper, SimClock
 from arrc_bt.sim.scene import Layout, load_layout
-
-from arrc_bt.config import Config
-from arrc_bt.ports import Cell
 
 log = logging.getLogger(__name__)
 

@@ -63,10 +63,10 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as pb
-from arrc_bt.sim.ports import PHYSICS_HZ, SimArm, SimGripper
 
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
+from arrc_bt.sim.ports import PHYSICS_HZ, SimArm, SimGripper
 
 #: Rated joint speed of the UF850 (URDF velocity limit; the published spec says 180 deg/s).
 JOINT_MAX_VELOCITY_RAD_S = 3.14

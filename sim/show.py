@@ -12,9 +12,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-from arrc_bt.sim.camera import CameraNoise, SceneCamera
 
 from arrc_bt.config import Config
+from arrc_bt.sim.camera import CameraNoise, SceneCamera
 
 
 def depth_image(depth_m: np.ndarray, lo_m: float | None = None, hi_m: float | None = None) -> np.ndarray:
@@ -81,6 +81,7 @@ def scene_show(config: Config, name: str, seed: int = 0, out_dir: str | Path = "
         ConfigError: the scene or objects file is wrong (file and key named).
     """
     import imageio.v2 as imageio
+
     from arrc_bt.sim.cell import make_sim_cell
 
     out = Path(out_dir)

@@ -120,8 +120,7 @@ def test_run_refuses_a_rate_that_does_not_divide_the_physics_rate(capsys):
 
 
 def test_the_cli_physics_rate_is_the_simulators():
-    from arrc_bt.sim.ports import PHYSICS_HZ as SIM_HZ
-
     from arrc_bt.cli import PHYSICS_HZ
+    from arrc_bt.sim.ports import PHYSICS_HZ as SIM_HZ
 
     assert PHYSICS_HZ == SIM_HZ

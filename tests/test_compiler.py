@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 from py_trees.common import Status
-from scripted import ScriptedFactory
 
 from arrc_bt.compiler import compile_plan
 from arrc_bt.config import load_config
@@ -13,6 +12,7 @@ from arrc_bt.plan import validate
 from arrc_bt.ports import ManualClock
 from arrc_bt.render import tree_text
 from arrc_bt.runner import Runner
+from scripted import ScriptedFactory
 
 CFG = load_config()
 DT = 0.1

@@ -355,9 +355,8 @@ def sim_views(sim_config):
 @pytest.fixture(scope="module")
 def clean_run(sim_config, sim_views):
     """(cell, [(joints, frame), ...]) on the default scene with clean renders."""
-    from arrc_bt.sim.cell import make_sim_cell
-
     from arrc_bt.calibration import move_joints
+    from arrc_bt.sim.cell import make_sim_cell
 
     cell = make_sim_cell(sim_config, "default", seed=0)
     frames = []
@@ -415,7 +414,6 @@ def test_world_rejects_an_injected_outlier_frame(clean_run, sim_config):
 @pytest.mark.sim
 def test_an_unobserved_object_goes_stale_on_the_sim_clock(sim_config):
     from arrc_bt.sim.cell import make_sim_cell
-
     from arrc_bt.world import WorldModel, WorldOptions
 
     cell = make_sim_cell(sim_config, "default", seed=0)
@@ -444,10 +442,9 @@ def test_an_unobserved_object_goes_stale_on_the_sim_clock(sim_config):
     {"depth_sigma_m": 0.0, "depth_dropout": 0.995, "blur_sigma_px": 0.0, "colour_sigma": 0.0},    # no depth
 ])
 def test_noise_and_dropout_degrade_gracefully_never_confidently_wrong(sim_config, sim_views, noise):
+    from arrc_bt.calibration import move_joints
     from arrc_bt.sim.camera import CameraNoise
     from arrc_bt.sim.cell import make_sim_cell
-
-    from arrc_bt.calibration import move_joints
     from arrc_bt.world import WorldOptions
 
     min_conf = WorldOptions().min_confidence

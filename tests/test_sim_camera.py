@@ -5,12 +5,12 @@ import dataclasses
 import numpy as np
 import pupil_apriltags
 import pytest
-from arrc_bt.sim import camera as simcam
-from arrc_bt.sim.cell import make_sim_cell
 
 from arrc_bt import tags
 from arrc_bt.config import load_config
 from arrc_bt.ports import Frame
+from arrc_bt.sim import camera as simcam
+from arrc_bt.sim.cell import make_sim_cell
 
 pytestmark = pytest.mark.sim
 

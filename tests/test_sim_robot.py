@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pybullet as pb
 import pytest
-from arrc_bt.sim.ports import PHYSICS_HZ, PhysicsStepper, SimClock
-from arrc_bt.sim.robot import load_robot
 
 from arrc_bt import kinematics as kin
 from arrc_bt import ports
 from arrc_bt.config import load_config
+from arrc_bt.sim.ports import PHYSICS_HZ, PhysicsStepper, SimClock
+from arrc_bt.sim.robot import load_robot
 
 pytestmark = pytest.mark.sim
 

@@ -10,13 +10,13 @@ import pupil_apriltags
 import pybullet as pb
 import pytest
 import yaml
-from arrc_bt.sim.cell import make_sim_cell
-from arrc_bt.sim.objects import grasp_from_tag, load_objects
-from arrc_bt.sim.scene import clearance_mm, load_layout
 
 from arrc_bt import kinematics as kin
 from arrc_bt import tags
 from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, load_config
+from arrc_bt.sim.cell import make_sim_cell
+from arrc_bt.sim.objects import grasp_from_tag, load_objects
+from arrc_bt.sim.scene import clearance_mm, load_layout
 
 pytestmark = pytest.mark.sim
 
