@@ -5,5 +5,5 @@ description: bottle, box, screwdriver and tray; every tag visible from home
 fixed:
   - {object: bottle, xy_mm: [350.0, 80.0], yaw_deg: 0.0}
   - {object: box, xy_mm: [410.0, -60.0], yaw_deg: 20.0}
-  - {object: screwdriver, xy_mm: [470.0, 110.0], yaw_deg: -25.0}
+  - {object: screwdriver, xy_mm: [500.0, 120.0], yaw_deg: -25.0}
   - {object: tray, xy_mm: [460.0, -200.0], yaw_deg: 0.0}
