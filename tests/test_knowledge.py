@@ -162,9 +162,11 @@ def test_index_then_nothing_changed_embeds_nothing(cfg, kb_copy, kb_store, index
 @pytest.mark.kb
 def test_reopening_the_store_in_a_new_process_finds_the_embedding_function(kb_copy, kb_store, indexed):
     code = ("import os; os.environ['HF_HUB_OFFLINE']='1'\n"
-            "from arrc_bt.knowledge import open_collection\n"
-            f"col = open_collection({str(kb_copy)!r}, {str(kb_store)!r})\n"
-            "print(type(col._embedding_function).__name__, col.count())")
+            "import chromadb\n"
+            "from arrc_bt.knowledge import collection_name, embedding_function\n"
+            "embedding_function()   # registers the class, as every arrc_bt entry point does\n"
+            f"col = chromadb.PersistentClient({str(kb_store)!r}).get_collection(collection_name({str(kb_copy)!r}))\n"
+            "print(type(col.configuration['embedding_function']).__name__, col.count())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == f"MiniLMEmbeddingFunction {indexed.total}"
