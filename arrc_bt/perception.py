@@ -96,7 +96,12 @@ class PerceptionOptions:
         range_tolerance: relative disagreement between the depth range and the tag-pose range beyond which
             the observation is marked inconsistent and its confidence cut to ``inconsistent_confidence``.
         fallback: ``"tag_pose"`` uses the tag's own pose when depth is missing; ``"drop"`` drops the tag.
-        fallback_confidence: factor applied to the confidence of a tag-pose fallback.
+        fallback_confidence: factor applied to the confidence of a tag-pose fallback, which is further
+            scaled by ``1 / (1 + (sigma / fallback_sigma_mm)^2)`` with the expected range error
+            ``sigma = fallback_size_px * range / side_px``: a tag pose gets its range from the tag's apparent
+            size, so its error grows with range over pixel size (measured in the sim: up to 0.47 px
+            equivalent, typically 0.2; 18 mm at 74 cm for a 19 px tag). Close up (the hover pose) a
+            fallback can still be fused; far away it is reported but not believed.
         inconsistent_confidence: factor applied when depth and tag pose disagree.
         depth_sigma_mm: standard error (mm) of the fitted centre depth at which confidence halves.
         depth_effective_pixels: cap on the independent samples assumed in a region (correlated noise).
@@ -120,6 +125,8 @@ class PerceptionOptions:
     range_tolerance: float = 0.12
     fallback: str = "tag_pose"
     fallback_confidence: float = 0.5
+    fallback_size_px: float = 0.3
+    fallback_sigma_mm: float = 3.0
     inconsistent_confidence: float = 0.2
     depth_sigma_mm: float = 1.5
     depth_effective_pixels: int = 25
@@ -553,8 +560,9 @@ class TagPerception:
         Confidence = margin · hamming · size · depth quality · source · consistency, each in [0, 1]:
         ``min(1, margin / good_decision_margin)``; ``1, 0.6, 0.3`` for 0, 1, 2 corrected bits; the black-ring side
         ramped from ``min_side_px`` to ``good_side_px``; ``1 / (1 + (stderr / depth_sigma_mm)^2) · min(1, valid
-        fraction / 0.6)``; ``fallback_confidence`` for a tag-pose fallback; ``inconsistent_confidence`` when depth
-        and tag pose disagree by more than ``range_tolerance``.
+        fraction / 0.6)``; for a tag-pose fallback instead ``fallback_confidence`` scaled by its expected range
+        error (see :class:`PerceptionOptions`); ``inconsistent_confidence`` when depth and tag pose disagree by
+        more than ``range_tolerance``.
         """
         if T_base_cam is None:
             if frame.joints is None:
@@ -601,7 +609,9 @@ class TagPerception:
                     continue
                 p_cam = det.T_cam_tag[:3, 3].copy()
                 R_ct = det.T_cam_tag[:3, :3]
-                f_depth, source, spread = opts.fallback_confidence, "tag_pose", math.nan
+                sigma = opts.fallback_size_px * float(np.linalg.norm(p_cam)) / det.side_px
+                f_depth = opts.fallback_confidence / (1.0 + (sigma / opts.fallback_sigma_mm) ** 2)
+                source, spread = "tag_pose", math.nan
             f_margin = min(1.0, det.decision_margin / opts.good_decision_margin)
             f_ham = (1.0, 0.6, 0.3)[min(det.hamming, 2)]
             f_size = float(np.clip((det.side_px - opts.min_side_px) / (opts.good_side_px - opts.min_side_px),

@@ -1,14 +1,15 @@
 """Perception benchmark: accuracy, detection rate and time per frame over random eye-in-hand views.
 
-For each case (clean renders, a realistic D435-like noise model, a heavy one) the arm is placed at N random
+For each case (clean renders, a realistic D435-like noise model, a heavy one, and depth gone altogether so
+every observation is the tag-pose fallback) the arm is placed at N random
 joint configurations whose camera looks at one of the scene's tags from 30-60 cm (tilt up to 35 deg, any
 roll about the optical axis), found by IK through the configured hand-eye mount and teleported there
 (``SimRobot.reset_joints``: no physics is needed to look). Each frame comes from the cell's own camera port
 (``cell.camera.capture()``, joints included) and goes through the same code a run uses:
 ``TagPerception.observe`` (detect + depth fusion + FK + hand-eye) and ``WorldModel.update``.
 
-Ground truth is ``cell.ground_truth.tag_world_pose``. The sim's tag quads float 0.4 mm above their faces
-(``sim.objects.TAG_LIFT_MM``), which is included in the errors as measured.
+Ground truth is ``cell.ground_truth.tag_world_pose`` (the drawn tag quad). Time per frame is given as wall
+time and as CPU time of this process (the machine is shared: CPU time is the steadier figure).
 
 A tag counts as *visible* when its four corners project inside the image, the segmentation at its centre
 is the object (not occluded), it faces the camera (< 70 deg) and its black ring spans >= 10 px.
@@ -44,6 +45,7 @@ CASES = {
     "clean": None,
     "realistic": {"depth_sigma_m": 0.002, "depth_dropout": 0.01, "blur_sigma_px": 0.7, "colour_sigma": 3.0},
     "heavy": {"depth_sigma_m": 0.01, "depth_dropout": 0.25, "blur_sigma_px": 1.2, "colour_sigma": 8.0},
+    "no-depth": {"depth_dropout": 0.999, "blur_sigma_px": 0.7, "colour_sigma": 3.0},   # tag-pose fallback only
 }
 
 
@@ -116,15 +118,16 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
         robot = cell.sim.robot
         pos_err, yaw_err, conf_wrong, fallback = [], [], 0, 0
         n_visible = n_detected = 0
-        t_frame, t_capture = [], []
+        t_frame, t_capture, t_cpu = [], [], []
         for q, _ in views:
             robot.reset_joints(q)
             t0 = time.perf_counter()
             frame = cell.camera.capture()
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             obs = perception.observe(frame)
             world.update(obs)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
+            t_cpu.append(c2 - c1)
             t_capture.append(t1 - t0)
             t_frame.append(t2 - t1)
             T_cam = cell.sim.camera.pose()
@@ -155,6 +158,7 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
             "fallback": fallback, "conf_wrong": conf_wrong,
             "fused_max": max(fused) if fused else math.nan,
             "ms_med": 1e3 * np.median(t_frame), "ms_p95": 1e3 * np.percentile(t_frame, 95),
+            "cpu_ms": 1e3 * np.median(t_cpu),
             "capture_ms": 1e3 * np.median(t_capture), "renderer": cell.sim.renderer,
         }
     finally:
@@ -162,10 +166,9 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
 
 
 def bench_calibration(config, seeds, n_views):
-    from arrc_bt.sim.camera import CameraNoise
-
     from arrc_bt.calibration import METHODS, calibrate_hand_eye_sim, solve_hand_eye
     from arrc_bt.config import MountConfig
+    from arrc_bt.sim.camera import CameraNoise
 
     base = config.camera.hand_eye
     table: dict[tuple[str, str, str], list[tuple[float, float]]] = {}
@@ -234,17 +237,19 @@ def main() -> None:
           f"{args.poses} random views 30-60 cm, tilt <= 35 deg; quad_sigma {opts.quad_sigma}, "
           f"quad_decimate {opts.quad_decimate}")
     head = (f"{'case':<10} {'poses':>5} {'obs':>4} {'pos med':>8} {'p95':>6} {'max':>6} {'yaw med':>8} {'p95':>6} "
-            f"{'detect':>7} {'fallbk':>6} {'conf>5mm':>8} {'fused':>6} {'ms med':>7} {'p95':>6} {'render':>7}")
+            f"{'detect':>7} {'fallbk':>6} {'conf>5mm':>8} {'fused':>6} {'ms med':>7} {'p95':>6} {'cpu ms':>6} "
+            f"{'render':>7}")
     print(head)
     print("-" * len(head))
     for r in rows:
         print(f"{r['case']:<10} {r['poses']:>5} {r['obs']:>4} {r['pos_med']:>6.2f}mm {r['pos_p95']:>6.2f} "
               f"{r['pos_max']:>6.2f} {r['yaw_med']:>6.2f}\u00b0 {r['yaw_p95']:>6.2f} {100 * r['det_rate']:>6.1f}% "
               f"{r['fallback']:>6} {r['conf_wrong']:>8} {r['fused_max']:>6.2f} {r['ms_med']:>7.1f} "
-              f"{r['ms_p95']:>6.1f} {r['capture_ms']:>6.1f}")
-    print("pos: |observed - true tag centre| (mm, includes the sim's 0.4 mm tag lift); detect: detected / visible "
-          "tags; conf>5mm: observations the world would fuse (confidence >= min) yet > 5 mm off; fused: worst "
-          "world-model error after all frames (mm); ms: detect + fuse per frame; render: capture (ms)")
+              f"{r['ms_p95']:>6.1f} {r['cpu_ms']:>6.1f} {r['capture_ms']:>7.1f}")
+    print("pos: |observed - true tag centre| (mm); detect: detected / visible tags; fallbk: tag-pose fallbacks "
+          "(no depth); conf>5mm: observations the world would fuse (confidence >= min) yet > 5 mm off; fused: "
+          "worst world-model error after all frames (mm); ms: detect + fuse per frame, wall; cpu ms: the same "
+          "in CPU time; render: capture (ms)")
 
 
 if __name__ == "__main__":
