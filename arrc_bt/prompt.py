@@ -249,7 +249,9 @@ def build_replan_prompt(instruction: str, hits: Sequence[Hit], cfg: Config, fail
     all_hits = list(hits) + [h for h in failure.hits if h.id not in {x.id for x in hits}]
     user = "\n\n".join([
         f"Instruction: {instruction.strip()}",
-        f"The previous plan failed at {step}: {failure.reason}\nThis is replan attempt {failure.attempt}.",
+        f"The previous plan failed at {step}: {failure.reason}"
+        + (f" (kind: {failure.kind})" if getattr(failure, "kind", "") else "")
+        + f"\nThis is replan attempt {failure.attempt}.",
         "Plan that failed:\n" + prev,
         "Environment now:\n" + world_text(seen),
         "Retrieved knowledge:\n" + hits_text(all_hits),

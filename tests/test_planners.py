@@ -497,3 +497,16 @@ def test_offline_never_emits_an_invalid_plan_for_arbitrary_instructions(cfg):
         validate(plan.to_json(), cfg)
 
     check()
+
+
+def test_offline_replan_follows_the_runner_kind(cfg):
+    planner = OfflinePlanner()
+    req = _request(cfg, "pick up the bottle", _entry_hits(cfg, ["template-pick", "safety-recovery-timeout"]))
+    plan = planner.plan(req)
+    with pytest.raises(PlannerError, match=r"no recovery for this failure \(violation\)"):
+        planner.replan(req, Failure("object not observed", 2, "APPROACH_OBJECT", "bottle", plan=plan,
+                                    kind="violation"))
+    new = planner.replan(req, Failure("step ran out of time", 2, "APPROACH_OBJECT", "bottle", plan=plan,
+                                      kind="timeout"))
+    assert new.steps[0].action == "APPROACH_OBJECT" and new.steps[0].params["timeout_sec"] == 60
+    assert OpenAICompatPlanner(base_url="http://127.0.0.1:1/v1").llm_url == "http://127.0.0.1:1/v1"

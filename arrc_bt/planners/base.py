@@ -77,6 +77,8 @@ class Failure:
         attempt: 1 for the first replan of this run, 2 for the second, ...
         plan: the plan that failed (planners continue from the failed step).
         hits: knowledge retrieved for the failure (e.g. recovery entries), if the caller queried for them.
+        kind: the runner's classification, if it has one: ``not_found``, ``timeout``, ``violation``,
+            ``refused``, ``failed`` (then the reason text decides), ``planner``.
     """
 
     reason: str
@@ -87,9 +89,11 @@ class Failure:
     attempt: int = 1
     plan: Plan | None = None
     hits: tuple[Hit, ...] = ()
+    kind: str = ""
 
     def to_json(self) -> dict[str, Any]:
-        return {"reason": self.reason, "step": None if self.step_index is None else self.step_index + 1,
+        return {"reason": self.reason, "kind": self.kind,
+                "step": None if self.step_index is None else self.step_index + 1,
                 "action": self.action, "target": self.target, "attempt": self.attempt}
 
 

@@ -414,6 +414,17 @@ class OfflinePlanner:
                     best, best_len = cls, len(n)
         return best
 
+    #: Runner failure kinds that no replan may work around.
+    NO_RECOVERY_KINDS = ("violation", "refused", "planner")
+
+    def failure_class(self, failure: Failure) -> str:
+        """The runner's kind when it names a class the lexicon knows; never a recovery after a violation."""
+        if failure.kind in self.NO_RECOVERY_KINDS:
+            return "other"
+        if failure.kind in self.lexicon.failure_classes:
+            return failure.kind
+        return self.classify(failure.reason)
+
     def _recovery(self, cls: str, request: PlanRequest, failure: Failure) -> Hit | None:
         hits = list(failure.hits) + list(request.knowledge_hits)
         if request.use_rag and self.retriever is not None:
@@ -429,10 +440,11 @@ class OfflinePlanner:
         """A recovery plan continuing from the failed step, or a PlannerError saying why there is none."""
         t0 = time.perf_counter()
         cfg = request.config
-        cls = self.classify(failure.reason)
+        cls = self.failure_class(failure)
         where = "" if failure.step_index is None else f" at step {failure.step_index + 1} ({failure.action})"
         if cls == "other":
-            raise PlannerError(f"no recovery for this failure{where}: {failure.reason}")
+            kind = f" ({failure.kind})" if failure.kind else ""
+            raise PlannerError(f"no recovery for this failure{kind}{where}: {failure.reason}")
         rec = self._recovery(cls, request, failure) if request.use_rag else None
         allowed = rec.recovery.attempts if rec is not None and rec.recovery is not None else 1
         base = failure.plan

@@ -24,7 +24,8 @@ class OpenAICompatPlanner(LLMPlanner):
     """Plans with a model behind an OpenAI-compatible ``/v1/chat/completions``.
 
     Args:
-        llm_url: base URL, e.g. ``http://127.0.0.1:11434/v1`` (default ``$ARRC_LLM_URL``).
+        llm_url: base URL, e.g. ``http://127.0.0.1:11434/v1`` (default ``$ARRC_LLM_URL``); ``base_url`` is
+            accepted as another name for it.
         model: model name (default ``$ARRC_LLM_MODEL`` or ``"local"``).
         api_key: default ``$OPENAI_API_KEY`` or a placeholder (local servers rarely check it).
         timeout_s / max_retries: per request; the SDK's own retries.
@@ -36,9 +37,9 @@ class OpenAICompatPlanner(LLMPlanner):
 
     def __init__(self, llm_url: str | None = None, model: str | None = None, api_key: str | None = None,
                  timeout_s: float = 120.0, max_retries: int = 1, mode: str | None = None, temperature: float = 0.0,
-                 max_tokens: int = 4096, http_client: Any = None, **kwargs: Any):
+                 max_tokens: int = 4096, http_client: Any = None, base_url: str | None = None, **kwargs: Any):
         super().__init__(**kwargs)
-        self.llm_url = llm_url or os.environ.get("ARRC_LLM_URL")
+        self.llm_url = llm_url or base_url or os.environ.get("ARRC_LLM_URL")
         self.model = model or os.environ.get("ARRC_LLM_MODEL") or "local"
         self.api_key = api_key or os.environ.get("OPENAI_API_KEY") or "unused"
         self.timeout_s = timeout_s
