@@ -367,3 +367,40 @@ def test_crowded_random_scene_fails_with_scene_seed_and_object(tmp_path):
     _edit(root / "scenes" / "cluttered.yaml", crowd)
     with pytest.raises(ConfigError, match=r"seed 5: could not place"):
         load_layout(load_config(root), "cluttered", 5)
+
+
+# ------------------------------------------------------------------------------------------ looking
+
+
+def test_scene_show_writes_pictures_and_the_object_list(tmp_path):
+    import imageio.v2 as imageio
+
+    from arrc_bt.sim.show import scene_show
+
+    paths = scene_show(CONFIG, "default", 0, tmp_path / "out")
+    assert {p.name for p in paths} == {"overview.png", "top.png", "home_color.png", "home_depth.png", "objects.txt"}
+    home = imageio.imread(tmp_path / "out" / "home_color.png")
+    assert home.shape == (CONFIG.camera.intrinsics.height, CONFIG.camera.intrinsics.width, 3)
+    for name in ("overview.png", "top.png", "home_depth.png"):
+        assert imageio.imread(tmp_path / "out" / name).std() > 10.0, name
+    text = (tmp_path / "out" / "objects.txt").read_text()
+    assert "tags read from home: [1, 2, 3, 10]" in text
+    layout = load_layout(CONFIG, "default")
+    rows = {line.split()[0]: line.split() for line in text.splitlines() if not line.startswith(("#", "label"))}
+    assert set(rows) == set(layout.labels())
+    for placed in layout.objects:
+        row = rows[placed.label]
+        assert int(row[2]) == placed.spec.tag.id
+        assert float(row[3]) == pytest.approx(placed.xy_mm[0], abs=1.0)
+        assert float(row[4]) == pytest.approx(placed.xy_mm[1], abs=1.0)
+
+
+def test_gui_without_a_display_runs_headless(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    cell = make_sim_cell(CONFIG, "default", gui=True, renderer="tiny", with_robot=False)
+    try:
+        assert cell.sim.renderer == "tiny"
+        assert cell.camera.capture().color.std() > 10.0
+    finally:
+        cell.close()
