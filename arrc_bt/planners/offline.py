@@ -491,6 +491,7 @@ class OfflinePlanner:
                 new = [dict(s, params={**s["params"], "timeout_sec": min(pb.timeout_sec[1],
                                                                           1.5 * float(s["params"]["timeout_sec"]))})
                        if s["action"] not in ("OPEN_GRIPPER", "CLOSE_GRIPPER") else s for s in new]
+        new = self._fit_budget([{"action": s["action"], "params": dict(s["params"])} for s in new], cfg, notes)
         doc = {"goal": base.goal, "reasoning": " | ".join(notes), "steps": new}
         return self._finish(doc, request, notes, t0)
 
