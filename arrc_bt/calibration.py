@@ -111,6 +111,7 @@ class HandEyeResult:
         reference_error_mm, reference_error_deg: distance from a known mount (the sim's), when given.
         samples: the views used.
         tag: the calibration tag, when known.
+        skipped: views that were planned but not used, and why.
         written_to: the file updated, when written.
     """
 
@@ -126,6 +127,7 @@ class HandEyeResult:
     reference_error_deg: float | None = None
     samples: tuple[CalibrationSample, ...] = ()
     tag: TagSpec | None = None
+    skipped: tuple[str, ...] = ()
     written_to: Path | None = None
 
     @property
@@ -151,6 +153,8 @@ class HandEyeResult:
                 if "error_mm" in m:
                     row += f"   {m['error_mm']:>10.2f}  {m['error_deg']:>11.3f}"
                 lines.append(row)
+        for note in self.skipped:
+            lines.append(f"  skipped {note}")
         if self.written_to is not None:
             lines.append(f"  written to {self.written_to}")
         return "\n".join(lines)
@@ -442,48 +446,71 @@ def view_poses(target_mm: Sequence[float], H_flange_cam: np.ndarray, n: int, see
     return out
 
 
-def move_joints(cell: Cell, q_goal: np.ndarray, joint_speed_deg_s: float, period_s: float,
+def move_joints(cell: Cell, q_goal: np.ndarray, config: Config, speed_deg_s: float | None = None,
                 settle_s: float = 0.3, timeout_s: float = 60.0) -> np.ndarray:
-    """Interpolate the arm to ``q_goal`` in joint space at ``joint_speed_deg_s``, one setpoint per tick.
+    """Move the arm to ``q_goal`` through the safety gate and settle there; returns the measured joints.
 
-    Returns the measured joints after settling. Raises RuntimeError on an arm fault or a timeout.
+    The move is planned by :func:`arrc_bt.safety.gate_joint` (joint and TCP caps, jerk-limited, the whole
+    path checked against the workspace fence and the single-move limit), exactly as an arc-scan view is,
+    and followed with one setpoint per control tick, so calibration is as safe on hardware as a run.
+
+    Raises:
+        arrc_bt.safety.Refusal: the gate refuses the move (naming the limit).
+        RuntimeError: an arm fault, or the arm does not settle within ``timeout_s``.
     """
+    from arrc_bt.safety import gate_joint
+
+    period = config.robot.control.period_s
     q0 = np.asarray(cell.arm.joint_positions(), dtype=float)
     q_goal = np.asarray(q_goal, dtype=float)
-    span = float(np.max(np.abs(q_goal - q0)))
-    n = max(1, math.ceil(span / (math.radians(joint_speed_deg_s) * period_s)))
-    for k in range(1, n + 1):
-        cell.arm.command_joints(q0 + (q_goal - q0) * (k / n))
-        cell.advance(period_s)
+    traj = gate_joint(q0, q_goal, config, speed_deg_s)
+    t = 0.0
+    while t < traj.duration:
+        t = min(t + period, traj.duration)
+        cell.arm.command_joints(traj.joints_at(t))
+        cell.advance(period)
         fault = cell.arm.fault()
         if fault:
+            cell.arm.stop()
             raise RuntimeError(f"arm fault while moving to a calibration pose: {fault}")
     t_end = cell.clock.now() + timeout_s
     settled = 0.0
     while settled < settle_s:
         cell.arm.command_joints(q_goal)
-        cell.advance(period_s)
+        cell.advance(period)
         err = float(np.max(np.abs(np.asarray(cell.arm.joint_positions()) - q_goal)))
-        settled = settled + period_s if err < math.radians(0.05) else 0.0
+        settled = settled + period if err < math.radians(0.05) else 0.0
         if cell.clock.now() > t_end:
             raise RuntimeError(f"arm did not settle at the calibration pose (joint error {math.degrees(err):.2f} deg)")
     return np.asarray(cell.arm.joint_positions(), dtype=float)
 
 
 def collect_samples(cell: Cell, joint_configs: Iterable[np.ndarray], estimator: TagPoseEstimator,
-                    joint_speed_deg_s: float, period_s: float, source: str = "depth",
-                    frames_per_pose: int = 1) -> list[CalibrationSample]:
-    """Visit each joint configuration, capture, and keep the views where the tag (and its depth) was seen."""
-    out = []
-    for q in joint_configs:
-        move_joints(cell, q, joint_speed_deg_s, period_s)
+                    config: Config, source: str = "depth", speed_deg_s: float | None = None,
+                    frames_per_pose: int = 1) -> tuple[list[CalibrationSample], list[str]]:
+    """Visit each joint configuration, capture, and keep the views where the tag (and its depth) was seen.
+
+    Returns the samples and a note per view that was skipped (refused by the gate, or the tag not measured).
+    """
+    from arrc_bt.safety import Refusal
+
+    out: list[CalibrationSample] = []
+    skipped: list[str] = []
+    for i, q in enumerate(joint_configs):
+        try:
+            move_joints(cell, q, config, speed_deg_s)
+        except Refusal as err:
+            skipped.append(f"view {i}: move refused: {err}")
+            continue
         for _ in range(frames_per_pose):
             frame = cell.camera.capture()
             joints = frame.joints if frame.joints is not None else cell.arm.joint_positions()
             s = make_sample(np.asarray(joints, float), frame, estimator, source)
-            if s is not None:
+            if s is None:
+                skipped.append(f"view {i}: tag {estimator.tag.tag_id} not measured")
+            else:
                 out.append(s)
-    return out
+    return out, skipped
 
 
 # ------------------------------------------------------------------------------------------ entry points
@@ -499,7 +526,7 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
     does not use it.
 
     Args:
-        cell: a sim or hardware cell (the motion is slow joint interpolation within the joint-speed cap).
+        cell: a sim or hardware cell (every move goes through :func:`arrc_bt.safety.gate_joint`).
         config: the cell's config (limits, TCP offset, nominal mount, control period).
         tag: the calibration tag.
         n_poses: views to visit (>= 4; 10-15 is plenty).
@@ -508,13 +535,12 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
     Raises:
         RuntimeError: the tag is not visible from the start pose, or too few views saw it.
     """
-    period = config.robot.control.period_s
     speed = min(config.robot.scan.arc.joint_speed_deg_s, config.robot.limits.max_joint_speed_deg_s)
     d = config.camera.depth
     estimator = TagPoseEstimator(tag, depth_range_m=(d.min_m, d.max_m))
     H_nom = hand_eye_matrix(config.camera.hand_eye)
     q_start = np.radians(config.robot.poses.home_joints_deg) if start_joints is None else np.asarray(start_joints)
-    q = move_joints(cell, q_start, speed, period)
+    q = move_joints(cell, q_start, config, speed)
     est = estimator.estimate(cell.camera.capture())
     if est is None:
         raise RuntimeError(f"calibration tag {tag.tag_id} ({tag.label!r}) is not visible from the start pose")
@@ -524,10 +550,12 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
                          config.robot.limits.workspace_mm)
     if len(configs) < min(n_poses, 4):
         raise RuntimeError(f"only {len(configs)} reachable views of the tag at {np.round(target)} mm")
-    samples = collect_samples(cell, configs, estimator, speed, period, source)
+    samples, skipped = collect_samples(cell, configs, estimator, config, source, speed)
     if len(samples) < 4:
-        raise RuntimeError(f"the tag was measured in only {len(samples)} of {len(configs)} views")
-    return replace(solve_hand_eye(samples, method, refine_corners, tag.printed_mm, reference), tag=tag)
+        raise RuntimeError(f"the tag was measured in only {len(samples)} of {len(configs)} views: "
+                           + "; ".join(skipped))
+    result = solve_hand_eye(samples, method, refine_corners, tag.printed_mm, reference)
+    return replace(result, tag=tag, skipped=tuple(skipped))
 
 
 def calibration_tag(config: Config, label: str | None = None, among: Iterable[str] | None = None) -> TagSpec:

@@ -361,7 +361,7 @@ def clean_run(sim_config, sim_views):
     cell = make_sim_cell(sim_config, "default", seed=0)
     frames = []
     for q in sim_views:
-        move_joints(cell, q, 25.0, sim_config.robot.control.period_s)
+        move_joints(cell, q, sim_config)
         frames.append(cell.camera.capture())
     yield cell, frames
     cell.close()
@@ -453,7 +453,7 @@ def test_noise_and_dropout_degrade_gracefully_never_confidently_wrong(sim_config
         perception = TagPerception.from_config(sim_config)
         errs = []
         for q in sim_views[:2]:
-            move_joints(cell, q, 25.0, sim_config.robot.control.period_s)
+            move_joints(cell, q, sim_config)
             for o, pos_err, yaw_err in _errors(cell, perception.observe(cell.camera.capture())):
                 errs.append(pos_err)
                 if o.confidence >= min_conf:   # what the world model would fuse
