@@ -510,3 +510,13 @@ def test_offline_replan_follows_the_runner_kind(cfg):
                                       kind="timeout"))
     assert new.steps[0].action == "APPROACH_OBJECT" and new.steps[0].params["timeout_sec"] == 60
     assert OpenAICompatPlanner(base_url="http://127.0.0.1:1/v1").llm_url == "http://127.0.0.1:1/v1"
+
+
+@pytest.mark.kb
+def test_offline_compound_instruction_appends_the_follow_up(cfg, retriever):
+    plan = plan_instruction("grab the box and then let go", cfg, world=WORLD, retriever=retriever).plan
+    actions = [s.action for s in plan.steps]
+    assert actions.index("CLOSE_GRIPPER") < len(actions) - 1 - actions[::-1].index("OPEN_GRIPPER")
+    assert "then: template-release" in plan.reasoning
+    once = plan_instruction("put the box in the tray and go home", cfg, world=WORLD, retriever=retriever).plan
+    assert [s.action for s in once.steps].count("GO_HOME") == 1

@@ -212,6 +212,7 @@ class OfflinePlanner:
                 notes.append(f"only one object can be held: planning for the {targets[0]}, not {list(targets[1:])}")
                 targets = targets[:1]
             steps = self._instantiate(tpl.steps, targets, dest, cfg)
+            steps += self._follow_ups(tpl, steps, hits, request.instruction, notes)
         notes += _catalogue_notes(cfg, targets, dest, steps)
         steps, provenance = self._fill(steps, hits, request.instruction, targets, dest)
         if provenance:
@@ -282,6 +283,35 @@ class OfflinePlanner:
         if not _uses(h.steps, "target"):
             targets = ()
         return h, targets, dest if _uses(h.steps, "destination") else None
+
+    @staticmethod
+    def _follow_ups(main: Hit, steps: Sequence[Mapping[str, Any]], hits: Sequence[Hit], instruction: str,
+                    notes: list[str]) -> list[dict[str, Any]]:
+        """Role-free templates the instruction also asks for ("... and then go home", "... and let go").
+
+        Appended after the main task unless one of the plan's last three steps already does what the
+        follow-up ends with; in the order their cues appear in the instruction.
+        """
+        low = " " + normalise(instruction) + " "
+        extra = []
+        for h in hits:
+            if h.kind != "template" or h.id == main.id or h.requires or not h.steps:
+                continue
+            if _uses(h.steps, "target") or _uses(h.steps, "destination"):
+                continue
+            found = _has_cue(instruction, h.cues)
+            if not found:
+                continue
+            pos = min(low.find(" " + normalise(c) + " ") for c in found)
+            extra.append((pos, h))
+        out: list[dict[str, Any]] = []
+        for _, h in sorted(extra, key=lambda e: (e[0], e[1].id)):
+            recent = [st["action"] for st in [*steps, *out][-3:]]
+            if h.steps[-1]["action"] in recent:        # the plan already ends that way (e.g. at home)
+                continue
+            out += [{"action": st["action"], "params": dict(st.get("params") or {})} for st in h.steps]
+            notes.append(f"then: {h.id}")
+        return out
 
     def _generic(self, roles: Roles, instruction: str, cfg: Config
                  ) -> tuple[str, list[dict[str, Any]], tuple[str, ...], str | None]:
