@@ -267,6 +267,63 @@ def test_an_object_added_only_in_yaml_appears_decodes_and_can_be_grasped(tmp_pat
         cell.close()
 
 
+def _grasp_and_lift(cell, label: str, lift_mm: float = 120.0) -> np.ndarray:
+    """Open, go above the grasp hint, descend, squeeze, lift: the executor's moves, scripted."""
+    gt = cell.ground_truth
+    spec = gt.spec(label)
+    grasp = gt.object_T(label) @ spec.grasp_in_object()
+    high, hover = grasp.copy(), grasp.copy()
+    high[2, 3] += 220.0
+    hover[2, 3] += 100.0
+    cell.gripper.command(min(spec.grasp.width_mm + 30.0, CONFIG.gripper.stroke_mm[1]), 300, 50)
+    _joint_move(cell, kin.ik(high, cell.arm.joint_positions(), TCP).q, 4.0)
+    _line(cell, hover, 100.0)
+    _line(cell, grasp)
+    cell.gripper.command(0.0, 200, 60)
+    for _ in range(int(1.0 / DT)):
+        cell.advance(DT)
+    up = grasp.copy()
+    up[2, 3] += lift_mm
+    _line(cell, up)
+    return up
+
+
+@pytest.mark.parametrize("label", ["bottle", "box", "screwdriver"])
+def test_default_objects_are_held_by_friction_through_a_300_mm_transport_and_a_stop(label):
+    cell = make_sim_cell(CONFIG, "default", renderer="tiny")
+    try:
+        gt = cell.ground_truth
+        up = _grasp_and_lift(cell, label)
+        towards = np.array([450.0, -120.0]) - up[:2, 3]
+        goal = up.copy()
+        goal[:2, 3] += 300.0 * towards / np.linalg.norm(towards)
+        _line(cell, goal, 120.0)                       # full speed to a dead stop
+        for _ in range(int(0.5 / DT)):
+            cell.advance(DT)
+        assert gt.held(label) and gt.lifted(label, 100.0), gt.contacts(label)
+        assert gt.tilt_deg(label) < 5.0
+        assert np.allclose(gt.object_pose(label)[0][:2], goal[:2, 3], atol=40.0)
+        assert cell.gripper.state().width_mm == pytest.approx(gt.spec(label).grasp.width_mm, abs=3.0)
+        assert cell.gripper.state().load >= CONFIG.gripper.grasp_min_load
+        assert cell.arm.fault() is None
+    finally:
+        cell.close()
+
+
+def test_the_occluded_screwdriver_lifts_100_mm_clear_of_the_shelf():
+    cell = make_sim_cell(CONFIG, "occluded_screwdriver", renderer="tiny")
+    try:
+        gt = cell.ground_truth
+        _grasp_and_lift(cell, "screwdriver", lift_mm=100.0)
+        for _ in range(int(0.5 / DT)):
+            cell.advance(DT)
+        assert gt.held("screwdriver") and gt.lifted("screwdriver", 90.0)
+        assert "shelf" not in gt.contacts("screwdriver") and gt.tilt_deg("screwdriver") < 3.0
+        assert cell.arm.fault() is None
+    finally:
+        cell.close()
+
+
 def test_ground_truth_knows_in_tray_lifted_and_contacts():
     cell = make_sim_cell(CONFIG, "default", renderer="tiny", with_robot=False)
     try:
