@@ -24,15 +24,21 @@ def cfg():
 
 @pytest.fixture(scope="session")
 def kb_copy(tmp_path_factory) -> Path:
-    """A read-only copy of the shipped knowledge folder (tests that edit entries make their own)."""
-    dst = tmp_path_factory.mktemp("kb") / "knowledge"
-    shutil.copytree(DEFAULT_KB_DIR, dst)
+    """A read-only copy of the shipped knowledge folder (tests that edit entries make their own).
+
+    One fixed folder per session, so every module importing these fixtures shares one index.
+    """
+    dst = tmp_path_factory.getbasetemp() / "kb_shared" / "knowledge"
+    if not dst.exists():
+        shutil.copytree(DEFAULT_KB_DIR, dst)
     return dst
 
 
 @pytest.fixture(scope="session")
 def kb_store(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("chroma")
+    path = tmp_path_factory.getbasetemp() / "kb_shared" / "chroma"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 @pytest.fixture(scope="session")
