@@ -801,6 +801,8 @@ def _where(kind: str | Sequence[str] | None, objects: Sequence[str] | None) -> d
         if bad:
             raise ValueError(f"unknown kind {bad[0]!r} (known: {', '.join(KINDS)})")
         clauses.append({"kind": kinds[0]} if len(kinds) == 1 else {"kind": {"$in": kinds}})
+    if isinstance(objects, str):            # "bottle,tray" from a command line
+        objects = [o.strip() for o in objects.split(",") if o.strip()]
     if objects:
         objs = [{f"obj_{o}": True} for o in objects]
         clauses.append(objs[0] if len(objs) == 1 else {"$or": objs})
