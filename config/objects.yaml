@@ -84,7 +84,7 @@ objects:
     mass_kg: 0.8
     friction: 0.8
     colour: [0.30, 0.65, 0.35, 1.0]
-    tag: {id: 10, size_mm: 40.0, part: 0, face: top, offset_mm: [-80.0, 0.0]}   # near the -x end, clear of the centre
+    tag: {id: 10, size_mm: 40.0, part: 0, face: top, offset_mm: [-80.0, 40.0]}   # -x end, towards +y: seen from home
     container: {inner_size_mm: [260.0, 170.0], floor_mm: 6.0, wall_height_mm: 35.0}
 
   # ---- clutter: distractors for randomised scenes (some tagged, some not)
