@@ -520,3 +520,12 @@ def test_offline_compound_instruction_appends_the_follow_up(cfg, retriever):
     assert "then: template-release" in plan.reasoning
     once = plan_instruction("put the box in the tray and go home", cfg, world=WORLD, retriever=retriever).plan
     assert [s.action for s in once.steps].count("GO_HOME") == 1
+
+
+def test_claude_overload_after_an_invalid_attempt_keeps_that_attempt(cfg):
+    overloaded = {"type": "error", "error": {"type": "overloaded_error", "message": "Overloaded"}}
+    planner = _claude(Script((200, _message([_tool(TOO_FAST)])), (529, overloaded)))
+    with pytest.raises(PlannerError, match="overloaded") as err:
+        planner.plan(_request(cfg))
+    assert [a.valid for a in err.value.result.attempts] == [False]
+    assert planner.last_result is err.value.result

@@ -257,7 +257,12 @@ def reprompt_loop(ask: Callable[[str | None], Any], cfg: Config, planner: str,
     message: str | None = None
     for n in range(1, limit + 2):
         t0 = time.perf_counter()
-        answer = ask(message)
+        try:
+            answer = ask(message)
+        except PlannerError as exc:        # a transport failure mid-way keeps the attempts made before it
+            if exc.result is None:
+                exc.result = result
+            raise
         plan, issues, raw = check_answer(answer, cfg)
         result.attempts.append(Attempt(n, raw, plan is not None, issues, time.perf_counter() - t0))
         if plan is not None:
