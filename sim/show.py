@@ -1,9 +1,9 @@
 """``arrc scene show NAME [--seed N] --out DIR``: look at a scene before running anything in it.
 
 Writes an overview picture of the cell, a top view of the table, what the eye-in-hand camera sees from the
-home pose (colour and depth), and ``objects.txt`` listing every object with its tag id and ground-truth
-position, plus which tags the detector reads in the home view. Users check here that their YAML objects
-and scenes are where they meant them to be.
+home pose (colour and depth) and from the three arc-scan views, and ``objects.txt`` listing every object with
+its tag id and ground-truth position, plus which tags the detector reads from home and from each arc view.
+Users check here that their YAML objects and scenes are where they meant them to be.
 """
 
 from __future__ import annotations
@@ -44,12 +44,14 @@ def visible_tags(color: np.ndarray) -> list[int]:
     return sorted({d.tag_id for d in det.detect(grey)})
 
 
-def objects_text(cell, home_tags: list[int]) -> str:
+def objects_text(cell, home_tags: list[int], arc_tags: dict[str, list[int]] | None = None) -> str:
     """The ``objects.txt`` table: one object per line, aligned columns, positions in the robot base frame."""
     gt = cell.ground_truth
     layout = cell.sim.layout
+    arcs = "; ".join(f"{view}: {ids or 'none'}" for view, ids in (arc_tags or {}).items())
     lines = [f"# scene {layout.name} seed {layout.seed}: {len(gt.labels())} objects; robot base frame, mm",
              f"# table top z = {layout.library.table.top_z_mm:g} mm; tags read from home: {home_tags or 'none'}",
+             f"# tags read from the arc views: {arcs or 'not rendered'}",
              f"{'label':<12} {'role':<10} {'tag':>4} {'x':>7} {'y':>7} {'z':>6} {'yaw':>6}  {'tilt':>5}  "
              f"{'in_tray':<7} {'seen_home':<9} grasp z"]
     for row in gt.summary():
@@ -75,7 +77,7 @@ def scene_show(config: Config, name: str, seed: int = 0, out_dir: str | Path = "
 
     Returns:
         The written files: ``overview.png``, ``top.png``, ``home_color.png``, ``home_depth.png``,
-        ``objects.txt``.
+        ``arc_views.png`` (LEFT, CENTER, RIGHT side by side), ``objects.txt``.
 
     Raises:
         ConfigError: the scene or objects file is wrong (file and key named).
@@ -97,18 +99,26 @@ def scene_show(config: Config, name: str, seed: int = 0, out_dir: str | Path = "
                           target_mm=(cx, cy, table.top_z_mm), width=800, height=800, fov_deg=33.0)
         frame = cell.camera.capture()
         home_tags = visible_tags(frame.color)
+        arc_images, arc_tags = [], {}
+        for view, joints in config.robot.scan.arc.views():   # teleported: pictures, not motion
+            sim.robot.reset_joints(np.radians(joints))
+            colour = cell.camera.capture().color
+            arc_tags[view] = visible_tags(colour)
+            arc_images.append(colour)
+        sim.robot.reset_joints(np.radians(config.robot.poses.home_joints_deg))
         files = {
             "overview.png": overview.render(),
             "top.png": top.render(),
             "home_color.png": frame.color,
             "home_depth.png": depth_image(frame.depth_m),
+            "arc_views.png": np.concatenate(arc_images, axis=1),
         }
         paths = []
         for fname, img in files.items():
             imageio.imwrite(out / fname, img)
             paths.append(out / fname)
         text = out / "objects.txt"
-        text.write_text(objects_text(cell, home_tags), encoding="utf-8")
+        text.write_text(objects_text(cell, home_tags, arc_tags), encoding="utf-8")
         paths.append(text)
         return paths
     finally:

@@ -435,13 +435,16 @@ def test_scene_show_writes_pictures_and_the_object_list(tmp_path):
     from arrc_bt.sim.show import scene_show
 
     paths = scene_show(CONFIG, "default", 0, tmp_path / "out")
-    assert {p.name for p in paths} == {"overview.png", "top.png", "home_color.png", "home_depth.png", "objects.txt"}
+    assert {p.name for p in paths} == {"overview.png", "top.png", "home_color.png", "home_depth.png",
+                                        "arc_views.png", "objects.txt"}
     home = imageio.imread(tmp_path / "out" / "home_color.png")
     assert home.shape == (CONFIG.camera.intrinsics.height, CONFIG.camera.intrinsics.width, 3)
     for name in ("overview.png", "top.png", "home_depth.png"):
         assert imageio.imread(tmp_path / "out" / name).std() > 10.0, name
     text = (tmp_path / "out" / "objects.txt").read_text()
     assert "tags read from home: [1, 2, 3, 10]" in text
+    assert "tags read from the arc views: LEFT: [" in text
+    assert imageio.imread(tmp_path / "out" / "arc_views.png").shape[1] == 3 * CONFIG.camera.intrinsics.width
     layout = load_layout(CONFIG, "default")
     rows = {line.split()[0]: line.split() for line in text.splitlines() if not line.startswith(("#", "label"))}
     assert set(rows) == set(layout.labels())
