@@ -207,52 +207,97 @@ def _check_value(action: str, name: str, value: Any, cfg: Config, where: str, al
     return [f"{where}: unsupported parameter kind {p.kind}"]
 
 
-def expand_params(raw: Any) -> tuple[dict[str, dict[str, Any]], list[str]]:
+_SUFFIX_RULES = (("speed_mm_s", "speed_mm_s"), ("_deg_s", "joint_speed_deg_s"), ("force", "force_sdk"),
+                 ("hover", "hover_mm"), ("clearance", "clearance_mm"), ("timeout", "timeout_sec"))
+
+
+@dataclass
+class _Params:
+    by_action: dict[str, dict[str, Any]] = field(default_factory=dict)
+    origin: dict[tuple[str, str], str] = field(default_factory=dict)    # (action, param) -> key as written
+    problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _resolve_flat(name: str, aliases: Mapping[str, str]) -> tuple[list[tuple[str, str]], str]:
+    """Where a flat key applies: [(action, param)], and how it was read ("" = by its own name)."""
+    direct = [(a, name) for a, spec in ACTIONS.items() if name in spec.params]
+    if direct:
+        return direct, ""
+    target = aliases.get(name)
+    how = f"lexicon param_aliases -> {target}"
+    if target is None:     # a key that names a speed, force or height is still checked against that limit
+        target = next((param for key, param in _SUFFIX_RULES if key in name), None)
+        how = f"read as {target} from its name"
+    if target is None:
+        return [], ""
+    if "." in target:
+        action, param = target.split(".", 1)
+        ok = action in ACTIONS and param in ACTIONS[action].params
+        return ([(action, param)] if ok else []), how
+    return [(a, target) for a, spec in ACTIONS.items() if target in spec.params], how
+
+
+def expand_params(raw: Any, aliases: Mapping[str, str] | None = None) -> _Params:
     """Params by action, from either form an author may write.
 
     ``{DESCEND_TO_GRASP: {speed_mm_s: 20}}`` sets one action's parameter; a flat ``{speed_mm_s: 20}`` sets
     that parameter for every action that has it (a per-object speed limit, say). Per-action values win
-    over flat ones.
-
-    Returns:
-        ``(params, problems)``; problems name unknown actions and parameters.
+    over flat ones. A flat key that is no parameter name is looked up in the lexicon's ``param_aliases``
+    (``max_speed_mm_s: speed_mm_s``, ``descent_speed_mm_s: DESCEND_TO_GRASP.speed_mm_s``), then read from
+    its name (``..speed_mm_s``, ``..force..``, ``..hover..``) so that a value meant as a speed is always held
+    to the speed cap; anything else is ignored with a warning. An unknown action name is an error.
     """
+    out = _Params()
     if raw is None:
-        return {}, []
+        return out
     if not isinstance(raw, dict):
-        return {}, [f"params must map action names (or parameter names) to values, got {raw!r}"]
-    out: dict[str, dict[str, Any]] = {}
-    problems = []
-    flat = {str(k): v for k, v in raw.items() if str(k) not in ACTIONS}
-    for name, value in flat.items():
-        actions = [a for a, spec in ACTIONS.items() if name in spec.params]
-        if not actions:
-            known = sorted({n for spec in ACTIONS.values() for n in spec.params})
-            problems.append(f"params: {name!r} is neither an action ({', '.join(ACTIONS)}) nor a parameter "
-                            f"of one ({', '.join(known)})")
-        for a in actions:
-            out.setdefault(a, {})[name] = value
-    for action, values in raw.items():
-        if str(action) not in ACTIONS:
+        out.problems.append(f"params must map action names (or parameter names) to values, got {raw!r}")
+        return out
+    for key, value in raw.items():
+        name = str(key)
+        if name in ACTIONS:
+            continue
+        if name.isupper():
+            out.problems.append(f"params: unknown action {name!r} (known: {', '.join(ACTIONS)})")
+            continue
+        where, how = _resolve_flat(name, aliases or {})
+        if not where:
+            out.warnings.append(f"params: {name!r} is no parameter of any action; ignored")
+            continue
+        if how:
+            out.warnings.append(f"params: {name!r} {how}")
+        for action, param in where:
+            out.by_action.setdefault(action, {})[param] = value
+            out.origin[(action, param)] = name
+    for key, values in raw.items():
+        action = str(key)
+        if action not in ACTIONS:
             continue
         if not isinstance(values, dict):
-            problems.append(f"params.{action} must be a mapping of parameters, got {values!r}")
+            out.problems.append(f"params.{action} must be a mapping of parameters, got {values!r}")
             continue
-        out.setdefault(str(action), {}).update({str(k): v for k, v in values.items()})
-    return out, problems
+        for k, v in values.items():
+            out.by_action.setdefault(action, {})[str(k)] = v
+            out.origin.pop((action, str(k)), None)
+    return out
 
 
-def _check_params(raw: Any, cfg: Config, where: str, allow_roles: bool = False) -> list[str]:
-    params, out = expand_params(raw)
-    seen = set()
-    for action, values in params.items():
+def _check_params(raw: Any, cfg: Config, where: str, allow_roles: bool = False,
+                  aliases: Mapping[str, str] | None = None) -> tuple[list[str], list[str]]:
+    """(problems, warnings) of a params mapping; values are checked with the plan contract's bounds."""
+    params = expand_params(raw, aliases)
+    out, seen = list(params.problems), set()
+    for action, values in params.by_action.items():
         for name, value in values.items():
             for msg in _check_value(action, name, value, cfg, where, allow_roles):
-                flat_msg = msg.replace(f"{action}.{name}", name) if name in (raw or {}) else msg
-                if flat_msg not in seen:
-                    seen.add(flat_msg)
-                    out.append(flat_msg)
-    return out
+                flat = params.origin.get((action, name))
+                if flat is not None:
+                    msg = msg.replace(f"{action}.{name}", flat)
+                if msg not in seen:
+                    seen.add(msg)
+                    out.append(msg)
+    return out, params.warnings
 
 
 def _str_list(raw: Any, key: str, pattern: re.Pattern[str] | None = None) -> tuple[tuple[str, ...], list[str]]:
@@ -281,7 +326,7 @@ def _check_template(fm: dict[str, Any], entry_id: str, cfg: Config) -> list[str]
         if s["action"] not in ACTIONS:
             problems.append(f"steps[{i}]: unknown action {s['action']!r} (known: {', '.join(ACTIONS)})")
             continue
-        problems += _check_params({s["action"]: s.get("params") or {}}, cfg, f"steps[{i}]", allow_roles=True)
+        problems += _check_params({s["action"]: s.get("params") or {}}, cfg, f"steps[{i}]", allow_roles=True)[0]
     if problems:
         return problems
     fill = {"$target": "entry_target", "$destination": "entry_destination"}
@@ -295,7 +340,8 @@ def _check_template(fm: dict[str, Any], entry_id: str, cfg: Config) -> list[str]
     return problems
 
 
-def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entry | None, list[str]]:
+def parse_entry(path: Path, cfg: Config, root: Path | None = None,
+                param_aliases: Mapping[str, str] | None = None) -> tuple[Entry | None, list[str]]:
     """Parse and check one markdown file.
 
     Returns:
@@ -321,8 +367,16 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entr
     problems: list[str] = []
     # Unknown keys are kept out of the index but do not fail it: authors add their own notes (source,
     # reviewer, ...). They are reported, since a typo such as `parms` would otherwise go unnoticed.
+    # A top-level key that names a plan parameter (`speed_mm_s: 40` beside `params`) is read as one, so a
+    # value meant as a limit is never silently skipped.
+    loose = {str(k): v for k, v in fm.items() if str(k) not in _FRONT_KEYS
+             and _resolve_flat(str(k), param_aliases or {})[0]}
     warnings = [f"unknown front-matter key {k!r} ignored (known: {', '.join(_FRONT_KEYS)})"
-                for k in sorted(map(str, fm)) if k not in _FRONT_KEYS]
+                for k in sorted(map(str, fm)) if k not in _FRONT_KEYS and k not in loose]
+    warnings += [f"front-matter key {k!r} read as a parameter (put it under params:)" for k in sorted(loose)]
+    if loose:
+        fm = {**fm, "params": {**loose, **fm["params"]} if isinstance(fm.get("params"), dict)
+              else (fm.get("params") or loose)}
     entry_id = fm.get("id")
     if isinstance(entry_id, int) and not isinstance(entry_id, bool):
         entry_id = str(entry_id)
@@ -346,7 +400,9 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entr
     title = fm.get("title", "")
     if not isinstance(title, str):
         title = str(title)
-    problems += _check_params(fm.get("params"), cfg, "params")
+    p, w = _check_params(fm.get("params"), cfg, "params", aliases=param_aliases)
+    problems += p
+    warnings += w
 
     aliases: dict[str, tuple[str, ...]] = {}
     raw_aliases = fm.get("aliases")
@@ -382,12 +438,13 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entr
             problems.append(f"recovery must be a mapping with 'failure', optional 'params' and 'attempts', "
                             f"got {raw_rec!r}")
         else:
-            problems += _check_params(raw_rec.get("params"), cfg, "recovery.params")
+            problems += _check_params(raw_rec.get("params"), cfg, "recovery.params", aliases=param_aliases)[0]
             attempts = raw_rec.get("attempts", 1)
             if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 0:
                 problems.append(f"recovery.attempts must be an integer >= 0, got {attempts!r}")
             else:
-                recovery = Recovery(raw_rec["failure"], expand_params(raw_rec.get("params"))[0], attempts)
+                recovery = Recovery(raw_rec["failure"],
+                                    expand_params(raw_rec.get("params"), param_aliases).by_action, attempts)
 
     body = parts[1].strip()
     tokens = count_tokens(body)
@@ -399,7 +456,8 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None) -> tuple[Entr
         return None, problems
     return Entry(
         id=entry_id, kind=kind, objects=objects, tags=tags, title=title, body=body, path=rel,
-        sha256=hashlib.sha256(raw).hexdigest(), tokens=tokens, params=expand_params(fm.get("params"))[0],
+        sha256=hashlib.sha256(raw).hexdigest(), tokens=tokens,
+        params=expand_params(fm.get("params"), param_aliases).by_action,
         aliases=aliases, task=task, requires=requires, cues=tuple(c.lower() for c in cues),
         steps=tuple(fm.get("steps") or ()), recovery=recovery, warnings=tuple(warnings),
     ), []
@@ -425,10 +483,14 @@ def load_entries(cfg: Config, knowledge: str | Path | None = None) -> list[Entry
     problems: list[tuple[str, str]] = []
     entries: list[Entry] = []
     seen: dict[str, str] = {}
+    try:
+        aliases = load_lexicon(root).param_aliases
+    except ValueError as exc:          # ConfigError: the lexicon itself is malformed
+        raise KnowledgeError([(str(root / "lexicon.yaml"), str(exc))]) from None
     for path in sorted(root.rglob("*.md")):
         if path.name.lower() == "readme.md":
             continue
-        entry, why = parse_entry(path, cfg, root)
+        entry, why = parse_entry(path, cfg, root, aliases)
         problems += [(str(path), r) for r in why]
         if entry is None:
             continue
@@ -454,6 +516,7 @@ class Lexicon:
     source_markers: tuple[str, ...] = ()
     determiners: tuple[str, ...] = ()
     ignore_phrases: tuple[str, ...] = ()
+    param_aliases: Mapping[str, str] = field(default_factory=dict)
     failure_classes: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def check(self) -> list[tuple[str, str]]:

@@ -33,3 +33,39 @@ determiners: [the, a, an, that, this, my, your, its, our, their, some, blue, red
 # Phrases whose words name no object ("CAN you ..." is not the can).
 ignore_phrases: [can you, can i, can we, can it, you can, i can, we can, it can, can be, can not, cannot,
                  "can't", can the robot, can the arm]
+
+# Other names authors use for plan parameters in an entry's flat `params` (value: a parameter of every
+# action that has it, or ACTION.parameter). Values are checked against the same limits either way.
+param_aliases:
+  speed: speed_mm_s
+  max_speed_mm_s: speed_mm_s
+  tcp_speed_mm_s: speed_mm_s
+  max_tcp_speed_mm_s: speed_mm_s
+  approach_speed_mm_s: APPROACH_OBJECT.speed_mm_s
+  descent_speed_mm_s: DESCEND_TO_GRASP.speed_mm_s
+  descend_speed_mm_s: DESCEND_TO_GRASP.speed_mm_s
+  grasp_speed_mm_s: DESCEND_TO_GRASP.speed_mm_s
+  lift_speed_mm_s: RETREAT_Z.speed_mm_s
+  retreat_speed_mm_s: RETREAT_Z.speed_mm_s
+  carry_speed_mm_s: PLACE_ON.speed_mm_s
+  place_speed_mm_s: PLACE_ON.speed_mm_s
+  scan_speed_mm_s: SCAN_AREA.speed_mm_s
+  hover_height_mm: hover_mm
+  safe_hover_mm: hover_mm
+  approach_height_mm: APPROACH_OBJECT.hover_mm
+  grip_force: CLOSE_GRIPPER.force_sdk
+  grip_force_sdk: CLOSE_GRIPPER.force_sdk
+  grasp_force: CLOSE_GRIPPER.force_sdk
+  gripper_force: CLOSE_GRIPPER.force_sdk
+  force: CLOSE_GRIPPER.force_sdk
+  max_force: CLOSE_GRIPPER.force_sdk
+  grasp_offset_mm: DESCEND_TO_GRASP.offset_mm
+  retreat_mm: RETREAT_Z.distance_mm
+  retreat_distance_mm: RETREAT_Z.distance_mm
+  lift_mm: RETREAT_Z.distance_mm
+  lift_height_mm: RETREAT_Z.distance_mm
+  place_clearance_mm: PLACE_ON.clearance_mm
+  release_clearance_mm: PLACE_ON.clearance_mm
+  joint_speed: GO_HOME.joint_speed_deg_s
+  timeout_s: timeout_sec
+  scan_strategy: SCAN_AREA.strategy

@@ -96,7 +96,7 @@ def _write(folder: Path, name: str, text: str) -> Path:
     ("yaml.md", "---\nid: bad-yaml\nkind: [safety\n---\n" + BODY, "bad front matter"),
     ("nofm.md", BODY, "no front matter"),
     ("action.md", "---\nid: bad-action\nkind: primitive\nparams:\n  FLY: {speed_mm_s: 10}\n---\n" + BODY,
-     "'FLY' is neither an action"),
+     "unknown action 'FLY'"),
     ("param.md", "---\nid: bad-param\nkind: primitive\nparams:\n  RETREAT_Z: {height_mm: 10}\n---\n" + BODY,
      "RETREAT_Z has no parameter 'height_mm'"),
     ("tpl.md", "---\nid: bad-template\nkind: template\ntask: fly\nsteps:\n  - {action: APPROACH_OBJECT}\n---\n"
@@ -289,3 +289,26 @@ def test_chroma_server_gives_the_same_answers_as_the_embedded_store(cfg, kb_copy
             proc.wait(timeout=15)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+@pytest.mark.parametrize("front, reason", [
+    ("params: {max_speed_mm_s: 200}", "max_speed_mm_s = 200 is above the limit 150 (limits.max_tcp_speed_mm_s)"),
+    ("params: {grip_force: 120}", "grip_force = 120 is above the limit 100 (limits.gripper_max_force)"),
+    ("params: {lift_speed_mm_s: 500}", "lift_speed_mm_s = 500 is above the limit 150"),
+    ("speed_mm_s: 400", "speed_mm_s = 400 is above the limit 150"),
+])
+def test_other_spellings_of_a_limit_are_still_checked(cfg, tmp_path, front, reason):
+    shutil.copy(DEFAULT_KB_DIR / "lexicon.yaml", tmp_path / "lexicon.yaml")
+    _write(tmp_path, "x.md", f"---\nid: spelled\nkind: safety\nobjects: [mug]\n{front}\n---\n{BODY}")
+    with pytest.raises(KnowledgeError) as err:
+        load_entries(cfg, tmp_path)
+    assert reason in err.value.problems[0][1]
+
+
+def test_param_aliases_map_to_the_plan_vocabulary(cfg, tmp_path):
+    shutil.copy(DEFAULT_KB_DIR / "lexicon.yaml", tmp_path / "lexicon.yaml")
+    _write(tmp_path, "x.md", "---\nid: aliased\nkind: affordance\nobjects: [mug]\n"
+           "params: {descent_speed_mm_s: 12, grip_force: 30, colour: blue}\n---\n" + BODY)
+    (e,) = load_entries(cfg, tmp_path)
+    assert dict(e.params) == {"DESCEND_TO_GRASP": {"speed_mm_s": 12}, "CLOSE_GRIPPER": {"force_sdk": 30}}
+    assert any("'colour' is no parameter of any action; ignored" in w for w in e.warnings)
