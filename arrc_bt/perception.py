@@ -131,13 +131,31 @@ class PerceptionOptions:
     depth_sigma_mm: float = 1.5
     depth_effective_pixels: int = 25
 
-    def __post_init__(self) -> None:
+    def check(self) -> list[tuple[str, str]]:
+        """Value problems as ``(key, reason)``: usable by :func:`arrc_bt.config.load_dataclass` from a YAML."""
+        problems = []
         if self.fallback not in ("tag_pose", "drop"):
-            raise ValueError(f"PerceptionOptions.fallback must be 'tag_pose' or 'drop', got {self.fallback!r}")
+            problems.append(("fallback", f"must be 'tag_pose' or 'drop', got {self.fallback!r}"))
         if not 0.1 <= self.region_shrink <= 1.0:
-            raise ValueError(f"PerceptionOptions.region_shrink must be in [0.1, 1], got {self.region_shrink}")
+            problems.append(("region_shrink", f"must be in [0.1, 1], got {self.region_shrink}"))
         if self.quad_decimate < 1.0:
-            raise ValueError(f"PerceptionOptions.quad_decimate must be >= 1, got {self.quad_decimate}")
+            problems.append(("quad_decimate", f"must be >= 1, got {self.quad_decimate}"))
+        if not self.good_side_px > self.min_side_px > 0:
+            problems.append(("good_side_px", f"needs good_side_px > min_side_px > 0, got {self.good_side_px}, "
+                                             f"{self.min_side_px}"))
+        if not self.good_decision_margin > 0:
+            problems.append(("good_decision_margin", f"must be > 0, got {self.good_decision_margin}"))
+        for name in ("mad_k", "mad_floor_mm", "depth_sigma_mm", "fallback_sigma_mm", "range_tolerance"):
+            if not getattr(self, name) > 0:
+                problems.append((name, f"must be > 0, got {getattr(self, name)}"))
+        return problems
+
+    def validated(self) -> PerceptionOptions:
+        """``self``, or ValueError naming every bad value (checked where the options are used)."""
+        problems = self.check()
+        if problems:
+            raise ValueError("PerceptionOptions: " + "; ".join(f"{k}: {r}" for k, r in problems))
+        return self
 
 
 @dataclass(frozen=True)
@@ -496,7 +514,7 @@ class TagPerception:
                  depth_range_m: tuple[float, float] = (0.1, 3.0)):
         self.H_flange_cam = hand_eye_matrix(hand_eye)
         self.tags = dict(tags)
-        self.options = options
+        self.options = options.validated()
         self.depth_range_m = depth_range_m
         self._detector = make_detector(options)
         #: ids decoded in the last frame that are not in ``tags`` (a mislabelled scene shows up here).

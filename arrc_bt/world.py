@@ -72,11 +72,22 @@ class WorldOptions:
     max_below_floor_mm: float = 40.0
     check_ik: bool = True
 
-    def __post_init__(self) -> None:
-        if self.window < 1 or self.confirm_n < 1:
-            raise ValueError(f"WorldOptions: window ({self.window}) and confirm_n ({self.confirm_n}) must be >= 1")
-        if not (self.gate_mm > 0 and self.confirm_spread_mm > 0 and self.max_age_s > 0):
-            raise ValueError("WorldOptions: gate_mm, confirm_spread_mm and max_age_s must be > 0")
+    def check(self) -> list[tuple[str, str]]:
+        """Value problems as ``(key, reason)``: usable by :func:`arrc_bt.config.load_dataclass` from a YAML."""
+        problems = [(n, f"must be >= 1, got {getattr(self, n)}") for n in ("window", "confirm_n")
+                    if getattr(self, n) < 1]
+        problems += [(n, f"must be > 0, got {getattr(self, n)}")
+                     for n in ("gate_mm", "yaw_gate_deg", "confirm_spread_mm", "max_age_s") if not getattr(self, n) > 0]
+        if not 0 <= self.min_confidence <= 1:
+            problems.append(("min_confidence", f"must be in [0, 1], got {self.min_confidence}"))
+        return problems
+
+    def validated(self) -> WorldOptions:
+        """``self``, or ValueError naming every bad value (checked where the options are used)."""
+        problems = self.check()
+        if problems:
+            raise ValueError("WorldOptions: " + "; ".join(f"{k}: {r}" for k, r in problems))
+        return self
 
 
 @dataclass(frozen=True)
@@ -193,7 +204,7 @@ class WorldModel:
     def __init__(self, workspace: Workspace, options: WorldOptions = WorldOptions(),
                  tcp_offset_mm: Sequence[float] = (0.0, 0.0, 0.0), ik_seed: Sequence[float] | None = None):
         self.workspace = workspace
-        self.options = options
+        self.options = options.validated()
         self.tcp_offset_mm = tuple(float(v) for v in tcp_offset_mm)
         self.ik_seed = np.zeros(6) if ik_seed is None else np.asarray(ik_seed, dtype=float)
         self._tracks: dict[str, _Track] = {}

@@ -256,6 +256,19 @@ def test_confidence_falls_with_distance_and_noise(perception):
     assert np.linalg.norm(noisy.position - T_tag[:3, 3]) < 5.0
 
 
+def test_options_are_checked_where_used_and_load_from_yaml(tmp_path):
+    from arrc_bt.config import load_dataclass
+
+    with pytest.raises(ValueError, match="fallback"):
+        TagPerception(np.eye(4), SPECS, PerceptionOptions(fallback="guess"))
+    f = tmp_path / "perception.yaml"
+    f.write_text("quad_sigma: 0.0\nfallback: drop\n")
+    assert load_dataclass(PerceptionOptions, f) == PerceptionOptions(quad_sigma=0.0, fallback="drop")
+    f.write_text("region_shrink: 3\n")
+    with pytest.raises(ConfigError, match="region_shrink"):
+        load_dataclass(PerceptionOptions, f)
+
+
 def test_unknown_tags_are_reported_but_not_observed():
     only_cube = TagPerception(np.eye(4), {5: SPECS[5]})
     T_cam = look_at((400, 0, 480), (400, 0, 0))

@@ -156,6 +156,15 @@ def test_summary_is_the_planner_view(world):
     assert rows[0]["position_mm"] == [450.0, -120.0, 90.0] and rows[0]["age_s"] == 1.0
 
 
-def test_options_are_checked():
-    with pytest.raises(ValueError, match="window"):
-        WorldOptions(window=0)
+def test_options_are_checked_where_used_and_load_from_yaml(tmp_path, config):
+    from arrc_bt.config import ConfigError, load_dataclass
+
+    with pytest.raises(ValueError, match="window: must be >= 1"):
+        WorldModel(config.robot.limits.workspace_mm, WorldOptions(window=0))
+    f = tmp_path / "world.yaml"
+    f.write_text("gate_mm: 8.0\nwindow: 0\nmin_confidence: 2\n")
+    with pytest.raises(ConfigError) as err:
+        load_dataclass(WorldOptions, f)
+    assert "window" in str(err.value) and "min_confidence" in str(err.value)
+    f.write_text("gate_mm: 8.0\nmax_age_s: 4\n")
+    assert load_dataclass(WorldOptions, f) == WorldOptions(gate_mm=8.0, max_age_s=4.0)
