@@ -6,6 +6,7 @@ import numpy as np
 import pupil_apriltags
 import pytest
 
+from arrc_bt import kinematics as kin
 from arrc_bt import tags
 from arrc_bt.config import load_config
 from arrc_bt.ports import Frame
@@ -179,3 +180,27 @@ def test_projection_matrix_matches_the_pinhole_model():
         v = (1 - ndc[1]) / 2 * intr.height - dv
         assert u == pytest.approx(intr.fx * p_cam[0] / p_cam[2] + intr.cx, abs=1e-6)
         assert v == pytest.approx(intr.fy * p_cam[1] / p_cam[2] + intr.cy, abs=1e-6)
+
+
+def test_ground_truth_tag_pose_is_in_the_detectors_convention(cell, detector):
+    """pose_R / pose_t from the detector match the true tag frame (x right, y down, z into the tag)."""
+    frame = cell.camera.capture()
+    i = frame.intrinsics
+    T_cam = cell.camera.pose()
+    gt = cell.ground_truth
+    checked = 0
+    for label in gt.labels():
+        spec = gt.spec(label)
+        size_m = tags.pose_tag_size_mm(spec.tag.size_mm) / 1000.0
+        found = [d for d in detector.detect(grey(frame.color), estimate_tag_pose=True,
+                                            camera_params=(i.fx, i.fy, i.cx + 0.5, i.cy + 0.5), tag_size=size_m)
+                 if d.tag_id == spec.tag.id]
+        assert len(found) == 1, label
+        true = np.linalg.inv(T_cam) @ gt.tag_world_pose(label)
+        R = found[0].pose_R
+        yaw_err = np.degrees(np.arctan2(R[1, 0], R[0, 0]) - np.arctan2(true[1, 0], true[0, 0]))
+        assert abs((yaw_err + 180) % 360 - 180) < 2.0, label
+        assert kin.rotation_angle_deg(R, true[:3, :3]) < 15.0, label   # tilt is weakly observed top-down
+        assert np.linalg.norm(found[0].pose_t[:, 0] * 1000.0 - true[:3, 3]) < 3.0, label
+        checked += 1
+    assert checked == 4
