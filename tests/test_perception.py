@@ -354,7 +354,8 @@ def sim_config():
 
 @pytest.fixture(scope="module")
 def sim_views(sim_config):
-    """Home plus three IK views of the table centre from 30-45 cm at up to 30 deg tilt."""
+    """Home, three IK views of the table centre from 38-46 cm at up to 30 deg tilt, and the arc-scan views
+    of config/robot.yaml (40-55 deg oblique, as SCAN_AREA uses them)."""
     from arrc_bt.calibration import view_poses
 
     q0 = np.radians(sim_config.robot.poses.home_joints_deg)
@@ -362,7 +363,8 @@ def sim_views(sim_config):
                       sim_config.gripper.tcp_offset_mm, sim_config.robot.limits.workspace_mm,
                       distance_mm=(380.0, 460.0), max_tilt_deg=30.0, max_roll_deg=30.0, max_aim_offset_mm=20.0)
     assert len(more) == 3
-    return [q0, *more]
+    arc = [np.radians(q) for _, q in sim_config.robot.scan.arc.views()]
+    return [q0, *more, *arc]
 
 
 @pytest.fixture(scope="module")
