@@ -17,6 +17,7 @@ import contextlib
 import logging
 import math
 import os
+import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -50,15 +51,11 @@ def quiet_stdout() -> Iterator[None]:
         yield
         return
     try:
-        import sys
-
         sys.stdout.flush()
         with open(os.devnull, "wb") as null:
             os.dup2(null.fileno(), 1)
         yield
     finally:
-        import sys
-
         with contextlib.suppress(Exception):
             sys.stdout.flush()
         os.dup2(fd, 1)
