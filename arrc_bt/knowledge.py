@@ -134,6 +134,8 @@ class Entry:
         }
         for o in self.objects:
             meta[f"obj_{o}"] = True
+        # What parsing made of the file: the lexicon (param aliases) can change it while the file stays the same.
+        meta["meta_sha"] = hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()
         return meta
 
 
@@ -754,6 +756,7 @@ class IndexReport:
     collection: str
     location: str
     warnings: tuple[tuple[str, str], ...] = ()
+    refreshed: tuple[str, ...] = ()          # metadata rewritten without re-embedding (same text, new parse)
 
     @property
     def embedded(self) -> tuple[str, ...]:
@@ -763,6 +766,7 @@ class IndexReport:
         warn = "".join(f"\nwarning: {f}: {w}" for f, w in self.warnings)
         return (f"indexed {self.total} entries into {self.collection} at {self.location}: "
                 f"{len(self.added)} added, {len(self.updated)} updated, {len(self.deleted)} deleted, "
+                + (f"{len(self.refreshed)} refreshed, " if self.refreshed else "") +
                 f"{self.unchanged} unchanged in {self.seconds:.2f} s{warn}")
 
 
@@ -788,19 +792,26 @@ def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | 
     added = [e for e in entries if e.id not in have]
     updated = [e for e in entries if e.id in have and (have[e.id].get("sha256") != e.sha256
                                                          or have[e.id].get("schema") != SCHEMA_VERSION)]
+    metas = {e.id: e.metadata() for e in entries}
+    updated_ids = {e.id for e in updated}
+    refreshed = [e for e in entries if e.id in have and e.id not in updated_ids
+                 and have[e.id].get("meta_sha") != metas[e.id]["meta_sha"]]
     deleted = sorted(set(have) - set(wanted))
     if deleted:
         col.delete(ids=deleted)
+    if refreshed:          # same text, new parse (e.g. a lexicon edit): new metadata, no new embedding
+        col.update(ids=[e.id for e in refreshed], metadatas=[metas[e.id] for e in refreshed])
     changed = added + updated
     for start in range(0, len(changed), 1000):
         batch = changed[start:start + 1000]
         docs = [e.document() for e in batch]
         col.upsert(ids=[e.id for e in batch], documents=docs, embeddings=embed(docs),
-                   metadatas=[e.metadata() for e in batch])
+                   metadatas=[metas[e.id] for e in batch])
     location = chroma_url or str(Path(store) if store else default_store_dir())
     return IndexReport(tuple(e.id for e in added), tuple(e.id for e in updated), tuple(deleted),
-                       len(entries) - len(changed), len(entries), time.perf_counter() - t0,
-                       col.name, location, tuple((e.path, w) for e in entries for w in e.warnings))
+                       len(entries) - len(changed) - len(refreshed), len(entries), time.perf_counter() - t0,
+                       col.name, location, tuple((e.path, w) for e in entries for w in e.warnings),
+                       tuple(e.id for e in refreshed))
 
 
 # ------------------------------------------------------------------------------------------------- query

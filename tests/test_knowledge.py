@@ -312,3 +312,22 @@ def test_param_aliases_map_to_the_plan_vocabulary(cfg, tmp_path):
     (e,) = load_entries(cfg, tmp_path)
     assert dict(e.params) == {"DESCEND_TO_GRASP": {"speed_mm_s": 12}, "CLOSE_GRIPPER": {"force_sdk": 30}}
     assert any("'colour' is no parameter of any action; ignored" in w for w in e.warnings)
+
+
+@pytest.mark.kb
+def test_a_lexicon_edit_refreshes_metadata_without_re_embedding(cfg, kb_copy, tmp_path):
+    kb = _small_kb(kb_copy, tmp_path / "knowledge")
+    shutil.copy(kb_copy / "lexicon.yaml", kb / "lexicon.yaml")
+    _write(kb, "mug.md", "---\nid: mug-grip\nkind: affordance\nobjects: [mug]\nparams: {mug_grip: 30}\n---\n" + BODY)
+    store = tmp_path / "store"
+    kb_index(cfg, store=store, knowledge=kb)
+
+    def mug():
+        return next(h for h in kb_list(store=store, knowledge=kb, index=False) if h.id == "mug-grip")
+
+    assert mug().params == {}
+    alias = "param_aliases:\n  mug_grip: CLOSE_GRIPPER.force_sdk\n"
+    (kb / "lexicon.yaml").write_text((kb / "lexicon.yaml").read_text().replace("param_aliases:\n", alias))
+    r = kb_index(cfg, store=store, knowledge=kb)
+    assert r.refreshed == ("mug-grip",) and r.embedded == ()
+    assert mug().params == {"CLOSE_GRIPPER": {"force_sdk": 30}}
