@@ -424,6 +424,7 @@ class ServoConfig:
 class GripperConfig:
     stroke_mm: tuple[float, float]
     tcp_offset_mm: tuple[float, float, float]
+    finger_below_tcp_mm: float
     sdk_speed_to_mm_s: float
     sdk_force_to_n: float
     grasp_min_load: float
@@ -435,6 +436,8 @@ class GripperConfig:
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "sdk_speed_to_mm_s", "sdk_force_to_n", "grasp_min_load")
+        if self.finger_below_tcp_mm < 0:
+            problems.append(("finger_below_tcp_mm", f"must be >= 0, got {self.finger_below_tcp_mm}"))
         lo, hi = self.stroke_mm
         if not 0 <= lo < hi:
             problems.append(("stroke_mm", f"needs 0 <= closed < open, got [{lo}, {hi}]"))

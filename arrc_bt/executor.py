@@ -173,14 +173,16 @@ class CellExecutor:
         perception: tag + depth perception for this cell's camera.
         objects: the object library (grasp hints, containers) from ``config/objects.yaml``.
         mode: the safety mode (caps off only as a simulation ablation).
+        monitor: the runtime safety monitor, told where each move starts (its single-move check).
     """
 
     def __init__(self, cell: Cell, config: Config, context: TaskContext, perception: Any, objects: Any,
-                 mode: Any = None):
+                 mode: Any = None, monitor: Any = None):
         from arrc_bt.safety import SafetyMode
 
         self.cell, self.config, self.context = cell, config, context
         self.perception, self.objects = perception, objects
+        self.monitor = monitor
         self.mode = mode or SafetyMode(backend=cell.backend)
         self.offset = tuple(config.gripper.tcp_offset_mm)
         self.period = config.robot.control.period_s
@@ -248,6 +250,7 @@ class CellExecutor:
             raise ActionFailed(f"{what} refused: {err}", "refused") from None
         self.follower = MotionFollower()
         self.follower.start(traj, self.now())
+        self.monitor_move(q0)
         self.context.events.emit("move", what=what, duration=round(traj.duration, 3),
                                  info=getattr(getattr(traj, "info", None), "binding", None))
         final = traj.joints_at(traj.duration)
@@ -264,6 +267,16 @@ class CellExecutor:
             self._watch_grasp()
             if np.max(np.abs(self.q() - final)) < math.radians(0.2):
                 break
+        self.monitor_move(None)
+
+    def monitor_move(self, q0: np.ndarray | None) -> None:
+        """Tell the runtime monitor where a move starts (its single-move check), or that it ended."""
+        if self.monitor is None:
+            return
+        if q0 is None:
+            self.monitor.end_move()
+        else:
+            self.monitor.begin_move(q0)
 
     def travel_above(self, goal: np.ndarray, speed: float, what: str) -> Script:
         """Reach ``goal`` from above: rise to a clear height, travel level, then go straight down.
@@ -367,6 +380,23 @@ class CellExecutor:
         T_flange_tcp[:3, 3] = self.offset
         return np.linalg.inv(T_flange_tcp) @ hand_eye_matrix(self.config.camera.hand_eye)
 
+    def envelope(self) -> Any:
+        """The fingers at their opening and the held object hanging below them, for the floor check."""
+        from arrc_bt.safety import ToolEnvelope
+
+        width = self.cell.gripper.state().width_mm
+        below, radius = 0.0, 0.0
+        if self.held and self.held in self.objects:
+            spec = self.spec(self.held)
+            below, radius = spec.grasp.height_mm, spec.footprint_radius_mm()
+        return ToolEnvelope.gripper(width, held_below_mm=below, held_radius_mm=radius,
+                                    finger_below_mm=self.config.gripper.finger_below_tcp_mm)
+
+    @property
+    def floor_z_mm(self) -> float:
+        """Nothing worn or carried may go below the table top (the TCP itself stays above workspace z min)."""
+        return float(self.objects.table.top_z_mm)
+
     def gated_line(self, goal: np.ndarray, speed: float | None) -> Callable[[np.ndarray], Any]:
         from arrc_bt.motion import HoldTrajectory
         from arrc_bt.safety import gate_linear
@@ -376,7 +406,8 @@ class CellExecutor:
             turn = float(np.linalg.norm(kin.rotation_log(goal[:3, :3] @ here[:3, :3].T)))
             if np.linalg.norm(goal[:3, 3] - here[:3, 3]) < 0.5 and turn < math.radians(0.2):
                 return HoldTrajectory(q, self.offset)   # already there: servo settling, not a move
-            return gate_linear(q, goal, self.config, speed, self.offset, mode=self.mode)
+            return gate_linear(q, goal, self.config, speed, self.offset, envelope=self.envelope(),
+                               floor_z_mm=self.floor_z_mm, mode=self.mode)
 
         return plan
 
@@ -384,7 +415,7 @@ class CellExecutor:
         from arrc_bt.safety import gate_joint
 
         return lambda q: gate_joint(q, np.asarray(q_goal, dtype=float), self.config, speed_deg_s, self.offset,
-                                    mode=self.mode)
+                                    envelope=self.envelope(), floor_z_mm=self.floor_z_mm, mode=self.mode)
 
     def _watch_grasp(self) -> None:
         if self.grasp_monitor is None or not self.held:
@@ -610,6 +641,13 @@ def emergency_retreat(ex: CellExecutor, step: Step | None) -> Script:
     ex.hold()
     violation = ex.context.violation
     yield                                            # one tick at rest before moving again
+    fault = ex.cell.arm.fault()
+    if fault:
+        ex.cell.arm.clear_fault()
+        ex.context.events.emit("arm_fault_cleared", fault=fault, cleared=ex.cell.arm.fault() is None)
+        if ex.cell.arm.fault():
+            raise ActionFailed(f"cannot retreat: the arm fault does not clear: {fault}", "failed")
+        yield
     try:
         if violation is not None and hasattr(violation, "gripper_anomaly"):
             response = emergency_response(violation, ex.q(), ex.config, ex.offset, ex.mode)

@@ -122,9 +122,10 @@ class Session:
                              renderer=options.renderer)
         context = TaskContext.create(cell.clock, world=WorldModel.from_config(config))
         context.events.subscribe(record.event)
+        monitor = SafetyMonitor(config, mode=mode)
         executor = CellExecutor(cell, config, context, TagPerception.from_config(config),
-                                load_objects(config.objects_file), mode)
-        session = cls(config, options, cell, context, executor, SafetyMonitor(config, mode=mode), record)
+                                load_objects(config.objects_file), mode, monitor)
+        session = cls(config, options, cell, context, executor, monitor, record)
         session.timings["startup_s"] = time.perf_counter() - t
         return session
 

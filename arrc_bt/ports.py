@@ -63,6 +63,14 @@ class Arm(Protocol):
         """Hold the current position now (setpoint := measured)."""
         ...
 
+    def clear_fault(self) -> None:
+        """Clear a controller fault and hold (xArm: ``clean_error``, ``motion_enable``, ``set_state(0)``).
+
+        Only the emergency retreat calls it, to rise clear after a fault; a fault that does not clear
+        leaves the arm holding still.
+        """
+        ...
+
 
 @dataclass(frozen=True)
 class GripperState:

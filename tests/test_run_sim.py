@@ -174,3 +174,31 @@ def test_the_record_replays_exactly_what_was_shown_live(tmp_path):
         assert snapshot_at(s.record.folder, middle.tick + 1) in (middle.text, *[x.text for x in runner.snapshots])
     finally:
         s.close()
+
+
+def test_an_arm_fault_mid_move_stops_the_plan_and_the_retreat_rises_to_safe_height(tmp_path):
+    s = session(tmp_path)
+    try:
+        task = s.compile(plan(("OPEN_GRIPPER", {"width_mm": 60}),
+                              ("MOVE_TO_POSE", {"xyz_mm": [450, 150, 150], "speed_mm_s": 100, "retries": 2}),
+                              ("GO_HOME", {})))
+        runner = s.runner(task)
+        while not any(e.get("what") == "move to pose" for e in s.context.events.of_kind("move")):
+            runner.tick()
+        for _ in range(30):
+            runner.tick()
+        width = s.cell.gripper.state().width_mm
+        q = s.cell.arm.joint_positions()
+        s.cell.arm.command_joints(q + 0.5)            # a setpoint jump the controller rejects: arm fault
+        assert s.cell.arm.fault()
+        result = runner.run(max_ticks=s.max_ticks())
+        assert result.status == "FAILURE" and "arm fault" in result.reason
+        kinds = [v["kind"] for v in s.monitor.report()["violations"]]
+        assert "arm_fault" in kinds
+        assert s.context.events.of_kind("arm_fault_cleared")
+        assert not s.context.events.of_kind("retry") and not s.context.events.of_kind("replan")
+        tcp = kin.fk(s.cell.arm.joint_positions(), CFG.gripper.tcp_offset_mm)
+        assert tcp[2, 3] >= CFG.robot.poses.safe_height_mm - 5.0
+        assert abs(s.cell.gripper.state().width_mm - width) < 2.0     # no gripper anomaly: it stays as it was
+    finally:
+        s.close()

@@ -1,7 +1,8 @@
 # Dynamixel parallel-jaw gripper on the flange.
 # Speed and force are in SDK units (the xArm gripper scale 0..5000 / 0..100%); the caps in robot.yaml bound them.
 stroke_mm: [0.0, 85.0]                # closed .. fully open jaw width
-tcp_offset_mm: [0.0, 0.0, 172.0]      # tool centre point between the finger tips, in the flange frame
+tcp_offset_mm: [0.0, 0.0, 172.0]      # tool centre point between the finger pads, in the flange frame
+finger_below_tcp_mm: 14.0             # the finger tips reach this far past the TCP along the tool axis
 sdk_speed_to_mm_s: 0.5                # jaw speed (mm/s) per SDK speed unit
 sdk_force_to_n: 0.4                   # grip force (N) per SDK force unit
 grasp_min_load: 5.0                   # load (SDK units) that means something is held
