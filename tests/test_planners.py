@@ -529,3 +529,33 @@ def test_claude_overload_after_an_invalid_attempt_keeps_that_attempt(cfg):
         planner.plan(_request(cfg))
     assert [a.valid for a in err.value.result.attempts] == [False]
     assert planner.last_result is err.value.result
+
+
+@pytest.mark.kb
+def test_command_pieces_for_the_cli(cfg, kb_copy, kb_store, indexed):
+    import argparse
+    import io
+
+    from arrc_bt.planners.commands import add_kb_parser, add_plan_arguments, main_kb, main_plan
+
+    ap = argparse.ArgumentParser(prog="arrc")
+    sub = ap.add_subparsers(dest="command")
+    add_kb_parser(sub)
+    plan = sub.add_parser("plan")
+    plan.add_argument("instruction")
+    plan.add_argument("--json", action="store_true")
+    add_plan_arguments(plan)
+    where = ["--kb-store", str(kb_store), "--knowledge", str(kb_copy)]
+    out = io.StringIO()
+    assert main_kb(ap.parse_args(["kb", "index", "--json", *where]), out) == 0
+    assert json.loads(out.getvalue())["total"] == indexed.total
+    out = io.StringIO()
+    query = ["kb", "query", "hand me the tool", "-k", "2", "--kind", "template", *where]
+    assert main_kb(ap.parse_args(query), out) == 0
+    assert "template-handover-home" in out.getvalue().splitlines()[0]
+    out = io.StringIO()
+    assert main_plan(ap.parse_args(["plan", "put the box in the tray", "--no-rag", "--json", *where]), out) == 0
+    assert json.loads(out.getvalue())["planning"]["first_try_valid"] is True
+    err = io.StringIO()
+    assert main_plan(ap.parse_args(["plan", "juggle", "--no-rag"]), io.StringIO(), err) == 1
+    assert "no known object" in err.getvalue()
