@@ -159,6 +159,10 @@ class CameraNoise:
         depth_dropout: fraction of depth pixels reported invalid (0), at random.
         blur_sigma_px: Gaussian blur of the colour image (optics, motion), in pixels.
         colour_sigma: Gaussian noise on colour values (0..255 units).
+        edge_jump_m: where depth jumps by more than this between neighbouring pixels (an object's silhouette),
+            a band of ``edge_band_px`` pixels is reported invalid, like the holes stereo leaves at occlusion
+            edges; 0 turns it off.
+        edge_band_px: width of that band.
         seed: the random stream; frames differ from one capture to the next but repeat per seed.
     """
 
@@ -166,10 +170,12 @@ class CameraNoise:
     depth_dropout: float = 0.0
     blur_sigma_px: float = 0.0
     colour_sigma: float = 0.0
+    edge_jump_m: float = 0.0
+    edge_band_px: int = 2
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("depth_sigma_m", "blur_sigma_px", "colour_sigma"):
+        for name in ("depth_sigma_m", "blur_sigma_px", "colour_sigma", "edge_jump_m", "edge_band_px"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"CameraNoise.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.depth_dropout < 1:
@@ -193,6 +199,15 @@ class CameraNoise:
             noise = rng.standard_normal(depth.shape, dtype=np.float32) * np.float32(self.depth_sigma_m)
             depth = depth + noise * depth * depth
             depth[~valid] = 0.0
+        if self.edge_jump_m > 0 and self.edge_band_px > 0:
+            import cv2
+
+            jump = np.zeros(depth.shape, bool)
+            jump[:, 1:] |= np.abs(np.diff(depth, axis=1)) > self.edge_jump_m
+            jump[1:, :] |= np.abs(np.diff(depth, axis=0)) > self.edge_jump_m
+            k = 2 * self.edge_band_px - 1
+            band = cv2.dilate(jump.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+            depth = np.where(band, np.float32(0.0), depth)
         if self.depth_dropout > 0:
             depth = depth.copy()
             depth[rng.random(depth.shape) < self.depth_dropout] = 0.0

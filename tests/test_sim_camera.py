@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pupil_apriltags
 import pytest
@@ -160,6 +161,22 @@ def test_noise_blurs_perturbs_and_drops_depth_repeatably(cell, detector):
     assert {2, 3, 10} <= {d.tag_id for d in detector.detect(grey(a.color))}
     with pytest.raises(ValueError, match="dropout"):
         simcam.CameraNoise(depth_dropout=1.5)
+
+
+def test_edge_holes_follow_object_silhouettes(cell):
+    cam = simcam.SimCamera(cell.sim.client, CONFIG.camera,
+                           lambda: cell.sim.robot.link_pose_mm(cell.sim.robot.flange_link), cell.clock,
+                           renderer=cell.sim.renderer, noise=simcam.CameraNoise(edge_jump_m=0.01, edge_band_px=2))
+    clean, holed = cell.camera.capture(), cam.capture()
+    lost = (clean.depth_m > 0) & (holed.depth_m == 0)
+    assert 0.002 < lost.mean() < 0.08
+    # every hole is within 2 px of a real depth jump, and flat regions keep their depth
+    gy, gx = np.gradient(clean.depth_m.astype(np.float64))
+    steep = np.hypot(gx, gy) > 0.004
+    near_edge = cv2.dilate(steep.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert near_edge[lost].all()
+    kept = holed.depth_m > 0
+    np.testing.assert_array_equal(holed.depth_m[kept], clean.depth_m[kept])
 
 
 def test_renderer_choice_is_checked(cell):
