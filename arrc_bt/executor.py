@@ -339,7 +339,7 @@ class CellExecutor:
         known = self.world.estimate(label, self.now())
         if known is None:
             raise ActionFailed(f"'{label}' has not been observed", "not_found")
-        state = "stale" if known.stale else "unreachable"
+        state = "disputed" if known.disputed else "stale" if known.stale else "unreachable"
         raise ActionFailed(f"'{label}' is {state}: {known.reason}", "not_found")
 
     def spec(self, label: str) -> Any:
@@ -492,6 +492,11 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         goal[2, 3] += hover
         yield from ex.travel_above(goal, speed, f"hover {hover:g} mm above {target}")
         seen = yield from ex.observe(0.2)
+        for _ in range(2):          # a moved object is "disputed" until consistent frames confirm the move
+            known = ex.world.estimate(target, ex.now())
+            if known is None or not known.disputed:
+                break
+            seen = yield from ex.observe(0.1)
         if not any(o.label == target for o in seen):
             # Occluded from above (a tag under an overhang, seen only obliquely): descend on the estimate
             # that was fresh when the approach began, and say so in the record.
