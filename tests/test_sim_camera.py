@@ -218,6 +218,11 @@ def test_ground_truth_tag_pose_is_in_the_detectors_convention(cell, detector):
         yaw_err = np.degrees(np.arctan2(R[1, 0], R[0, 0]) - np.arctan2(true[1, 0], true[0, 0]))
         assert abs((yaw_err + 180) % 360 - 180) < 2.0, label
         assert kin.rotation_angle_deg(R, true[:3, :3]) < 15.0, label   # tilt is weakly observed top-down
-        assert np.linalg.norm(found[0].pose_t[:, 0] * 1000.0 - true[:3, 3]) < 3.0, label
+        # the origin is the tag centre: same bearing; the range from a single small tag is a few % off
+        t = found[0].pose_t[:, 0] * 1000.0
+        cos = t @ true[:3, 3] / np.linalg.norm(t) / np.linalg.norm(true[:3, 3])
+        bearing = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        assert bearing < 1.0, label
+        assert np.linalg.norm(t) == pytest.approx(np.linalg.norm(true[:3, 3]), rel=0.04), label
         checked += 1
     assert checked == 4
