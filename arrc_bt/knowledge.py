@@ -519,6 +519,7 @@ class Lexicon:
     determiners: tuple[str, ...] = ()
     ignore_phrases: tuple[str, ...] = ()
     param_aliases: Mapping[str, str] = field(default_factory=dict)
+    generic_nouns: tuple[str, ...] = ()
     failure_classes: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def check(self) -> list[tuple[str, str]]:

@@ -30,6 +30,10 @@ source_markers: [from, "off", out of, off of, away from, next to, near, beside, 
 determiners: [the, a, an, that, this, my, your, its, our, their, some, blue, red, green, yellow, purple, white,
               small, big, large, little, empty, grey, gray, orange, plastic, metal]
 
+# Words that stand for "the object": with exactly one fresh movable object in view, they name it
+# ("pick it up", "put the thing in the tray").
+generic_nouns: [it, object, item, thing, part, piece, that]
+
 # Phrases whose words name no object ("CAN you ..." is not the can).
 ignore_phrases: [can you, can i, can we, can it, you can, i can, we can, it can, can be, can not, cannot,
                  "can't", can the robot, can the arm]

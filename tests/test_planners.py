@@ -559,3 +559,15 @@ def test_command_pieces_for_the_cli(cfg, kb_copy, kb_store, indexed):
     err = io.StringIO()
     assert main_plan(ap.parse_args(["plan", "juggle", "--no-rag"]), io.StringIO(), err) == 1
     assert "no known object" in err.getvalue()
+
+
+def test_offline_it_means_the_only_movable_object_when_nothing_else_fits(cfg):
+    hits = _entry_hits(cfg, ["template-pick", "template-pick-and-place", "template-place-on"])
+    planner = OfflinePlanner()
+    pick = planner.plan(_request(cfg, "pick it up", hits))
+    assert [s.target for s in pick.steps if s.action == "DESCEND_TO_GRASP"] == ["bottle"]
+    place = planner.plan(_request(cfg, "put it in the tray", hits))          # "it" is what the gripper holds
+    assert [s.action for s in place.steps][:2] == ["SCAN_AREA", "PLACE_ON"]
+    crowded = (*WORLD, {**WORLD[0], "label": "box"})
+    with pytest.raises(PlannerError, match="no known object"):
+        planner.plan(PlanRequest("pick it up", cfg, (), crowded, use_rag=False))

@@ -196,11 +196,18 @@ class OfflinePlanner:
         cfg = request.config
         roles = resolve_roles(request.instruction, self.names(request), self.lexicon,
                               [str(r.get("label")) for r in request.world])
-        self._check_reachable(roles, request.world)
         hits = request.knowledge_hits
-        notes = [f"objects: targets={list(roles.targets)} destination={roles.destination}"
-                 + (f" ignored={list(roles.ignored)}" if roles.ignored else "")]
         chosen = self._choose_template(hits, roles, request.instruction)
+        if chosen is None or (not hits and not roles.targets):
+            # Nothing fits as named: "pick it up" may mean the one movable object in view.
+            only = self._only_candidate(roles, request)
+            if only is not roles:
+                roles, chosen = only, self._choose_template(hits, only, request.instruction)
+        self._check_reachable(roles, request.world)
+        notes = [f"objects: targets={list(roles.targets)} destination={roles.destination}"
+                 + (f" ignored={list(roles.ignored)}" if roles.ignored else "")
+                 + (" (the only movable object in view)" if roles.names[-1:] == ("(the only object in view)",)
+                    else "")]
         if chosen is None:
             task, steps, targets, dest = self._generic(roles, request.instruction, cfg)
             notes.append(f"template: none retrieved{' (retrieval off)' if not request.use_rag else ''}; "
@@ -250,6 +257,21 @@ class OfflinePlanner:
         raise PlannerError(f"the task's step timeouts add up to {total():g} s even without retries, more than "
                            f"defaults.plan_timeout_s {limit:g} s: split the instruction")
 
+    def _only_candidate(self, roles: Roles, request: PlanRequest) -> Roles:
+        """"Pick it up" with one movable object in view: the lexicon's ``generic_nouns`` name that object."""
+        if roles.targets or not self.lexicon.generic_nouns:
+            return roles
+        words = " " + normalise(request.instruction) + " "
+        if not any(f" {normalise(n)} " in words for n in self.lexicon.generic_nouns):
+            return roles
+        cat = _catalogue(request.config)
+        movable = sorted({str(r.get("label")) for r in request.world if not r.get("stale")
+                          and str(r.get("label")) != roles.destination
+                          and (cat.get(str(r.get("label"))) or {}).get("role", "object") == "object"})
+        if len(movable) != 1:
+            return roles
+        return Roles((movable[0],), roles.destination, roles.ignored, (*roles.names, "(the only object in view)"))
+
     @staticmethod
     def _check_reachable(roles: Roles, world: Sequence[Mapping[str, Any]]) -> None:
         rows = {str(r.get("label")): r for r in world}
@@ -267,19 +289,23 @@ class OfflinePlanner:
                 continue
             targets, dest = roles.targets, roles.destination
             uses_t, uses_d = _uses(h.steps, "target"), _uses(h.steps, "destination")
+            promoted = False
             if uses_t and not uses_d and not targets and dest:      # "hover over the box": the only object
-                targets, dest = (dest,), None
+                targets, dest, promoted = (dest,), None, True
             if ("target" in h.requires and not targets) or ("destination" in h.requires and not dest):
                 continue
             covers = (not targets or uses_t) and (not dest or uses_d)
             grounded = bool(targets and uses_t) or bool(dest and uses_d)
             if not grounded and not _has_cue(instruction, h.cues):
                 continue        # a role-free template ("go home") must be asked for in so many words
-            ranked.append((not covers, -round(h.score, 6), h.id, h, targets, dest))
+            # Reading the destination as the target is a guess: it ranks after templates that fit as named,
+            # unless the template's own cue words are in the instruction ("hover over the box").
+            guess = promoted and not _has_cue(instruction, h.cues)
+            ranked.append((not covers, guess, -round(h.score, 6), h.id, h, targets, dest))
         if not ranked:
             return None
-        ranked.sort(key=lambda r: r[:3])
-        _, _, _, h, targets, dest = ranked[0]
+        ranked.sort(key=lambda r: r[:4])
+        *_, h, targets, dest = ranked[0]
         if not _uses(h.steps, "target"):
             targets = ()
         return h, targets, dest if _uses(h.steps, "destination") else None
