@@ -22,6 +22,7 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -939,6 +940,17 @@ def rerank(hits: list[Hit], text: str, lexicon: Lexicon | None = None) -> list[H
     return out
 
 
+@functools.lru_cache(maxsize=512)
+def query_vector(text: str, scene: str = "", scene_weight: float = 0.25) -> tuple[float, ...]:
+    """The unit query vector: instruction and scene summary fused (cached: planning asks twice per query)."""
+    import numpy as np
+
+    vecs = np.asarray(embed([text] + ([scene] if scene else [])))
+    q = vecs[0] if len(vecs) == 1 else (1 - scene_weight) * vecs[0] + scene_weight * vecs[1]
+    q = q / (np.linalg.norm(q) or 1.0)
+    return tuple(float(v) for v in q)
+
+
 def query_collection(col: Any, text: str, k: int = 5, kind: str | Sequence[str] | None = None,
                      objects: Sequence[str] | None = None, scene: str = "", scene_weight: float = 0.25,
                      lexicon: Lexicon | None = None, hybrid: bool = True) -> list[Hit]:
@@ -956,10 +968,7 @@ def query_collection(col: Any, text: str, k: int = 5, kind: str | Sequence[str] 
     n = col.count()
     if n == 0:
         return []
-    texts = [text] + ([scene] if scene else [])
-    vecs = np.asarray(embed(texts))
-    q = vecs[0] if len(vecs) == 1 else (1 - scene_weight) * vecs[0] + scene_weight * vecs[1]
-    q = q / (np.linalg.norm(q) or 1.0)
+    q = np.asarray(query_vector(text, scene, scene_weight))
     fetch = min(n, max(4 * k, 30)) if hybrid else min(k, n)
     res = col.query(query_embeddings=[q.tolist()], n_results=fetch, where=_where(kind, objects),
                     include=["metadatas", "documents", "distances"])

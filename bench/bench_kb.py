@@ -32,7 +32,7 @@ os.environ.setdefault("ANONYMIZED_TELEMETRY", "False")
 import yaml
 
 from arrc_bt.config import load_config
-from arrc_bt.knowledge import DEFAULT_KB_DIR, Retriever, embedding_model, kb_index
+from arrc_bt.knowledge import DEFAULT_KB_DIR, Retriever, embedding_model, kb_index, query_vector
 from arrc_bt.planners import plan_instruction
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,6 +59,7 @@ def query_latency(r: Retriever, n: int) -> tuple[float, float]:
     r.retrieve(qs[0], k=5)
     times = []
     for i in range(n):
+        query_vector.cache_clear()          # every timed query embeds afresh, like a new instruction
         t = time.perf_counter()
         r.retrieve(qs[i % len(qs)], [{"label": "bottle", "stale": False}], k=5)
         times.append(time.perf_counter() - t)
@@ -149,6 +150,7 @@ def main() -> int:
         instructions = [item["q"] for item in LABELS]
         ok = 0
         for i in range(max(len(instructions), 100)):
+            query_vector.cache_clear()
             t = time.perf_counter()
             try:
                 plan_instruction(instructions[i % len(instructions)], cfg, "offline", retriever=r)
