@@ -133,18 +133,23 @@ def depth_from_buffer(buf: np.ndarray, near: float = NEAR_M, far: float = FAR_M)
     return (far * near / (far - (far - near) * d)).astype(np.float32)
 
 
-def render(client: int, renderer: str, intr: Intrinsics, T_world_cam_mm: np.ndarray,
-           near: float = NEAR_M, far: float = FAR_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Render colour (H, W, 3 uint8), metric depth (H, W float32, m) and the segmentation mask."""
+def render(client: int, renderer: str, intr: Intrinsics, T_world_cam_mm: np.ndarray, near: float = NEAR_M,
+           far: float = FAR_M, segmentation: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Render colour (H, W, 3 uint8), metric depth (H, W float32, m) and, when asked, the body-id mask.
+
+    The mask costs ~30 % of an EGL frame, so frames for perception skip it.
+    """
+    flags = 0 if segmentation else pb.ER_NO_SEGMENTATION_MASK
     # The EGL plugin prints to stdout on its first frame: keep stdout clean for JSON-printing commands.
     with quiet_stdout() if renderer == "egl" else contextlib.nullcontext():
         _, _, rgba, dbuf, seg = pb.getCameraImage(
             intr.width, intr.height, viewMatrix=view_matrix(T_world_cam_mm),
             projectionMatrix=projection_matrix(intr, renderer, near, far), renderer=_pb_renderer(renderer),
-            shadow=0, lightDirection=[0.3, 0.2, 1.0], physicsClientId=client)
+            shadow=0, lightDirection=[0.3, 0.2, 1.0], flags=flags, physicsClientId=client)
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[:, :, :3].copy()
     depth = depth_from_buffer(np.asarray(dbuf).reshape(intr.height, intr.width), near, far)
-    return rgb, depth, np.asarray(seg).reshape(intr.height, intr.width)
+    mask = np.asarray(seg).reshape(intr.height, intr.width) if segmentation else None
+    return rgb, depth, mask
 
 
 # --------------------------------------------------------------------------------------------- noise

@@ -112,7 +112,7 @@ def test_depth_is_the_metric_distance_along_the_optical_axis(which, request):
         u, v = np.round(uv).astype(int)
         assert abs(frame.depth_m[v, u] * 1000.0 - z) < 2.0, label
     # Bare table: every table pixel's depth equals the ray's intersection with the table plane.
-    _, depth, seg = simcam.render(c.sim.client, c.sim.renderer, frame.intrinsics, T_cam)
+    _, depth, seg = simcam.render(c.sim.client, c.sim.renderer, frame.intrinsics, T_cam, segmentation=True)
     table = seg == c.sim.table_body
     vs, us = np.nonzero(table)
     pick = np.linspace(0, len(us) - 1, 400).astype(int)
