@@ -3,12 +3,15 @@
 How it plans (every choice is recorded in the plan's ``reasoning``):
 
 1. **Objects.** The instruction's object names are found with the lexicon (``knowledge/lexicon.yaml``),
-   the ``aliases`` of retrieved entries and the labels of the scene. A name after a destination word
-   ("into", "on", ...) is the destination, a name after a source word ("from", "next to", ...) is only a
-   location, any other is a target.
+   the labels of ``config/objects.yaml`` and of the scene, and the ``aliases`` of retrieved entries. A
+   name after a destination word ("into", "on", ...) is the destination, a name after a source word
+   ("from", "next to", ...) is only a location, any other is a target. When nothing fits as named, a
+   generic noun ("it", "the object") names the only fresh movable object in view.
 2. **Template.** Among the retrieved ``template`` entries, the best-ranked one whose required roles are
-   named and which uses every named role is chosen, its ``$target``/``$destination`` filled in. Several
-   targets repeat the template's pick part for each.
+   named and which uses every named role is chosen, its ``$target``/``$destination`` filled in. A
+   role-free template (``requires: []``) needs one of its ``cues`` in the instruction. Several targets
+   repeat the template for each (if it releases what it grasps); role-free templates also cued ("... and
+   then go home") follow the main one.
 3. **Parameters.** Each step's parameters are filled from the retrieved entries that set parameters for
    its action: general entries first, then the template's own values, then entries about the step's
    object or the held object, then entries whose ``cues`` the instruction contains. Speeds take the
@@ -17,8 +20,9 @@ How it plans (every choice is recorded in the plan's ``reasoning``):
 With retrieval off (the ablation) it falls back to a generic skeleton with the config's defaults, so the
 comparison measures what the knowledge adds. The result is always passed through ``validate()``.
 
-Replanning (:meth:`OfflinePlanner.replan`) classifies the failure with the lexicon's ``failure_classes``
-and applies the matching ``recovery`` entry: a missed detection gets an arc scan of the missing object,
+Replanning (:meth:`OfflinePlanner.replan`) classifies the failure (the runner's ``kind``, else the
+lexicon's ``failure_classes`` phrases in the reason) and applies the matching ``recovery`` entry,
+continuing from the failed step of the failed plan: a missed detection gets an arc scan of the missing object,
 then gives up; a slip gets a re-scan and a deeper, slower grasp, then gives up; a timeout gets longer
 timeouts for the rest of the plan, then gives up. Anything else (a safety violation, an unreachable
 object) is not replanned around.
