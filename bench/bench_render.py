@@ -2,15 +2,21 @@
 
 Usage:
     .venv/bin/python bench/bench_render.py [--frames 30] [--scene default] [--json]
+    .venv/bin/python bench/bench_render.py --margins [--renderer auto]
 
 Reports, per renderer: the first frame (EGL compiles shaders then), then the median and 90th percentile of
 ``SimCamera.capture()`` (render + depth conversion + range masking), with the arm moving between frames so
 nothing is cached. Also the same with ``CameraNoise.realistic()`` on, and the cost of building the cell.
+
+``--margins`` measures, with real renders and the real detector, how robust the scan scenes are: how far
+the screwdriver of ``occluded_screwdriver`` can slide along its axis before the sweep starts reading its tag
+or the LEFT arc view stops reading it, and, over cluttered seeds, which task tags the sweep and arc miss.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import sys
@@ -62,12 +68,87 @@ def bench(renderer: str, frames: int, scene: str) -> dict:
         cell.close()
 
 
+def _sweep_configurations(config, step_mm: float) -> list[np.ndarray]:
+    from arrc_bt import kinematics as kin
+
+    scan = config.robot.scan.horizontal
+    wps = [np.array(w, float) for w in scan.waypoints_xy_mm]
+    pts = []
+    for a, b in itertools.pairwise(wps):
+        n = int(np.linalg.norm(b - a) // step_mm) + 1
+        pts += [a + (b - a) * i / n for i in range(n)]
+    pts.append(wps[-1])
+    q = np.radians(config.robot.poses.home_joints_deg)
+    out = []
+    for x, y in pts:
+        q = kin.ik(kin.down_pose((x, y, scan.height_mm)), q, config.gripper.tcp_offset_mm).q
+        out.append(q)
+    return out
+
+
+def _tags_at(cell, q: np.ndarray) -> set[int]:
+    """Teleport the arm to ``q`` and return the tag ids the detector reads in the eye-in-hand frame."""
+    from arrc_bt.sim.show import visible_tags
+
+    cell.sim.robot.reset_joints(q)
+    return set(visible_tags(cell.camera.capture().color))
+
+
+def margins(renderer: str, seeds: int = 10) -> None:
+    import pybullet as pb
+
+    from arrc_bt.config import load_config
+    from arrc_bt.sim.cell import make_sim_cell
+
+    config = load_config()
+    sweep = _sweep_configurations(config, 45.0)
+    views = dict(config.robot.scan.arc.views())
+    cell = make_sim_cell(config, "occluded_screwdriver", renderer=renderer)
+    try:
+        gt, c = cell.ground_truth, cell.sim.client
+        body = gt.body_id("screwdriver")
+        tag_id = gt.spec("screwdriver").tag.id
+        pos0, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        T = gt.object_T("screwdriver")
+        axis = np.array([T[0, 0], T[1, 0], 0.0])            # the handle points out of the shelf along +x
+        print(f"occluded_screwdriver ({cell.sim.renderer}): slide the screwdriver along its axis "
+              f"(+ = out of the shelf); {len(sweep)} sweep poses every 45 mm")
+        for d in range(-70, 71, 10):
+            pb.resetBasePositionAndOrientation(body, np.array(pos0) + axis * d / 1000.0, orn, physicsClientId=c)
+            sw = sum(tag_id in _tags_at(cell, q) for q in sweep)
+            arc = [name for name, j in views.items() if tag_id in _tags_at(cell, np.radians(j))]
+            print(f"  {d:+4d} mm: sweep reads the tag in {sw:2d}/{len(sweep)} poses; arc views reading it: "
+                  f"{', '.join(arc) or 'none'}")
+        pb.resetBasePositionAndOrientation(body, pos0, orn, physicsClientId=c)
+    finally:
+        cell.close()
+    way = _sweep_configurations(config, 1000.0)
+    print(f"cluttered seeds 0..{seeds - 1}: task tags missed by the sweep waypoints / by sweep and arc")
+    for seed in range(seeds):
+        cell = make_sim_cell(config, "cluttered", seed=seed, renderer=renderer)
+        try:
+            gt = cell.ground_truth
+            ids = {gt.spec(k).tag.id: k for k in ("bottle", "box", "screwdriver", "tray")}
+            s = set().union(*(_tags_at(cell, q) for q in way))
+            a = set().union(*(_tags_at(cell, np.radians(j)) for j in views.values()))
+            miss_s = sorted(ids[i] for i in ids if i not in s)
+            miss_b = sorted(ids[i] for i in ids if i not in s | a)
+            print(f"  seed {seed}: {miss_s or '-'} / {miss_b or '-'}")
+        finally:
+            cell.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--scene", default="default")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    ap.add_argument("--margins", action="store_true", help="measure the scan scenes' robustness instead")
+    ap.add_argument("--renderer", default="auto", help="for --margins: auto, egl or tiny")
     args = ap.parse_args(argv)
+    if args.margins:
+        margins(args.renderer)
+        return 0
     results = []
     for renderer in ("egl", "tiny"):
         try:

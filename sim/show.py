@@ -8,6 +8,7 @@ Users check here that their YAML objects and scenes are where they meant them to
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -33,15 +34,19 @@ def depth_image(depth_m: np.ndarray, lo_m: float | None = None, hi_m: float | No
     return colour
 
 
+@functools.lru_cache(maxsize=1)
+def _detector():
+    # One per process, and the teardown-safe subclass: pupil-apriltags 1.0.4's Detector.__del__ can segfault.
+    from arrc_bt import tags
+    from arrc_bt.perception import SafeDetector
+
+    return SafeDetector(families=tags.FAMILY, quad_decimate=1.0)
+
+
 def visible_tags(color: np.ndarray) -> list[int]:
     """Tag ids the real detector reads in an RGB image (tagStandard41h12)."""
-    import pupil_apriltags
-
-    from arrc_bt import tags
-
     grey = (0.299 * color[..., 0] + 0.587 * color[..., 1] + 0.114 * color[..., 2]).astype(np.uint8)
-    det = pupil_apriltags.Detector(families=tags.FAMILY, quad_decimate=1.0)
-    return sorted({d.tag_id for d in det.detect(grey)})
+    return sorted({d.tag_id for d in _detector().detect(grey)})
 
 
 def objects_text(cell, home_tags: list[int], arc_tags: dict[str, list[int]] | None = None) -> str:

@@ -4,12 +4,12 @@ import dataclasses
 
 import cv2
 import numpy as np
-import pupil_apriltags
 import pytest
 
 from arrc_bt import kinematics as kin
 from arrc_bt import tags
 from arrc_bt.config import load_config
+from arrc_bt.perception import SafeDetector
 from arrc_bt.ports import Frame
 from arrc_bt.sim import camera as simcam
 from arrc_bt.sim.cell import make_sim_cell
@@ -35,7 +35,7 @@ def tiny_cell():
 
 @pytest.fixture(scope="module")
 def detector():
-    return pupil_apriltags.Detector(families=tags.FAMILY, quad_decimate=1.0)
+    return SafeDetector(families=tags.FAMILY, quad_decimate=1.0)
 
 
 def grey(rgb: np.ndarray) -> np.ndarray:

@@ -6,7 +6,6 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-import pupil_apriltags
 import pybullet as pb
 import pytest
 import yaml
@@ -14,6 +13,7 @@ import yaml
 from arrc_bt import kinematics as kin
 from arrc_bt import tags
 from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, load_config
+from arrc_bt.perception import SafeDetector
 from arrc_bt.sim.cell import make_sim_cell
 from arrc_bt.sim.objects import grasp_from_tag, load_objects
 from arrc_bt.sim.scene import clearance_mm, load_layout
@@ -23,7 +23,7 @@ pytestmark = pytest.mark.sim
 CONFIG = load_config()
 TCP = CONFIG.gripper.tcp_offset_mm
 DT = CONFIG.robot.control.period_s
-DETECTOR = pupil_apriltags.Detector(families=tags.FAMILY, quad_decimate=1.0)
+DETECTOR = SafeDetector(families=tags.FAMILY, quad_decimate=1.0)
 
 
 def seen_tags(cell, q: np.ndarray | None = None) -> set[int]:

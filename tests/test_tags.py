@@ -1,15 +1,15 @@
 """Tag bitmaps from libapriltag decode with the real detector to the id they were made for."""
 
 import numpy as np
-import pupil_apriltags
 import pytest
 
 from arrc_bt import tags
+from arrc_bt.perception import SafeDetector
 
 
 @pytest.fixture(scope="module")
 def detector():
-    return pupil_apriltags.Detector(families=tags.FAMILY, quad_decimate=1.0)
+    return SafeDetector(families=tags.FAMILY, quad_decimate=1.0)
 
 
 def test_family_has_all_codes():
