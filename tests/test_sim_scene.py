@@ -18,8 +18,6 @@ from arrc_bt.sim.cell import make_sim_cell
 from arrc_bt.sim.objects import grasp_from_tag, load_objects
 from arrc_bt.sim.scene import clearance_mm, load_layout
 
-pytestmark = pytest.mark.sim
-
 CONFIG = load_config()
 TCP = CONFIG.gripper.tcp_offset_mm
 DT = CONFIG.robot.control.period_s
@@ -85,6 +83,7 @@ def test_objects_file_declares_the_cell_objects():
         assert lib.table.top_z_mm + g.height_mm >= CONFIG.limits.workspace_mm.z[0] + 10.0
 
 
+@pytest.mark.sim
 def test_objects_rest_where_the_scene_puts_them(default_cell):
     gt, layout = default_cell.ground_truth, default_cell.sim.layout
     for placed in layout.objects:
@@ -97,6 +96,7 @@ def test_objects_rest_where_the_scene_puts_them(default_cell):
         assert "table" in gt.contacts(placed.label)
 
 
+@pytest.mark.sim
 def test_grasp_hint_from_the_tag_matches_the_true_grasp(default_cell):
     gt = default_cell.ground_truth
     for label in ("bottle", "box", "screwdriver"):
@@ -116,6 +116,7 @@ def test_grasp_hint_from_the_tag_matches_the_true_grasp(default_cell):
 # -------------------------------------------------------------------------------------------- scenes
 
 
+@pytest.mark.sim
 def test_same_seed_same_scene_and_different_seeds_differ():
     a, b, c = (load_layout(CONFIG, "cluttered", s) for s in (3, 3, 4))
     assert [(o.label, o.xy_mm, o.yaw_deg) for o in a.objects] == [(o.label, o.xy_mm, o.yaw_deg) for o in b.objects]
@@ -169,6 +170,7 @@ def test_scan_views_are_reachable_and_look_at_the_table():
     assert len(sweep_configurations()) > 10
 
 
+@pytest.mark.sim
 def test_sweep_sees_every_tag_of_default(default_cell):
     seen = set()
     for q in sweep_configurations(step_mm=1000.0):    # the waypoints, where the sweep dwells
@@ -176,6 +178,7 @@ def test_sweep_sees_every_tag_of_default(default_cell):
     assert {1, 2, 3, 10} <= seen
 
 
+@pytest.mark.sim
 def test_sweep_cannot_read_the_occluded_screwdriver_but_an_arc_view_can(occluded_cell):
     screwdriver = occluded_cell.ground_truth.spec("screwdriver").tag.id
     sweep = [seen_tags(occluded_cell, q) for q in sweep_configurations()]
@@ -225,6 +228,7 @@ def _line(cell, goal: np.ndarray, speed_mm_s: float = 60.0) -> None:
         cell.advance(DT)
 
 
+@pytest.mark.sim
 def test_an_object_added_only_in_yaml_appears_decodes_and_can_be_grasped(tmp_path):
     root = _copy_config(tmp_path)
     mug = {"description": "a user's mug", "role": "object", "shape": "compound",
@@ -288,6 +292,7 @@ def _grasp_and_lift(cell, label: str, lift_mm: float = 120.0) -> np.ndarray:
     return up
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("label", ["bottle", "box", "screwdriver"])
 def test_default_objects_are_held_by_friction_through_a_300_mm_transport_and_a_stop(label):
     cell = make_sim_cell(CONFIG, "default", renderer="tiny")
@@ -310,6 +315,7 @@ def test_default_objects_are_held_by_friction_through_a_300_mm_transport_and_a_s
         cell.close()
 
 
+@pytest.mark.sim
 def test_the_occluded_screwdriver_lifts_100_mm_clear_of_the_shelf():
     cell = make_sim_cell(CONFIG, "occluded_screwdriver", renderer="tiny")
     try:
@@ -324,6 +330,7 @@ def test_the_occluded_screwdriver_lifts_100_mm_clear_of_the_shelf():
         cell.close()
 
 
+@pytest.mark.sim
 def test_ground_truth_knows_in_tray_lifted_and_contacts():
     cell = make_sim_cell(CONFIG, "default", renderer="tiny", with_robot=False)
     try:
@@ -429,6 +436,7 @@ def test_crowded_random_scene_fails_with_scene_seed_and_object(tmp_path):
 # ------------------------------------------------------------------------------------------ looking
 
 
+@pytest.mark.sim
 def test_scene_show_writes_pictures_and_the_object_list(tmp_path):
     import imageio.v2 as imageio
 
@@ -455,6 +463,7 @@ def test_scene_show_writes_pictures_and_the_object_list(tmp_path):
         assert float(row[4]) == pytest.approx(placed.xy_mm[1], abs=1.0)
 
 
+@pytest.mark.sim
 def test_gui_without_a_display_runs_headless(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
