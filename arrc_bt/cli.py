@@ -115,7 +115,8 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
         _read_plan(args.plan, cfg)              # a bad plan file is a usage error: report it before any set-up
     options = RunOptions(
         instruction=args.instruction or "", scene=args.scene, seed=args.seed, planner=args.planner,
-        rag=not args.no_rag, k=args.k, max_replans=args.max_replans,
+        rag=not args.no_rag, k=args.k, max_replans=args.max_replans, knowledge=args.knowledge,
+        kb_store=args.kb_store, timeout_s=args.timeout, max_reprompts=args.max_reprompts,
         record_dir=Path(args.record) if args.record else None, gui=args.gui, confirm=args.confirm,
         rate_hz=args.rate, plan_file=Path(args.plan) if args.plan else None,
         video=Path(args.video) if args.video else None, caps_off=args.safety_caps_off, renderer=args.renderer,
@@ -127,58 +128,26 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
 
 def cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
     from arrc_bt import render
-    from arrc_bt.ports import ManualClock
+    from arrc_bt.planners import PlannerError
+    from arrc_bt.planners.commands import format_outcome, plan_from_args
 
-    context = _context_with_a_look(cfg, args.scene) if args.scene else None
-    if context is None:
-        from arrc_bt.context import TaskContext
-
-        context = TaskContext.create(ManualClock())
-    planning = _planning_for_cli(args, cfg, context)
-    say = (lambda line: print(line, file=sys.stderr)) if args.json else print
-    planning.say = say
+    world = _a_look_from_home(cfg, args.scene) if args.scene else ()
     try:
-        plan = planning.first_plan()
-    except Exception as exc:
-        if type(exc).__name__ != "PlannerError":
-            raise
+        outcome = plan_from_args(args, cfg, world=world)
+    except PlannerError as exc:
         print(f"arrc: planner {args.planner}: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    if args.show_prompt:
-        print(planning.prompts[-1] if planning.prompts else "(no prompt)", file=sys.stderr if args.json else sys.stdout)
     if args.json:
-        print(json.dumps(plan.to_json(), indent=2))
+        print(json.dumps(outcome.to_json(), indent=2))
         return EXIT_OK
-    print(json.dumps(plan.to_json(), indent=2))
-    print(render.review_text(review_tree(plan, cfg).root, plan), end="")
+    print(format_outcome(outcome, args.show_prompt))
+    print()
+    print(render.review_text(review_tree(outcome.plan, cfg).root, outcome.plan), end="")
     return EXIT_OK
 
 
-def _planning_for_cli(args: argparse.Namespace, cfg: Config, context):
-    from arrc_bt.pipeline import RunOptions
-    from arrc_bt.planning import Planning
-
-    options = RunOptions(instruction=args.instruction, scene=args.scene or "default", planner=args.planner,
-                         rag=not args.no_rag, k=args.k, chroma_url=args.chroma_url, llm_url=args.llm_url,
-                         model=args.model)
-
-    class _Prompts:
-        """Collects prompts without a run folder."""
-
-        folder = Path(".")
-
-        def prompt(self, text: str) -> None:
-            pass
-
-        def plan(self, plan, note: str = "") -> None:
-            pass
-
-    return Planning.create(cfg, options, context, _Prompts())
-
-
-def _context_with_a_look(cfg: Config, scene: str):
-    """A context whose world model holds what the camera sees from home in ``scene`` (one frame)."""
-    from arrc_bt.context import TaskContext
+def _a_look_from_home(cfg: Config, scene: str) -> list[dict]:
+    """The world summary after one frame from home in a simulated scene: what a planner would know."""
     from arrc_bt.perception import TagPerception
     from arrc_bt.sim.cell import make_sim_cell
     from arrc_bt.world import WorldModel
@@ -189,41 +158,15 @@ def _context_with_a_look(cfg: Config, scene: str):
     try:
         world = WorldModel.from_config(cfg)
         world.update(TagPerception.from_config(cfg).observe(cell.camera.capture()))
-        return TaskContext.create(cell.clock, world=world)
+        return world.summary(cell.clock.now())
     finally:
         cell.close()
 
 
 def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
-    from arrc_bt import knowledge as kb
+    from arrc_bt.planners.commands import main_kb
 
-    try:
-        if args.kb_command == "index":
-            report = kb.kb_index(cfg, args.store, args.chroma_url, args.knowledge)
-            print(report.summary())
-            for what in ("added", "updated", "deleted"):
-                ids = getattr(report, what)
-                if ids:
-                    print(f"  {what}: {', '.join(ids)}")
-            return EXIT_OK
-        if args.kb_command == "query":
-            hits = kb.kb_query(args.text, k=args.k, kind=args.kind, objects=args.objects, cfg=cfg, store=args.store,
-                               chroma_url=args.chroma_url, knowledge=args.knowledge)
-        else:
-            hits = kb.kb_list(args.store, args.chroma_url, args.knowledge, kind=args.kind, cfg=cfg)
-    except kb.KnowledgeError as err:
-        print(f"arrc: knowledge base: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    if args.json:
-        print(json.dumps([h.to_json() for h in hits], indent=2))
-        return EXIT_OK
-    for h in hits:
-        if args.kb_command == "query":
-            print(f"{h.score:6.3f}  {h.id}  [{h.kind}]  {h.path}")
-            print("        " + " ".join(h.text.split())[:300])
-        else:
-            print(f"{h.kind:<11} {h.id:<40} {', '.join(h.objects)}")
-    return EXIT_OK
+    return main_kb(args, config=cfg)
 
 
 def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
@@ -261,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="arrc", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--config", metavar="DIR", help="config folder (default: $ARRC_CONFIG or ./config)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    from arrc_bt.planners.commands import add_kb_parser, add_plan_arguments
 
     p = sub.add_parser("validate", help="check a plan file against the schema and the cell's limits")
     p.add_argument("plan", help="plan JSON file")
@@ -279,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", metavar="FILE", help="execute this reviewed plan exactly as written (no planner)")
     p.add_argument("--scene", default="default", help="scene name from config/scenes (default: default)")
     p.add_argument("--seed", type=int, default=0, help="seed of randomised scenes (default 0)")
-    _planner_options(p)
+    add_plan_arguments(p)
     p.add_argument("--max-replans", type=int, metavar="N", help="replanning budget (default: config)")
     p.add_argument("--record", metavar="DIR", help="run record folder (default: runs/<timestamp>)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window (needs a display)")
@@ -294,27 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="retrieve and plan an instruction; print the plan and its tree (no motion)")
     p.add_argument("instruction")
     p.add_argument("--scene", help="plan with what the camera sees from home in this simulated scene")
-    _planner_options(p)
-    p.add_argument("--json", action="store_true", help="print only the plan JSON on stdout")
-    p.add_argument("--show-prompt", action="store_true", help="print the prompt (the one an LLM gets)")
+    p.add_argument("--json", action="store_true", help="print only JSON (plan, retrieved entries, attempts)")
+    add_plan_arguments(p)
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("kb", help="the knowledge base: index, query, list")
-    kb_sub = p.add_subparsers(dest="kb_command", required=True, metavar="KB_COMMAND")
-    for name, text in (("index", "embed new and changed entries (incremental)"),
-                       ("query", "top-k entries for a text"), ("list", "every indexed entry")):
-        q = kb_sub.add_parser(name, help=text)
-        if name == "query":
-            q.add_argument("text")
-            q.add_argument("-k", type=int, default=5)
-            q.add_argument("--objects", nargs="+", metavar="LABEL", help="only entries about these objects")
-        if name != "index":
-            q.add_argument("--kind", choices=("primitive", "template", "safety", "affordance"))
-            q.add_argument("--json", action="store_true")
-        q.add_argument("--knowledge", metavar="DIR", help="knowledge folder (default: ./knowledge)")
-        q.add_argument("--store", metavar="DIR", help="embedded store folder (default: per-user cache)")
-        q.add_argument("--chroma-url", metavar="URL", help="a Chroma server instead of the embedded store")
-        q.set_defaults(func=cmd_kb)
+    add_kb_parser(sub).set_defaults(func=cmd_kb)
 
     p = sub.add_parser("scene", help="simulated scenes")
     scene_sub = p.add_subparsers(dest="scene_command", required=True, metavar="SCENE_COMMAND")
@@ -341,16 +269,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _planner_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--planner", choices=("offline", "anthropic", "openai"), default="offline",
-                   help="offline (default, no network), anthropic (Claude) or openai (OpenAI-compatible server)")
-    p.add_argument("--no-rag", action="store_true", help="plan without retrieved knowledge (ablation)")
-    p.add_argument("-k", type=int, default=5, help="knowledge entries to retrieve (default 5)")
-    p.add_argument("--chroma-url", metavar="URL", help="use a Chroma server instead of the embedded store")
-    p.add_argument("--llm-url", metavar="URL", help="OpenAI-compatible endpoint (for --planner openai)")
-    p.add_argument("--model", help="model name for the LLM planners")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     # Library chatter (model-loading progress bars, telemetry) would bury the tree and the summary.
     for key, value in (("TRANSFORMERS_VERBOSITY", "error"), ("HF_HUB_DISABLE_PROGRESS_BARS", "1"),
@@ -371,6 +289,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except UsageError as err:
         print(f"arrc: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as err:
+        if type(err).__name__ != "KnowledgeError":    # avoids importing the RAG stack for every command
+            raise
+        print(f"arrc: knowledge base:\n{err}", file=sys.stderr)
         return EXIT_USAGE
 
 

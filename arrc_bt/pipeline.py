@@ -51,6 +51,10 @@ class RunOptions:
     chroma_url: str | None = None
     llm_url: str | None = None
     model: str | None = None
+    timeout_s: float | None = None
+    max_reprompts: int | None = None
+    knowledge: Path | None = None
+    kb_store: Path | None = None
     max_ticks: int | None = None
 
 

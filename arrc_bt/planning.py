@@ -18,24 +18,6 @@ from arrc_bt.context import TaskContext
 from arrc_bt.plan import Plan
 
 
-def make_planner(name: str, config: Config, retriever: Any = None, llm_url: str | None = None,
-                 model: str | None = None) -> Any:
-    """The planner called ``name``: ``offline`` (default), ``anthropic`` or ``openai`` (OpenAI-compatible)."""
-    if name == "offline":
-        from arrc_bt.planners.offline import OfflinePlanner
-
-        return OfflinePlanner(retriever=retriever)
-    if name == "anthropic":
-        from arrc_bt.planners.anthropic import AnthropicPlanner
-
-        return AnthropicPlanner(**({"model": model} if model else {}))
-    if name == "openai":
-        from arrc_bt.planners.openai_compat import OpenAICompatPlanner
-
-        return OpenAICompatPlanner(**({"base_url": llm_url} if llm_url else {}), **({"model": model} if model else {}))
-    raise ValueError(f"unknown planner {name!r} (offline, anthropic, openai)")
-
-
 class Planning:
     """Retrieval + planner for one run; :meth:`replanner` gives the tree its Replan callback."""
 
@@ -54,9 +36,14 @@ class Planning:
     def create(cls, config: Config, options: Any, context: TaskContext, record: Any = None,
                say: Callable[[str], None] = print) -> Planning:
         from arrc_bt.knowledge import Retriever
+        from arrc_bt.planners import make_planner
 
-        retriever = Retriever(config, chroma_url=options.chroma_url) if options.rag else None
-        planner = make_planner(options.planner, config, retriever, options.llm_url, options.model)
+        retriever = Retriever(config, knowledge=options.knowledge, store=options.kb_store,
+                              chroma_url=options.chroma_url) if options.rag else None
+        given = (("llm_url", options.llm_url), ("model", options.model), ("timeout_s", options.timeout_s),
+                 ("max_reprompts", options.max_reprompts))
+        llm = {k: v for k, v in given if v is not None}
+        planner = make_planner(options.planner, retriever=retriever, knowledge=options.knowledge, **llm)
         return cls(config, options.instruction, planner, retriever, context, options.k, options.rag,
                    {"scene": options.scene, "seed": options.seed}, record, say)
 
@@ -73,7 +60,7 @@ class Planning:
     def retrieve(self) -> tuple:
         if not self.use_rag or self.retriever is None:
             return ()
-        return tuple(self.retriever.retrieve(self.instruction, self.world(), k=self.k))
+        return tuple(self.retriever.retrieve_for_planning(self.instruction, self.world(), k=self.k))
 
     def first_plan(self) -> Plan:
         """Retrieve, plan and record the first plan (raises the planner's error when there is none)."""
@@ -104,7 +91,7 @@ class Planning:
             if current is not None and failure.step is not None and failure.step < len(current.steps):
                 target = current.steps[failure.step].target
             context = Failure(reason=failure.reason, step_index=failure.step, action=failure.action, target=target,
-                              world=self.world(), attempt=attempt, plan=current)
+                              world=self.world(), attempt=attempt, plan=current, kind=failure.kind)
             self.say(f"replanning ({attempt}) after: {failure}")
             request = self.request(self.retrieve())
             try:
@@ -135,11 +122,11 @@ class Planning:
         """The prompt sent to the model; for the offline planner, the one an LLM would have been given."""
         if result is not None and result.prompt:
             return result.prompt
-        from arrc_bt.prompt import build_prompt, build_replan_prompt
+        from arrc_bt.planners import show_prompt
+        from arrc_bt.prompt import build_replan_prompt
 
-        hits = request.knowledge_hits
+        note = "(offline planner: no model was called; this is the prompt an LLM planner would get)\n"
         if failure is None:
-            prompt = build_prompt(request.instruction, hits, request.world, self.config)
-        else:
-            prompt = build_replan_prompt(request.instruction, hits, self.config, failure, request.world)
-        return f"(offline planner: no model was called; this is the prompt an LLM planner would get)\n{prompt.text()}"
+            return note + show_prompt(request.instruction, self.config, list(request.knowledge_hits), request.world)
+        return note + build_replan_prompt(request.instruction, request.knowledge_hits, self.config, failure,
+                                          request.world).text()

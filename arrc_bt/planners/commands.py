@@ -42,7 +42,6 @@ def add_kb_parser(subparsers: Any) -> argparse.ArgumentParser:
     for p in (idx, q, ls):
         add_store_arguments(p)
         p.add_argument("--json", action="store_true", help="machine-readable output")
-        p.add_argument("--config", metavar="DIR", help="config folder (default: config/, $ARRC_CONFIG)")
     return kb
 
 
@@ -57,10 +56,14 @@ def format_hits(hits: Iterable[Hit], text: bool = True) -> str:
     return "\n".join(out)
 
 
-def main_kb(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
-    """Run ``arrc kb …``; returns the exit code (2 for bad knowledge or config, with file and reason)."""
+def main_kb(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr,
+            config: Config | None = None) -> int:
+    """Run ``arrc kb …``; returns the exit code (2 for bad knowledge or config, with file and reason).
+
+    ``config`` is the one ``arrc --config DIR`` loaded; without it the default config folder is read.
+    """
     try:
-        cfg = load_config(getattr(args, "config", None))
+        cfg = config or load_config(getattr(args, "config", None))
         where = {"store": args.kb_store, "chroma_url": args.chroma_url, "knowledge": args.knowledge}
         if args.kb_command == "index":
             report = kb_index(cfg, **where)
