@@ -51,8 +51,9 @@ poses:
 scan:
   horizontal:                         # top-down sweep at a fixed height, camera looking down
     height_mm: 420.0                  # camera ~520 mm above the table: views ~540 x 410 mm, tags >= 38 px
-    # column snake; it ends near the LEFT arc view (each move <= max_single_move_mm, also home -> first)
-    waypoints_xy_mm: [[300.0, -180.0], [480.0, -180.0], [480.0, 0.0], [300.0, 0.0], [300.0, 180.0], [480.0, 180.0]]
+    # a loop of 4 views (camera centres y = +-130, x = 370 / 550) covers the table; every move, home -> first
+    # and last -> any arc view, stays under max_single_move_mm
+    waypoints_xy_mm: [[300.0, -130.0], [480.0, -130.0], [480.0, 130.0], [300.0, 130.0]]
     speed_mm_s: 120.0
     dwell_s: 0.3
   arc:                                # oblique views from the side, as joint configurations
