@@ -240,8 +240,10 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
             video.close()
             say(f"video: {options.video} ({video.frames} frames)")
     success, judged = _judge(session.cell, session.context, plan, status)
-    if status == "SUCCESS" and not success:
-        status, reason = "FAILURE", judged
+    if status == "SUCCESS":
+        if not success:
+            status = "FAILURE"
+        reason = judged
     summary = session.finish(plan, status, reason, result, wall0)
     session.close()
     return RunOutcome(success=success, reason=reason, record_dir=record.folder, summary=summary, result=result)
@@ -299,7 +301,7 @@ def _judge(cell: Any, context: TaskContext, plan: Plan | None, status: str) -> t
         obj, dest = grasp[-1].target, place[-1].target
         if gt is not None and not gt.in_tray(obj):
             return False, f"the tree finished but '{obj}' is not resting in the {dest} (ground truth)"
-        return True, ""
+        return True, f"'{obj}' rests in the {dest} (ground truth)" if gt is not None else ""
     return True, ""
 
 
@@ -343,6 +345,10 @@ def _finish(record: RunRecord, config: Config, cell: Any, context: TaskContext, 
     return summary
 
 
+def _mm(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.1f} mm"
+
+
 def summary_text(outcome: RunOutcome) -> str:
     """The one-screen summary ``arrc run`` ends with."""
     s = outcome.summary
@@ -350,14 +356,14 @@ def summary_text(outcome: RunOutcome) -> str:
     lines = [
         "",
         f"{'SUCCESS' if outcome.success else 'FAILED'}: {s['instruction'] or s['plan_file']}",
-        *([f"  reason: {outcome.reason}"] if outcome.reason else []),
+        *([f"  {'reason' if not outcome.success else 'check'}: {outcome.reason}"] if outcome.reason else []),
         f"  scene {s['scene']} (seed {s['seed']}), planner {s['planner']}{'' if s['rag'] else ' (no RAG)'}, "
         f"plan versions {s['plan_versions']}, replans {s['replans']}",
         f"  sim time {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s wall, {s['ticks']} ticks",
         f"  peak TCP speed {safety['peak_tcp_speed_mm_s']:.1f} mm/s (cap {safety['caps']['max_tcp_speed_mm_s']:g}), "
         f"peak joint speed {safety['peak_joint_speed_deg_s']:.1f} deg/s "
         f"(cap {safety['caps']['max_joint_speed_deg_s']:g}), min workspace margin "
-        f"{safety['min_workspace_margin_mm']} mm, violations {len(safety['violations'])}",
+        f"{_mm(safety['min_workspace_margin_mm'])}, violations {len(safety['violations'])}",
     ]
     for obj in s["world"]:
         tag = s["ground_truth"].get(obj["label"], {}).get("tag_position_mm")
