@@ -14,6 +14,8 @@
 # Measured margin (tag decoding on renders, sweep poses every 45 mm along its path): sliding the screwdriver
 # along its axis, the result holds from 50 mm deeper under the shelf to 50 mm further out.
 # Seen from the hover pose above the grasp, the tag stays under the plate: an approach cannot re-confirm it.
+# Limit: a rise of more than ~110 mm with the screwdriver held brings its butt against the plate (it then
+# pivots in the grasp); a clean pick slides it out along its axis (towards the open side) before rising.
 description: screwdriver tag under a shelf plate; the horizontal sweep cannot read it, the LEFT arc view can
 fixed:
   - {object: shelf, xy_mm: [472.9, 35.9], yaw_deg: 35.0}
