@@ -1,7 +1,8 @@
 """The simulated eye-in-hand RGB-D camera (a D435 colour stream with depth aligned to it), and a fixed
 scene camera for overview pictures.
 
-Rendering is PyBullet's: the EGL plugin (Mesa software GL, ≈4x faster) when it loads, else TinyRenderer.
+Rendering is PyBullet's: the EGL plugin (Mesa software GL, ~3x faster: bench/bench_render.py) when it loads, else
+TinyRenderer.
 Both are driven by the same pinhole intrinsics as the real camera (``config/camera.yaml``), so perception
 code cannot tell the twin's frames from the device's by their geometry. The OpenGL projection built from
 the intrinsics needs a per-renderer sub-pixel shift (measured, FIELD_NOTES §7: TinyRenderer du=0, dv=1;
