@@ -259,6 +259,8 @@ class Defaults:
     max_plan_steps: int
     max_replans: int
     max_reprompts: int
+    overhang_lift_mm: float
+    overhang_extract_mm: float
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "step_timeout_s", "plan_timeout_s", "retreat_timeout_s", "speed_mm_s", "hover_mm",

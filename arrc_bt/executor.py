@@ -295,15 +295,35 @@ class CellExecutor:
         via = goal.copy()
         via[2, 3] = travel_z
         if travel_z > goal[2, 3] + 1.0:
-            yield from self.move(self.gated_line(via, speed), f"{what}: level move")
+            yield from self.level_move(via, speed, f"{what}: level move")
         yield from self.move(self.gated_line(goal, speed), what)
 
+    def level_move(self, goal: np.ndarray, speed: float, what: str) -> Script:
+        """A level transfer, in legs no longer than the single-move limit allows.
+
+        The limit bounds how far one command can take the arm; a transfer across the table the executor
+        planned itself (at a clear height, inside the workspace box) is sent as several such commands, each
+        gated on its own, rather than refused.
+        """
+        start = self.tcp()
+        limit = 0.95 * self.config.limits.max_single_move_mm
+        legs = max(1, math.ceil(float(np.linalg.norm(goal[:3, 3] - start[:3, 3])) / limit))
+        for i in range(1, legs + 1):
+            leg = goal.copy()
+            leg[:3, 3] = start[:3, 3] + (goal[:3, 3] - start[:3, 3]) * i / legs
+            label = what if legs == 1 else f"{what} ({i}/{legs})"
+            yield from self.move(self.gated_line(leg, speed), label)
+
     def clear_height(self, clearance_mm: float = 30.0) -> float:
-        """TCP height at which nothing carried or worn can touch a known object; capped below the ceiling."""
+        """TCP height at which nothing worn or carried can touch an object on the table; capped below the ceiling.
+
+        Objects not (yet) observed count too: a scan that stopped once it saw its target has not mapped
+        the table, so the tallest object in the library bounds what may stand anywhere.
+        """
         tops = [row["position_mm"][2] for row in self.world.summary(self.now())]
-        if not tops:
-            return -math.inf
-        below = self.spec(self.held).grasp.height_mm if self.held and self.held in self.objects else 0.0
+        tallest = max((spec.height_mm() for spec in self.objects.objects.values()), default=0.0)
+        tops.append(self.floor_z_mm + tallest)
+        below = self.context.data.get("held_below_mm", 0.0) if self.held else 0.0
         return min(max(tops) + clearance_mm + below, self.config.limits.workspace_mm.z[1] - 1.0)
 
     def dwell(self, seconds: float) -> Script:
@@ -322,6 +342,9 @@ class CellExecutor:
         if self.held:
             observations = [o for o in observations if o.label != self.held]
         self.world.update(observations)
+        seen_from = self.context.data.setdefault("seen_from", {})
+        for o in observations:
+            seen_from[o.label] = o.camera_xyz_mm
         self.context.events.emit("observe", labels=sorted({o.label for o in observations}),
                                  tcp_xyz_mm=[round(v, 1) for v in self.tcp()[:3, 3]])
         return observations
@@ -387,8 +410,8 @@ class CellExecutor:
         width = self.cell.gripper.state().width_mm
         below, radius = 0.0, 0.0
         if self.held and self.held in self.objects:
-            spec = self.spec(self.held)
-            below, radius = spec.grasp.height_mm, spec.footprint_radius_mm()
+            below = self.context.data.get("held_below_mm", self.spec(self.held).grasp.height_mm)
+            radius = self.spec(self.held).footprint_radius_mm()
         return ToolEnvelope.gripper(width, held_below_mm=below, held_radius_mm=radius,
                                     finger_below_mm=self.config.gripper.finger_below_tcp_mm)
 
@@ -503,11 +526,23 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
             ex.context.events.emit("approach_unconfirmed", target=target, estimate_age_s=round(
                 ex.now() - est.last_seen, 2), reason="target not visible from the hover pose")
             ex.context.data.setdefault("grasp_targets", {})[target] = ex.grasp_pose(target, est)
+            ex.context.data.setdefault("object_poses", {})[target] = ex.object_pose(target, est)
+            # Something overhangs the tag while the grasp point is reachable from above: after the grasp
+            # the object is drawn out tag-end last (along tag -> grasp point) before it rises; when the two
+            # coincide, back along the line of sight that did see the tag, which is free space.
+            grasp_xy = ex.context.data["grasp_targets"][target][:2, 3]
+            out = grasp_xy - est.position[:2]
+            camera = ex.context.data.get("seen_from", {}).get(target)
+            if np.linalg.norm(out) < 10.0 and camera is not None:
+                out = np.asarray(camera[:2], dtype=float) - est.position[:2]
+            if np.linalg.norm(out) > 1e-6:
+                ex.context.data.setdefault("overhang", {})[target] = out / np.linalg.norm(out)
             return
         after = ex.require(target)
         drift = float(np.linalg.norm(after.position[:2] - est.position[:2]))
         if drift <= ex.context.data.get("approach_tolerance_mm", 5.0):
             ex.context.data.setdefault("grasp_targets", {})[target] = ex.grasp_pose(target, after)
+            ex.context.data.setdefault("object_poses", {})[target] = ex.object_pose(target, after)
             return
         ex.context.events.emit("approach_correction", target=target, drift_mm=round(drift, 2), attempt=attempt + 1)
     raise ActionFailed(f"'{target}' kept moving between observations (> 5 mm)", "failed")
@@ -550,6 +585,12 @@ def close_gripper(ex: CellExecutor, step: Step) -> Script:
     if outcome == GraspOutcome.HOLDING:
         if target:
             ex.context.data["held"] = target
+            # It rested on the table when grasped: its lowest point hangs this far below the TCP (less a
+            # millimetre, so the pose it was picked from passes the floor check it defines).
+            ex.context.data["held_below_mm"] = max(0.0, ex.tcp()[2, 3] - ex.floor_z_mm - 1.0)
+            seen_at = ex.context.data.get("object_poses", {}).get(target)
+            if seen_at is not None:                      # how it sits in the hand (which of the two yaws)
+                ex.context.data["held_in_tcp"] = np.linalg.inv(ex.tcp()) @ seen_at
             ex.world.forget(target)          # it moves with the gripper now
         ex.grasp_monitor = monitor
         ex.context.events.emit("grasp", target=target, width_mm=round(state.width_mm, 1), load=round(state.load, 1))
@@ -573,6 +614,8 @@ def open_gripper(ex: CellExecutor, step: Step) -> Script:
     force = ACTIONS["CLOSE_GRIPPER"].params["force_sdk"].default(ex.config)
     ex.cell.gripper.command(width, speed, force)
     ex.context.data.pop("held", None)
+    ex.context.data.pop("held_below_mm", None)
+    ex.context.data.pop("held_in_tcp", None)
     ex.grasp_monitor = None
     yield
     while ex.cell.gripper.state().moving:
@@ -580,6 +623,19 @@ def open_gripper(ex: CellExecutor, step: Step) -> Script:
 
 
 def retreat_z(ex: CellExecutor, step: Step) -> Script:
+    """Rise straight up; an object grasped from under an overhang is first drawn out of it (see approach)."""
+    out = ex.context.data.get("overhang", {}).pop(ex.held, None) if ex.held else None
+    if out is not None:
+        d = ex.config.robot.defaults
+        lift = ex.tcp()
+        lift[2, 3] += d.overhang_lift_mm
+        yield from ex.move(ex.gated_line(lift, min(step.params["speed_mm_s"], 30.0)), "lift clear of the table")
+        slide = ex.tcp()
+        slide[:2, 3] += out * d.overhang_extract_mm
+        ex.context.events.emit("extract", target=ex.held, direction=[round(float(v), 3) for v in out],
+                               distance_mm=d.overhang_extract_mm)
+        yield from ex.move(ex.gated_line(slide, min(step.params["speed_mm_s"], 30.0)),
+                           f"draw {ex.held} out from under the overhang")
     goal = ex.tcp()
     ceiling = ex.config.limits.workspace_mm.z[1]
     want = goal[2, 3] + step.params["distance_mm"]
@@ -607,12 +663,19 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
     surface = dest.container.floor_mm if dest.container is not None else dest.height_mm()
     speed = step.params["speed_mm_s"]
 
+    below = ex.context.data.get("held_below_mm", held_spec.grasp.height_mm)
+
     def place_pose(est: Any) -> np.ndarray:
+        """The best-fitting placement the arm can reach (IK, joint limits) from where it is."""
         T_dest = ex.object_pose(target, est)
-        T = ex.tcp()
-        T[:3, 3] = T_dest[:3, 3]
-        T[2, 3] = T_dest[2, 3] + surface + held_spec.grasp.height_mm + step.params["clearance_mm"]
-        return T
+        candidates = _fit_in(ex.tcp(), held_spec, T_dest, dest, ex.context.data.get("held_in_tcp"))
+        for T in candidates:
+            T[2, 3] = T_dest[2, 3] + surface + below + step.params["clearance_mm"]
+            above = T.copy()
+            above[2, 3] += step.params["hover_mm"]
+            if all(kin.ik(P, ex.q(), ex.offset).ok for P in (above, T)):
+                return T
+        return candidates[0]                          # the gate will say why it cannot be reached
 
     est = ex.world.estimate(target, ex.now())
     if est is None:
@@ -626,7 +689,48 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
         place = place_pose(ex.world.estimate(target, ex.now()))
     else:
         ex.context.events.emit("place_unconfirmed", target=target, age_s=round(ex.now() - est.last_seen, 2))
+    x, y, z = place[:3, 3]
+    ex.context.events.emit("place", target=target, held=held, tcp_xyz_mm=[round(float(v), 1) for v in (x, y, z)],
+                           yaw_deg=round(math.degrees(math.atan2(place[1, 0], place[0, 0])), 1))
     yield from ex.move(ex.gated_line(place, min(speed, 40.0)), f"lower {held} onto {target}")
+
+
+def _fit_in(current: np.ndarray, held: Any, T_dest: np.ndarray, dest: Any,
+            held_in_tcp: np.ndarray | None = None) -> list[np.ndarray]:
+    """Down-pointing TCP poses over ``dest`` that centre the held object's footprint in it, best first.
+
+    A long object (the screwdriver) fits a tray only along its long side: the yaws every 15° are ranked by
+    the margin they leave inside the container's inner rectangle (a plain surface: its footprint), the
+    smaller turn from the current yaw breaking ties. ``held_in_tcp`` is how the object sits in the hand
+    (recorded at the grasp); without it, as its grasp hint says.
+    """
+    corners = np.c_[held.footprint_corners_mm(), np.zeros(4), np.ones(4)]           # object frame
+    T_tcp_obj = held_in_tcp if held_in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    in_tcp = (T_tcp_obj @ corners.T).T[:, :2]
+    centre = in_tcp.mean(axis=0)
+    inner = dest.container.inner_size_mm if dest.container is not None else None
+    half = np.asarray(inner, dtype=float) / 2 if inner is not None else np.abs(dest.footprint_corners_mm()).max(0)
+    R_dest = T_dest[:2, :2]
+    yaw_now = math.atan2(current[1, 0], current[0, 0])
+
+    def tcp_xy(yaw: float) -> np.ndarray:
+        """Base-frame xy of a TCP-frame point for a down-pointing TCP at ``yaw`` (its y axis is mirrored)."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array([[c, s], [s, -c]])
+
+    def score(k: int) -> tuple[float, float]:
+        yaw = yaw_now + math.radians(15.0 * k)
+        in_dest = (in_tcp - centre) @ tcp_xy(yaw).T @ R_dest      # footprint corners, container frame
+        turn = abs(math.remainder(yaw - yaw_now, 2 * math.pi))
+        return round(float(np.min(half - np.abs(in_dest))), 0), -turn
+
+    def pose(k: int) -> np.ndarray:
+        yaw = yaw_now + math.radians(15.0 * k)
+        T = kin.down_pose((0.0, 0.0, current[2, 3]), math.degrees(yaw))
+        T[:2, 3] = T_dest[:2, 3] - tcp_xy(yaw) @ centre
+        return T
+
+    return [pose(k) for k in sorted(range(24), key=score, reverse=True)]
 
 
 def go_home(ex: CellExecutor, step: Step) -> Script:

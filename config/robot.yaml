@@ -32,6 +32,8 @@ defaults:
   max_plan_steps: 24
   max_replans: 2
   max_reprompts: 2                    # re-prompts of the planner after an invalid plan
+  overhang_lift_mm: 20.0              # an object seen only from the side (under an overhang) is lifted this much,
+  overhang_extract_mm: 100.0          # then drawn out this far along the line of sight before it rises
 
 # Ranges a plan's parameters must fall in (besides the limits above).
 plan_bounds:

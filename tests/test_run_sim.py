@@ -107,7 +107,9 @@ def test_occluded_screwdriver_sweep_fails_arc_finds_it_then_the_grasp(tmp_path):
         grasps = s.context.events.of_kind("grasp")
         assert grasps and grasps[0]["target"] == "screwdriver"
         assert status == Status.SUCCESS
+        assert s.context.events.of_kind("extract"), "drawn out from under the shelf before rising"
         assert s.cell.ground_truth.in_tray("screwdriver")
+        assert s.cell.ground_truth.tilt_deg("screwdriver") < 20.0      # lying flat, not flipped by the shelf
     finally:
         s.close()
 
