@@ -21,7 +21,8 @@ class Failure:
 
     ``kind`` is one of ``failed`` (the action could not do it), ``refused`` (a safety gate said no before
     anything moved: retrying the same step is pointless), ``timeout``, ``violation`` (the runtime monitor
-    stopped the arm), ``not_found`` (a required object was not observed) or ``planner``.
+    stopped the arm), ``not_found`` (a required object was not observed), ``slip`` (a held object was
+    lost) or ``planner``.
     """
 
     step: int | None          # 0-based step index; None outside the plan (retreat, planner)

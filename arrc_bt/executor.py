@@ -352,17 +352,27 @@ class CellExecutor:
     def seen(self, target: str | None) -> bool:
         if target is None:
             return bool(self.world.labels())
-        return self.world.get(target, self.now()) is not None
+        return self.fresh(target) is not None
+
+    def fresh(self, label: str) -> Any:
+        """The estimate of ``label`` if it is recent and undisputed, whether or not its tag is reachable.
+
+        The world model judges reachability at the tag; the executor judges it at the grasp point, which
+        the object's data places elsewhere (the screwdriver's tag is 115 mm from its handle front), and the
+        safety gate refuses a grasp pose outside the workspace anyway.
+        """
+        est = self.world.estimate(label, self.now())
+        return est if est is not None and not est.stale and not est.disputed else None
 
     def require(self, label: str) -> Any:
         """The usable estimate of ``label``, or a ``not_found`` failure that says why."""
-        est = self.world.get(label, self.now())
+        est = self.fresh(label)
         if est is not None:
             return est
         known = self.world.estimate(label, self.now())
         if known is None:
             raise ActionFailed(f"'{label}' has not been observed", "not_found")
-        state = "disputed" if known.disputed else "stale" if known.stale else "unreachable"
+        state = "disputed" if known.disputed else "stale"
         raise ActionFailed(f"'{label}' is {state}: {known.reason}", "not_found")
 
     def spec(self, label: str) -> Any:
@@ -385,14 +395,24 @@ class CellExecutor:
     def grasp_pose(self, label: str, est: Any) -> np.ndarray:
         """The top-down grasp of ``label``: of the two jaw yaws 180° apart (a parallel gripper is
         symmetric), the one that puts the eye-in-hand camera over the tag, so the look from the hover
-        pose can confirm the object."""
+        pose can confirm the object; when both see it as well, the one nearer the current yaw."""
         spec = self.spec(label)
         if spec.grasp is None:
             raise ActionFailed(f"'{label}' has no grasp hint in config/objects.yaml", "refused")
         T = self.object_pose(label, est) @ spec.grasp_in_object()
         flipped = T.copy()
         flipped[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
-        return min((T, flipped), key=lambda G: float(np.linalg.norm((G @ self.tcp_cam)[:2, 3] - est.position[:2])))
+        here = self.tcp()
+
+        def camera_to_tag(G: np.ndarray) -> float:
+            return float(np.linalg.norm((G @ self.tcp_cam)[:2, 3] - est.position[:2]))
+
+        def turn(G: np.ndarray) -> float:
+            return float(np.linalg.norm(kin.rotation_log(G[:3, :3] @ here[:3, :3].T)))
+
+        if abs(camera_to_tag(T) - camera_to_tag(flipped)) > 20.0:
+            return min((T, flipped), key=camera_to_tag)
+        return min((T, flipped), key=turn)            # no view to gain: never swing the wrist half a turn
 
     @property
     def tcp_cam(self) -> np.ndarray:
@@ -454,7 +474,7 @@ class CellExecutor:
         if outcome in GraspOutcome.EMERGENCY:
             self.cell.gripper.emergency_open()
         self.hold()
-        raise ActionFailed(f"'{held}' slipped: grasp lost while moving ({outcome})", "failed")
+        raise ActionFailed(f"'{held}' slipped: grasp lost while moving ({outcome})", "slip")
 
 
 # ------------------------------------------------------------------------------------------------ scripts

@@ -87,11 +87,15 @@ class Timeout(Guard):
         return None
 
 
-class Retry(py_trees.decorators.Retry):
-    """py_trees' Retry, counting attempts, reporting each retry, and never retrying a refusal.
+#: Failure kinds a retry cannot help: a refusal would repeat unchanged, a violation must reach the emergency
+#: retreat at once, and after a slip the plan's next steps (carry, place) no longer make sense: replan.
+NOT_RETRIED = frozenset({"refused", "violation", "slip"})
 
-    A step a safety gate refused (``Failure.kind == "refused"``) would be refused again unchanged, and a
-    violation must reach the emergency retreat at once, so both fail through.
+
+class Retry(py_trees.decorators.Retry):
+    """py_trees' Retry, counting attempts, reporting each retry, and never retrying what it cannot fix.
+
+    See :data:`NOT_RETRIED`: those failures go straight up to the Replan node (or the retreat).
 
     Args:
         retries: extra attempts after the first (``retries=1`` means up to two attempts).
@@ -109,7 +113,7 @@ class Retry(py_trees.decorators.Retry):
         if self.decorated.status != Status.FAILURE:
             return status
         last = self.context.last_failure
-        if (last is not None and last.kind in ("refused", "violation")) or self.context.violation is not None:
+        if (last is not None and last.kind in NOT_RETRIED) or self.context.violation is not None:
             self.feedback_message = "not retried: " + (last.kind if last else "violation")
             return Status.FAILURE
         if status == Status.RUNNING:

@@ -36,7 +36,7 @@ class ScriptedAction(Action):
 
 @dataclass
 class ScriptedFactory:
-    """Outcomes per kind: a list consumed one per created action (the last one repeats)."""
+    """Outcomes per kind: ``(ticks, outcome[, failure kind])`` consumed one per start (the last one repeats)."""
 
     scripts: dict[str, list[tuple[int, str]]] = field(default_factory=dict)
     default: tuple[int, str] = (2, "SUCCESS")
@@ -61,8 +61,8 @@ class _Replaying(Action):
         n = self.factory.attempts.get(self.name, 0)
         self.factory.attempts[self.name] = n + 1
         script = self.factory.scripts.get(self.name, [self.factory.default])
-        ticks, outcome = script[min(n, len(script) - 1)]
-        self.inner = ScriptedAction(self.name, self.factory.log, ticks, outcome)
+        ticks, outcome, *kind = script[min(n, len(script) - 1)]
+        self.inner = ScriptedAction(self.name, self.factory.log, ticks, outcome, kind=kind[0] if kind else "failed")
         self.inner.on_start(now)
 
     def on_step(self, now: float) -> Progress:

@@ -85,6 +85,20 @@ def test_a_refused_step_is_not_retried():
     assert ctx.events.of_kind("retry") == []
 
 
+def test_a_slip_is_not_retried_but_replanned():
+    factory = ScriptedFactory(scripts={"RETREAT_Z": [(2, "FAILURE", "slip")], "GO_HOME": [(1, "SUCCESS")]})
+    seen = []
+
+    def replanner(failure, attempt):
+        seen.append(failure.kind)
+        return validate({"goal": "regrasp", "steps": [{"action": "GO_HOME", "params": {}}]}, CFG)
+
+    runner, ctx, *_ = make([("RETREAT_Z", {"retries": 3})], factory, replanner, 1)
+    assert runner.run(max_ticks=500).status == "SUCCESS"
+    assert factory.attempts["RETREAT_Z"] == 1 and ctx.events.of_kind("retry") == []
+    assert seen == ["slip"]
+
+
 def test_scan_selector_tries_horizontal_then_arc():
     factory = ScriptedFactory(scripts={"SCAN_HORIZONTAL": [(3, "FAILURE")], "SCAN_ARC": [(4, "SUCCESS")]})
     runner, _ctx, *_ = make([("SCAN_AREA", {"target": "screwdriver", "retries": 0})], factory)
