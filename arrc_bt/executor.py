@@ -489,14 +489,9 @@ def scan_horizontal(ex: CellExecutor, step: Step) -> Script:
     here = ex.tcp()[:3, 3]
     if math.dist(waypoints[-1], here[:2]) < math.dist(waypoints[0], here[:2]):
         waypoints.reverse()                          # a second sweep starts from the end it is at
-    for i, (x, y) in enumerate(waypoints):
-        yield from ex.move(ex.gated_line(kin.down_pose((x, y, scan.height_mm), yaw), speed), f"sweep waypoint {i + 1}")
-        yield from ex.observe(scan.dwell_s)
-        if step.target and ex.seen(step.target):
-            return
-    if not ex.seen(step.target):
-        what = f"'{step.target}'" if step.target else "any tagged object"
-        raise ActionFailed(f"{what} not seen by the horizontal sweep", "not_found")
+    views = [(f"sweep waypoint {i + 1}", ex.gated_line(kin.down_pose((x, y, scan.height_mm), yaw), speed))
+             for i, (x, y) in enumerate(waypoints)]
+    yield from _look_around(ex, step, views, scan.dwell_s, "horizontal sweep")
 
 
 def scan_arc(ex: CellExecutor, step: Step) -> Script:
@@ -513,14 +508,22 @@ def scan_arc(ex: CellExecutor, step: Step) -> Script:
         views.remove(nearest)
         order.append(nearest)
         here = kin.fk(np.radians(nearest[1]), ex.offset)[:3, 3]
-    for name, joints_deg in order:
-        yield from ex.move(ex.gated_joint(np.radians(joints_deg), arc.joint_speed_deg_s), f"arc view {name}")
-        yield from ex.observe(arc.dwell_s)
+    views = [(f"arc view {name}", ex.gated_joint(np.radians(joints_deg), arc.joint_speed_deg_s))
+             for name, joints_deg in order]
+    yield from _look_around(ex, step, views, arc.dwell_s, "arc scan")
+
+
+def _look_around(ex: CellExecutor, step: Step, views: list[tuple[str, Callable[[np.ndarray], Any]]],
+                 dwell_s: float, what: str) -> Script:
+    """Move to each view in turn and look; done as soon as the target is seen, a failure if it never is."""
+    for name, plan_move in views:
+        yield from ex.move(plan_move, name)
+        yield from ex.observe(dwell_s)
         if step.target and ex.seen(step.target):
             return
     if not ex.seen(step.target):
-        what = f"'{step.target}'" if step.target else "any tagged object"
-        raise ActionFailed(f"{what} not seen by the arc scan", "not_found")
+        target = f"'{step.target}'" if step.target else "any tagged object"
+        raise ActionFailed(f"{target} not seen by the {what}", "not_found")
 
 
 def approach_object(ex: CellExecutor, step: Step) -> Script:

@@ -172,7 +172,25 @@ def test_claude_replan_sends_the_failure_context(cfg):
 # ------------------------------------------------------------------------------ OpenAI-compatible server
 
 
-class FakeChat:
+class Loopback:
+    """A bounded HTTP server on 127.0.0.1 for one test (``with Server(...) as srv: ... srv.url``)."""
+
+    def serve(self, handler: type, suffix: str) -> None:
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}{suffix}"
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+        self.thread.join(timeout=5)
+
+
+class FakeChat(Loopback):
     """A tiny OpenAI-compatible server on 127.0.0.1 that only supports json_object responses."""
 
     def __init__(self, replies):
@@ -204,18 +222,7 @@ class FakeChat:
                 self.end_headers()
                 self.wfile.write(data)
 
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
-        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.server.shutdown()
-        self.server.server_close()
-        self.thread.join(timeout=5)
+        self.serve(Handler, "/v1")
 
 
 def test_openai_compatible_falls_back_to_json_mode_and_repairs(cfg):
@@ -411,7 +418,7 @@ def test_make_planner_names():
         make_planner("gpt")
 
 
-class FakeMessagesServer:
+class FakeMessagesServer(Loopback):
     """A loopback server answering POST /v1/messages with canned (status, content type, body) replies."""
 
     def __init__(self, replies):
@@ -433,18 +440,7 @@ class FakeMessagesServer:
                 self.end_headers()
                 self.wfile.write(data)
 
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}"
-        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.server.shutdown()
-        self.server.server_close()
-        self.thread.join(timeout=5)
+        self.serve(Handler, "")
 
 
 def _body(content, stop="tool_use"):
