@@ -1,8 +1,9 @@
 """The four ports the executor sees: Arm, Gripper, Camera and Clock.
 
 One compiled tree runs on the PyBullet twin or on the real cell because executor actions touch nothing
-else. The simulator (``arrc_bt.sim``) and the hardware adapters (``arrc_bt.hardware``) each implement these
-protocols; a :class:`Cell` bundles one implementation of each with the call that advances time.
+else. The simulator (``arrc_bt.sim``) implements these protocols, and so will the hardware adapters (xArm
+SDK, Dynamixel, RealSense; not written yet); a :class:`Cell` bundles one implementation of each with the
+call that advances time.
 
 Units: joint angles in radians, lengths in millimetres, gripper speed and force in the gripper SDK's units,
 time in seconds of the cell's :class:`Clock` (sim time in simulation).

@@ -1,1 +1,0 @@
-"""The evaluation protocol: scan / approach / pick-place tasks, metrics, ablations and reports."""

@@ -1,1 +1,0 @@
-"""Adapters of the ports to the real cell: xArm SDK, Dynamixel gripper, RealSense D435 (optional extras)."""
