@@ -265,6 +265,19 @@ def _refusal_from(err: MotionError) -> Refusal:
                                                        limit_value=err.limit_value)
 
 
+def _check_target(q0: np.ndarray, goal_T: np.ndarray, config: Config, offset: Vec3,
+                  envelope: ToolEnvelope | None, floor_z_mm: float | None) -> None:
+    """The checks every straight-line goal passes before its path is planned: the box and floor at the goal,
+    the single-move distance from the TCP at ``q0``, and an IK solution within the joint limits from ``q0``."""
+    check_pose(goal_T, config, envelope, floor_z_mm)
+    check_single_move(kin.fk(q0, offset)[:3, 3], goal_T[:3, 3], config)
+    res = kin.ik(goal_T, q0, offset)
+    if not res.ok:
+        xyz = np.round(goal_T[:3, 3], 1).tolist()
+        raise Refusal(f"target pose {xyz} mm is unreachable within the joint limits: {res.reason}", limit="ik",
+                      value=res.pos_err_mm)
+
+
 def gate_linear(q_start: Any, goal_T: np.ndarray, config: Config, speed_mm_s: float | None = None,
                 tcp_offset_mm: Vec3 | None = None, envelope: ToolEnvelope | None = None,
                 floor_z_mm: float | None = None, mode: SafetyMode | None = None) -> Trajectory:
@@ -284,14 +297,7 @@ def gate_linear(q_start: Any, goal_T: np.ndarray, config: Config, speed_mm_s: fl
         q0 = motion._check_q(q_start, "start joints")
     except MotionError as err:
         raise _refusal_from(err) from None
-    check_pose(goal_T, config, envelope, floor_z_mm)
-    T0 = kin.fk(q0, offset)
-    check_single_move(T0[:3, 3], goal_T[:3, 3], config)
-    res = kin.ik(goal_T, q0, offset)
-    if not res.ok:
-        xyz = np.round(goal_T[:3, 3], 1).tolist()
-        raise Refusal(f"target pose {xyz} mm is unreachable within the joint limits: {res.reason}", limit="ik",
-                      value=res.pos_err_mm)
+    _check_target(q0, goal_T, config, offset, envelope, floor_z_mm)
     try:
         traj = motion.plan_linear(q0, goal_T, config, speed_mm_s, offset, caps=mode.motion_caps(config))
     except MotionError as err:
@@ -312,14 +318,8 @@ def gate_retarget(traj: Trajectory, t: float, goal_T: np.ndarray, config: Config
     mode = _mode(mode)
     offset = tuple(config.gripper.tcp_offset_mm if tcp_offset_mm is None else tcp_offset_mm)
     goal_T = np.asarray(goal_T, dtype=float)
-    check_pose(goal_T, config, envelope, floor_z_mm)
     q_now = traj.joints_at(t)
-    check_single_move(kin.fk(q_now, offset)[:3, 3], goal_T[:3, 3], config)
-    res = kin.ik(goal_T, q_now, offset)
-    if not res.ok:
-        xyz = np.round(goal_T[:3, 3], 1).tolist()
-        raise Refusal(f"target pose {xyz} mm is unreachable within the joint limits: {res.reason}", limit="ik",
-                      value=res.pos_err_mm)
+    _check_target(q_now, goal_T, config, offset, envelope, floor_z_mm)
     try:
         new = motion.retarget(traj, t, goal_T, config, speed_mm_s, offset, caps=mode.motion_caps(config))
     except MotionError as err:
