@@ -16,7 +16,6 @@ or the LEFT arc view stops reading it, and, over cluttered seeds, which task tag
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import statistics
 import sys
@@ -68,24 +67,6 @@ def bench(renderer: str, frames: int, scene: str) -> dict:
         cell.close()
 
 
-def _sweep_configurations(config, step_mm: float) -> list[np.ndarray]:
-    from arrc_bt import kinematics as kin
-
-    scan = config.robot.scan.horizontal
-    wps = [np.array(w, float) for w in scan.waypoints_xy_mm]
-    pts = []
-    for a, b in itertools.pairwise(wps):
-        n = int(np.linalg.norm(b - a) // step_mm) + 1
-        pts += [a + (b - a) * i / n for i in range(n)]
-    pts.append(wps[-1])
-    q = np.radians(config.robot.poses.home_joints_deg)
-    out = []
-    for x, y in pts:
-        q = kin.ik(kin.down_pose((x, y, scan.height_mm)), q, config.gripper.tcp_offset_mm).q
-        out.append(q)
-    return out
-
-
 def _tags_at(cell, q: np.ndarray) -> set[int]:
     """Teleport the arm to ``q`` and return the tag ids the detector reads in the eye-in-hand frame."""
     from arrc_bt.sim.show import visible_tags
@@ -99,9 +80,10 @@ def margins(renderer: str, seeds: int = 10) -> None:
 
     from arrc_bt.config import load_config
     from arrc_bt.sim.cell import make_sim_cell
+    from arrc_bt.sim.show import sweep_configurations
 
     config = load_config()
-    sweep = _sweep_configurations(config, 45.0)
+    sweep = sweep_configurations(config, 45.0)
     views = dict(config.robot.scan.arc.views())
     cell = make_sim_cell(config, "occluded_screwdriver", renderer=renderer)
     try:
@@ -122,7 +104,7 @@ def margins(renderer: str, seeds: int = 10) -> None:
         pb.resetBasePositionAndOrientation(body, pos0, orn, physicsClientId=c)
     finally:
         cell.close()
-    way = _sweep_configurations(config, 1000.0)
+    way = sweep_configurations(config, 1000.0)
     print(f"cluttered seeds 0..{seeds - 1}: task tags missed by the sweep waypoints / by sweep and arc")
     for seed in range(seeds):
         cell = make_sim_cell(config, "cluttered", seed=seed, renderer=renderer)

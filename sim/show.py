@@ -9,6 +9,7 @@ Users check here that their YAML objects and scenes are where they meant them to
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from pathlib import Path
 
@@ -135,3 +136,31 @@ def main_scene_show(config: Config, name: str, seed: int, out_dir: str | Path, r
     for path in scene_show(config, name, seed, out_dir, renderer=renderer):
         print(path)
     return 0
+
+
+def sweep_configurations(config: Config, step_mm: float = 45.0) -> list[np.ndarray]:
+    """Joint configurations along the whole horizontal sweep (not only at its waypoints), camera looking down.
+
+    ``step_mm`` larger than the waypoint spacing gives just the waypoints, where the sweep dwells and looks.
+
+    Raises:
+        ValueError: a point of the sweep has no IK solution (the scan config is broken).
+    """
+    from arrc_bt import kinematics as kin
+
+    scan = config.robot.scan.horizontal
+    wps = [np.array(w, float) for w in scan.waypoints_xy_mm]
+    points = []
+    for a, b in itertools.pairwise(wps):
+        n = int(np.linalg.norm(b - a) // step_mm) + 1
+        points += [a + (b - a) * i / n for i in range(n)]
+    points.append(wps[-1])
+    q = np.radians(config.robot.poses.home_joints_deg)
+    out = []
+    for x, y in points:
+        r = kin.ik(kin.down_pose((x, y, scan.height_mm)), q, config.gripper.tcp_offset_mm)
+        if not r.ok:
+            raise ValueError(f"sweep point ({x:.0f}, {y:.0f}) at {scan.height_mm:g} mm: {r.reason}")
+        q = r.q
+        out.append(q)
+    return out

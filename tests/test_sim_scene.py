@@ -1,6 +1,5 @@
 """Objects and scenes as data: strict YAML, seeded layouts, the occlusion test case, ground truth."""
 
-import itertools
 import math
 import shutil
 from pathlib import Path
@@ -14,6 +13,7 @@ from arrc_bt import kinematics as kin
 from arrc_bt import tags
 from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, load_config
 from arrc_bt.perception import SafeDetector
+from arrc_bt.sim import show
 from arrc_bt.sim.cell import make_sim_cell
 from arrc_bt.sim.objects import grasp_from_tag, load_objects
 from arrc_bt.sim.scene import clearance_mm, load_layout
@@ -33,22 +33,7 @@ def seen_tags(cell, q: np.ndarray | None = None) -> set[int]:
 
 
 def sweep_configurations(step_mm: float = 45.0) -> list[np.ndarray]:
-    """Joint configurations along the whole horizontal sweep (not only its waypoints), camera looking down."""
-    scan = CONFIG.robot.scan.horizontal
-    wps = [np.array(w, float) for w in scan.waypoints_xy_mm]
-    points = []
-    for a, b in itertools.pairwise(wps):
-        n = int(np.linalg.norm(b - a) // step_mm) + 1
-        points += [a + (b - a) * i / n for i in range(n)]
-    points.append(wps[-1])
-    q = np.radians(CONFIG.robot.poses.home_joints_deg)
-    out = []
-    for x, y in points:
-        r = kin.ik(kin.down_pose((x, y, scan.height_mm)), q, TCP)
-        assert r.ok, r.reason
-        q = r.q
-        out.append(q)
-    return out
+    return show.sweep_configurations(CONFIG, step_mm)
 
 
 @pytest.fixture(scope="module")
