@@ -38,7 +38,7 @@ class RunOptions:
     seed: int = 0
     planner: str = "offline"
     rag: bool = True
-    k: int = 5
+    k: int = 8                        # entries retrieved (arrc_bt.planners.DEFAULT_K)
     max_replans: int | None = None
     record_dir: Path | None = None
     gui: bool = False

@@ -22,11 +22,11 @@ class Planning:
     """Retrieval + planner for one run; :meth:`replanner` gives the tree its Replan callback."""
 
     def __init__(self, config: Config, instruction: str, planner: Any, retriever: Any, context: TaskContext,
-                 k: int = 5, use_rag: bool = True, flags: dict[str, Any] | None = None,
-                 record: Any = None, say: Callable[[str], None] = print):
+                 k: int = 8, use_rag: bool = True, flags: dict[str, Any] | None = None,
+                 record: Any = None, say: Callable[[str], None] = print, knowledge: Any = None):
         self.config, self.instruction, self.planner, self.retriever = config, instruction, planner, retriever
         self.context, self.k, self.use_rag, self.flags = context, k, use_rag, flags or {}
-        self.record, self.say = record, say
+        self.record, self.say, self.knowledge = record, say, knowledge
         self.results: list[Any] = []
         self.prompts: list[str] = []
         self.timings: dict[str, float] = {}
@@ -45,7 +45,7 @@ class Planning:
         llm = {k: v for k, v in given if v is not None}
         planner = make_planner(options.planner, retriever=retriever, knowledge=options.knowledge, **llm)
         return cls(config, options.instruction, planner, retriever, context, options.k, options.rag,
-                   {"scene": options.scene, "seed": options.seed}, record, say)
+                   {"scene": options.scene, "seed": options.seed}, record, say, options.knowledge)
 
     def world(self) -> tuple[dict[str, Any], ...]:
         world = self.context.world
@@ -55,7 +55,7 @@ class Planning:
         from arrc_bt.planners.base import PlanRequest
 
         return PlanRequest(instruction=self.instruction, config=self.config, hits=hits, world=self.world(),
-                           use_rag=self.use_rag, flags=self.flags)
+                           use_rag=self.use_rag, knowledge=self.knowledge, flags=self.flags)
 
     def retrieve(self) -> tuple:
         if not self.use_rag or self.retriever is None:
