@@ -103,19 +103,20 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
             return
         after = ex.require(target)
         drift = float(np.linalg.norm(after.position[:2] - est.position[:2]))
-        if drift <= ex.context.data.get("approach_tolerance_mm", 5.0):
+        if drift <= ex.settings.approach_tolerance_mm:
             ex.context.data.setdefault("grasp_targets", {})[target] = ex.grasp_pose(target, after)
             ex.context.data.setdefault("object_poses", {})[target] = ex.object_pose(target, after)
             return
         ex.context.events.emit("approach_correction", target=target, drift_mm=round(drift, 2), attempt=attempt + 1)
-    raise ActionFailed(f"'{target}' kept moving between observations (> 5 mm)", "failed")
+    raise ActionFailed(f"'{target}' kept moving between observations "
+                       f"(> {ex.settings.approach_tolerance_mm:g} mm)", "failed")
 
 
 def descend_to_grasp(ex: CellExecutor, step: Step) -> Script:
     target = step.target
     spec = ex.spec(target)
     width = ex.cell.gripper.state().width_mm
-    if spec.grasp is not None and width < spec.grasp.width_mm + 4.0:
+    if spec.grasp is not None and width < spec.grasp.width_mm + ex.settings.jaw_margin_mm:
         raise ActionFailed(f"jaws open {width:.0f} mm, too narrow for '{target}' ({spec.grasp.width_mm:g} mm): "
                            "open the gripper first", "refused")
     goal = ex.context.data.get("grasp_targets", {}).get(target)
@@ -123,6 +124,7 @@ def descend_to_grasp(ex: CellExecutor, step: Step) -> Script:
         goal = ex.grasp_pose(target, ex.require(target))
     goal = goal.copy()
     goal[2, 3] += step.params["offset_mm"]
+    ex.context.data["grasp_target"] = target             # what the next CLOSE_GRIPPER will be holding
     yield from ex.move(ex.gated_line(goal, step.params["speed_mm_s"]), f"descend to grasp {target}")
 
 
@@ -144,7 +146,7 @@ def close_gripper(ex: CellExecutor, step: Step) -> Script:
     if outcome in GraspOutcome.EMERGENCY:
         ex.cell.gripper.emergency_open()
         raise ActionFailed(f"gripper {outcome}: opened (width {state.width_mm:.1f} mm, load {state.load:.1f})")
-    target = _last_target(ex)
+    target = ex.context.data.get("grasp_target")
     if outcome == GraspOutcome.HOLDING:
         if target:
             ex.context.data["held"] = target
@@ -160,14 +162,6 @@ def close_gripper(ex: CellExecutor, step: Step) -> Script:
         return
     if step.params["expect_object"] == "yes":
         raise ActionFailed(f"grasp failed: nothing held (jaws at {state.width_mm:.1f} mm, load {state.load:.1f})")
-
-
-def _last_target(ex: CellExecutor) -> str | None:
-    for plan in reversed(ex.context.data.get("plans", [])):
-        for s in plan.steps:
-            if s.action == "DESCEND_TO_GRASP":
-                return s.target
-    return None
 
 
 def open_gripper(ex: CellExecutor, step: Step) -> Script:
@@ -189,16 +183,16 @@ def retreat_z(ex: CellExecutor, step: Step) -> Script:
     """Rise straight up; an object grasped from under an overhang is first drawn out of it (see approach)."""
     out = ex.context.data.get("overhang", {}).pop(ex.held, None) if ex.held else None
     if out is not None:
-        d = ex.config.robot.defaults
+        d = ex.settings
+        slow = min(step.params["speed_mm_s"], d.overhang_speed_mm_s)
         lift = ex.tcp()
         lift[2, 3] += d.overhang_lift_mm
-        yield from ex.move(ex.gated_line(lift, min(step.params["speed_mm_s"], 30.0)), "lift clear of the table")
+        yield from ex.move(ex.gated_line(lift, slow), "lift clear of the table")
         slide = ex.tcp()
         slide[:2, 3] += out * d.overhang_extract_mm
         ex.context.events.emit("extract", target=ex.held, direction=[round(float(v), 3) for v in out],
                                distance_mm=d.overhang_extract_mm)
-        yield from ex.move(ex.gated_line(slide, min(step.params["speed_mm_s"], 30.0)),
-                           f"draw {ex.held} out from under the overhang")
+        yield from ex.move(ex.gated_line(slide, slow), f"draw {ex.held} out from under the overhang")
     goal = ex.tcp()
     ceiling = ex.config.limits.workspace_mm.z[1]
     want = goal[2, 3] + step.params["distance_mm"]
@@ -255,7 +249,8 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
     x, y, z = place[:3, 3]
     ex.context.events.emit("place", target=target, held=held, tcp_xyz_mm=[round(float(v), 1) for v in (x, y, z)],
                            yaw_deg=round(math.degrees(math.atan2(place[1, 0], place[0, 0])), 1))
-    yield from ex.move(ex.gated_line(place, min(speed, 40.0)), f"lower {held} onto {target}")
+    yield from ex.move(ex.gated_line(place, min(speed, ex.settings.place_lower_speed_mm_s)),
+                       f"lower {held} onto {target}")
 
 
 def _fit_in(current: np.ndarray, held: Any, T_dest: np.ndarray, dest: Any,

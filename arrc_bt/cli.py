@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from arrc_bt.config import Config, ConfigError, load_config
+from arrc_bt.knowledge import KnowledgeError
 from arrc_bt.plan import PlanError, plan_schema, validate
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -290,9 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as err:
         print(f"arrc: {err}", file=sys.stderr)
         return EXIT_USAGE
-    except Exception as err:
-        if type(err).__name__ != "KnowledgeError":    # avoids importing the RAG stack for every command
-            raise
+    except KnowledgeError as err:
         print(f"arrc: knowledge base:\n{err}", file=sys.stderr)
         return EXIT_USAGE
 

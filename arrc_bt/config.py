@@ -259,8 +259,6 @@ class Defaults:
     max_plan_steps: int
     max_replans: int
     max_reprompts: int
-    overhang_lift_mm: float
-    overhang_extract_mm: float
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "step_timeout_s", "plan_timeout_s", "retreat_timeout_s", "speed_mm_s", "hover_mm",
@@ -268,6 +266,25 @@ class Defaults:
         problems += [(n, f"must be >= 0, got {getattr(self, n)}")
                      for n in ("retries", "max_replans", "max_reprompts") if getattr(self, n) < 0]
         return problems
+
+
+@dataclass(frozen=True)
+class ExecutorSettings:
+    """Working values of the executor's actions; the limits bound them (checked by RobotConfig)."""
+
+    approach_tolerance_mm: float
+    travel_clearance_mm: float
+    jaw_margin_mm: float
+    place_lower_speed_mm_s: float
+    overhang_lift_mm: float
+    overhang_extract_mm: float
+    overhang_speed_mm_s: float
+
+    def check(self) -> list[tuple[str, str]]:
+        return _positive(self, "approach_tolerance_mm", "travel_clearance_mm", "place_lower_speed_mm_s",
+                         "overhang_speed_mm_s") + [
+            (n, f"must be >= 0, got {getattr(self, n)}")
+            for n in ("jaw_margin_mm", "overhang_lift_mm", "overhang_extract_mm") if getattr(self, n) < 0]
 
 
 @dataclass(frozen=True)
@@ -341,6 +358,7 @@ class RobotConfig:
     limits: Limits
     control: Control
     defaults: Defaults
+    executor: ExecutorSettings
     plan_bounds: PlanBounds
     poses: Poses
     scan: Scan
@@ -351,6 +369,10 @@ class RobotConfig:
         if self.defaults.speed_mm_s > lim.max_tcp_speed_mm_s:
             problems.append(("defaults.speed_mm_s",
                              f"{self.defaults.speed_mm_s} exceeds limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))
+        for key in ("place_lower_speed_mm_s", "overhang_speed_mm_s"):
+            if getattr(self.executor, key) > lim.max_tcp_speed_mm_s:
+                problems.append((f"executor.{key}", f"{getattr(self.executor, key)} exceeds "
+                                 f"limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))
         if self.scan.horizontal.speed_mm_s > lim.max_tcp_speed_mm_s:
             problems.append(("scan.horizontal.speed_mm_s", f"{self.scan.horizontal.speed_mm_s} exceeds "
                              f"limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))

@@ -186,6 +186,7 @@ class CellExecutor:
         self.monitor = monitor
         self.mode = mode or SafetyMode(backend=cell.backend)
         self.offset = tuple(config.gripper.tcp_offset_mm)
+        self.settings = config.robot.executor
         self.period = config.robot.control.period_s
         self.follower: Any = None
         self.grasp_monitor: Any = None
@@ -284,7 +285,7 @@ class CellExecutor:
     def travel_above(self, goal: np.ndarray, speed: float, what: str) -> Script:
         """Reach ``goal`` from above: rise to a clear height, travel level, then go straight down.
 
-        The clear height keeps the fingers, and a held object hanging below them, ``clearance_mm`` above
+        The clear height keeps the fingers, and a held object hanging below them, ``travel_clearance_mm`` above
         the top of every object the world model knows (stale ones included: being cautious is cheap). A
         diagonal move toward a low target could sweep the wrist or the load through a tall neighbour;
         this path cannot.
@@ -317,7 +318,7 @@ class CellExecutor:
             label = what if legs == 1 else f"{what} ({i}/{legs})"
             yield from self.move(self.gated_line(leg, speed), label)
 
-    def clear_height(self, clearance_mm: float = 30.0) -> float:
+    def clear_height(self) -> float:
         """TCP height at which nothing worn or carried can touch an object on the table; capped below the ceiling.
 
         Objects not (yet) observed count too: a scan that stopped once it saw its target has not mapped
@@ -327,7 +328,8 @@ class CellExecutor:
         tallest = max((spec.height_mm() for spec in self.objects.objects.values()), default=0.0)
         tops.append(self.floor_z_mm + tallest)
         below = self.context.data.get("held_below_mm", 0.0) if self.held else 0.0
-        return min(max(tops) + clearance_mm + below, self.config.limits.workspace_mm.z[1] - 1.0)
+        clearance = self.settings.travel_clearance_mm
+        return min(max(tops) + clearance + below, self.config.limits.workspace_mm.z[1] - 1.0)
 
     def dwell(self, seconds: float) -> Script:
         end = self.now() + seconds

@@ -227,10 +227,11 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
         status, reason = "INTERRUPTED", "interrupted by the operator (Ctrl-C) before execution"
     except Exception as exc:
         from arrc_bt.plan import PlanError
+        from arrc_bt.planners.base import PlannerError
 
         session.executor.hold()
         reason = f"invalid plan: {exc}" if isinstance(exc, PlanError) else f"{type(exc).__name__}: {exc}"
-        if not isinstance(exc, PlanError) and not _is_planner_error(exc):
+        if not isinstance(exc, (PlanError, PlannerError)):
             record.event({"t": session.cell.clock.now(), "event": "error", "error": reason})
             session.finish(plan, "ERROR", reason, result, wall0)
             session.close()
@@ -247,10 +248,6 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
     summary = session.finish(plan, status, reason, result, wall0)
     session.close()
     return RunOutcome(success=success, reason=reason, record_dir=record.folder, summary=summary, result=result)
-
-
-def _is_planner_error(exc: Exception) -> bool:
-    return type(exc).__name__ in ("PlannerError", "PlanningFailed")
 
 
 def _planning(config: Config, options: RunOptions, context: TaskContext, record: RunRecord,

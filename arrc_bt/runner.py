@@ -12,12 +12,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import py_trees
 from py_trees.common import Status
 
 from arrc_bt.compiler import CompiledTask
+from arrc_bt.context import TaskContext
 from arrc_bt.render import snapshot_text
 
 
@@ -37,11 +38,10 @@ class RunResult:
     reason: str = ""
 
 
-class Monitor:
+class Monitor(Protocol):
     """What the runner needs from the safety monitor: a verdict on each tick (None when all is well)."""
 
-    def update(self, now: float) -> Any:
-        return None
+    def update(self, now: float) -> Any: ...
 
 
 @dataclass
@@ -76,7 +76,7 @@ class Runner:
         self.task.tree.visitors.append(self._visitor)
 
     @property
-    def context(self):
+    def context(self) -> TaskContext:
         return self.task.context
 
     @property

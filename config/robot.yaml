@@ -32,8 +32,16 @@ defaults:
   max_plan_steps: 24
   max_replans: 2
   max_reprompts: 2                    # re-prompts of the planner after an invalid plan
+
+# How the executor carries out the plan's steps: working values, not limits (those are above).
+executor:
+  approach_tolerance_mm: 5.0          # the look from the hover pose may move the estimate this much unchallenged
+  travel_clearance_mm: 30.0           # fingers and load pass this far above the tallest object
+  jaw_margin_mm: 4.0                  # jaws must be open this much wider than the object before descending
+  place_lower_speed_mm_s: 40.0        # the last, downward move of a placement is at most this fast
   overhang_lift_mm: 20.0              # an object seen only from the side (under an overhang) is lifted this much,
-  overhang_extract_mm: 100.0          # then drawn out this far along the line of sight before it rises
+  overhang_extract_mm: 100.0          # then drawn out this far along tag -> grasp point before it rises,
+  overhang_speed_mm_s: 30.0           # at most this fast
 
 # Ranges a plan's parameters must fall in (besides the limits above).
 plan_bounds:

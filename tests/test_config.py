@@ -99,3 +99,9 @@ def test_every_problem_is_listed_at_once(cfg_dir: Path):
         load_config(cfg_dir)
     keys = {k for k, _ in err.value.problems}
     assert {"limits.max_tcp_speed_mm_s", "control.rate_hz"} <= keys
+
+
+def test_an_executor_speed_cannot_exceed_the_cap(cfg_dir: Path):
+    edit(cfg_dir / "robot.yaml", lambda d: d["executor"].update(place_lower_speed_mm_s=200))
+    with pytest.raises(ConfigError, match=r"executor.place_lower_speed_mm_s: 200.0 exceeds limits.max_tcp_speed"):
+        load_config(cfg_dir)
