@@ -113,10 +113,10 @@ class Session:
 
     @classmethod
     def open(cls, config: Config, options: RunOptions) -> Session:
+        from arrc_bt.objects import load_objects
         from arrc_bt.perception import TagPerception
         from arrc_bt.safety import SafetyMode, SafetyMonitor
         from arrc_bt.sim.cell import make_sim_cell
-        from arrc_bt.sim.objects import load_objects
         from arrc_bt.world import WorldModel
 
         t = time.perf_counter()

@@ -23,10 +23,10 @@ import pybullet as pb
 
 from arrc_bt.config import Config
 from arrc_bt.ports import Cell
+from arrc_bt.scene import Layout, load_layout
 from arrc_bt.sim.camera import CameraNoise, SimCamera, load_renderer, quiet_stdout
 from arrc_bt.sim.objects import BuiltObject, MeshDir, build_object, build_table, quat_to_matrix
 from arrc_bt.sim.ports import PhysicsStepper, SimClock
-from arrc_bt.sim.scene import Layout, load_layout
 
 log = logging.getLogger(__name__)
 

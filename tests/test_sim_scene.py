@@ -12,11 +12,11 @@ import yaml
 from arrc_bt import kinematics as kin
 from arrc_bt import tags
 from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, load_config
+from arrc_bt.objects import grasp_from_tag, load_objects
 from arrc_bt.perception import SafeDetector
+from arrc_bt.scene import clearance_mm, load_layout
 from arrc_bt.sim import show
 from arrc_bt.sim.cell import make_sim_cell
-from arrc_bt.sim.objects import grasp_from_tag, load_objects
-from arrc_bt.sim.scene import clearance_mm, load_layout
 
 CONFIG = load_config()
 TCP = CONFIG.gripper.tcp_offset_mm

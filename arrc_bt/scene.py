@@ -22,7 +22,7 @@ import numpy as np
 
 from arrc_bt.config import Config, ConfigError, load_dataclass
 from arrc_bt.kinematics import pose
-from arrc_bt.sim.objects import ObjectLibrary, ObjectSpec, load_objects
+from arrc_bt.objects import ObjectLibrary, ObjectSpec, load_objects
 
 
 @dataclass(frozen=True)
