@@ -32,6 +32,12 @@ defaults:
   max_plan_steps: 24
   max_replans: 2
   max_reprompts: 2                    # re-prompts of the planner after an invalid plan
+  grip_force_sdk: 60.0                # CLOSE_GRIPPER force_sdk when a plan omits it (SDK units)
+  grip_speed_sdk: 200.0               # OPEN_/CLOSE_GRIPPER speed_sdk (SDK units)
+  retreat_mm: 100.0                   # RETREAT_Z distance_mm
+  place_clearance_mm: 10.0            # PLACE_ON clearance_mm
+  joint_speed_deg_s: 24.0             # GO_HOME joint_speed_deg_s (at most limits.max_joint_speed_deg_s; under
+                                      # 80 % of it, so a default GO_HOME is not flagged for review)
 
 # How the executor carries out the plan's steps: working values, not limits (those are above).
 executor:
@@ -42,8 +48,26 @@ executor:
   overhang_lift_mm: 20.0              # an object seen only from the side (under an overhang) is lifted this much,
   overhang_extract_mm: 100.0          # then drawn out this far along tag -> grasp point before it rises,
   overhang_speed_mm_s: 30.0           # at most this fast
+  approach_attempts: 2                # hover-pose looks that may each correct a moved object before giving up
+  approach_look_s: 0.2                # dwell before the look from the hover pose
+  settle_look_s: 0.1                  # dwell before each further look while an estimate is disputed,
+  dispute_looks: 2                    # at most this many
+  place_look_s: 0.2                   # dwell before the look from above the placement target
+  place_yaw_step_deg: 15.0            # placement yaws tried: this step,
+  place_yaw_count: 24                 # this many (24 x 15 = the full turn)
+  camera_tag_preference_mm: 20.0      # of the two symmetric grasps, prefer the one putting the camera this much nearer the tag
+  overhang_coincide_mm: 10.0          # tag and grasp point closer than this: extract along the line of sight instead
+  held_floor_slack_mm: 1.0            # a held object's lowest point is taken this much above the table it rested on
+  ceiling_margin_mm: 1.0              # retreats and travel heights stay this far under workspace z max
+  min_rise_mm: 1.0                    # a travel rises (and moves level) first only if its clear height is this much higher
+  single_move_leg_factor: 0.95        # a level transfer's legs are at most this fraction of limits.max_single_move_mm
+  servo_catch_up_s: 1.0               # after the last setpoint, wait at most this long for the servo loop to arrive
+  settle_tolerance_deg: 0.2           # joints this close to the final setpoint count as arrived (and as "already there")
+  arrival_tolerance_mm: 0.5           # a TCP this close to a line move's goal is already there: no move is planned
 
-# Ranges a plan's parameters must fall in (besides the limits above).
+# Ranges a plan's parameters must fall in (besides the limits above): `name: [lo, hi]`, named by the actions'
+# parameters (`arrc actions` lists which). A floor (`min_*`) is the low end under a limit; the high end of a
+# speed or force is always the limit itself. A new action's bound is one more line here.
 plan_bounds:
   hover_mm: [40.0, 250.0]
   retreat_mm: [10.0, 300.0]
@@ -52,11 +76,26 @@ plan_bounds:
   wait_sec: [0.0, 30.0]
   min_speed_mm_s: 5.0
   min_joint_speed_deg_s: 2.0
+  min_grip_force_sdk: 1.0
+  min_grip_speed_sdk: 1.0
   place_clearance_mm: [0.0, 80.0]
+  grasp_offset_mm: [-30.0, 30.0]      # DESCEND_TO_GRASP offset from the object's grasp height
+  rpy_deg: [-180.0, 180.0]            # each of MOVE_TO_POSE's roll, pitch, yaw
+
+# When the validator marks a step for a person to confirm (`arrc run --confirm`, `arrc render`).
+review:
+  speed_fraction: 0.8                 # speeds over 80% of limits.max_tcp_speed_mm_s
+  force_fraction: 0.8                 # grip forces over 80% of limits.gripper_max_force
+  workspace_margin_mm: 50.0           # MOVE_TO_POSE targets nearer than this to the workspace boundary
 
 poses:
   home_joints_deg: [0.0, 20.42, -35.1, 0.0, -55.52, 0.0]     # TCP (300, 0, 350) mm, pointing down
   safe_height_mm: 300.0                                      # emergency retreat rises to this TCP z
+
+# How the emergency retreat moves: working values of the safety layer, not limits (the caps above bound them).
+safety:
+  retreat_speed_mm_s: 100.0           # TCP speed of the retreat up to poses.safe_height_mm
+  retreat_fractions: [1.0, 0.75, 0.5, 0.25, 0.1]   # parts of that rise tried in turn when the whole cannot be planned
 
 scan:
   horizontal:                         # top-down sweep at a fixed height, camera looking down
@@ -73,3 +112,10 @@ scan:
     RIGHT: [-62.0, -9.1, -45.0, 46.0, -71.5, 33.5]     # from azimuth -125 deg, 40 deg up; TCP (318, -218, 323)
     joint_speed_deg_s: 25.0
     dwell_s: 0.3
+
+# Action modules of your own, registered on top of the shipped vocabulary: `.py` files, paths relative to
+# this folder, each defining ACTION (or ACTIONS) like the modules in arrc_bt/actions/ (see
+# examples/03_add_an_action.py). Give each new parameter's bound a line in plan_bounds above;
+# `arrc actions` then lists them.
+# action_modules:
+#   - actions/nudge_z.py

@@ -13,3 +13,12 @@ servo:
   port: /dev/ttyUSB0
   position_closed: 2048               # pulse at width 0
   position_open: 3100                 # pulse at full stroke
+# How the grasp monitor judges a close (detection parameters, not limits: the force cap and grasp_min_load are).
+grasp_monitor:
+  settle_s: 0.3                       # jaws still this long after closing before the grasp is judged
+  stall_s: 1.0                        # "moving" with no width change this long: a stall
+  timeout_s: 5.0                      # not settled after this long: a stall
+  slip_mm: 3.0                        # while holding, jaws closing by more than this: slipped
+  empty_mm: 2.0                       # jaws within this of fully closed: nothing held
+  width_deadband_mm: 0.2              # width changes below this are noise, not jaw motion
+  slip_load_fraction: 0.5             # while holding, load below this x grasp_min_load: slipped

@@ -1,0 +1,127 @@
+"""``config/planning.yaml``: retrieval sizes, the offline planner's working values, the model clients.
+
+The values a plan carries (the offline planner's timeouts, its slip retreat) are checked against the plan
+bounds of ``robot.yaml`` (:meth:`PlanningConfig.check_against`), so this file cannot widen them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from arrc_bt.config.loader import _positive
+from arrc_bt.config.robot import Range, RobotConfig
+
+
+@dataclass(frozen=True)
+class RetrievalSettings:
+    """How much knowledge a planner is given.
+
+    Attributes:
+        k: entries retrieved per instruction (the prompt grows with it; ``-k`` overrides it per call).
+        templates: task templates retrieved on top of the ``k`` (a planner needs one whatever else ranks high).
+        recovery_k: entries retrieved for a runtime failure when the offline planner looks for a recovery.
+    """
+
+    k: int
+    templates: int
+    recovery_k: int
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "k", "recovery_k")
+        if self.templates < 0:
+            problems.append(("templates", f"must be >= 0, got {self.templates}"))
+        return problems
+
+
+#: The tasks the offline planner's generic (no-retrieval) skeletons must cover.
+GENERIC_TASKS = ("pick_and_place", "pick", "place_on", "scan")
+
+
+@dataclass(frozen=True)
+class OfflineSettings:
+    """The offline planner's working values (the plan bounds still bound every one of them).
+
+    Attributes:
+        generic: task -> its action sequence when no template is retrieved (the RAG-off ablation).
+        generic_gripper_timeout_s: timeout of the generic skeletons' gripper steps, short so that the whole
+            skeleton at the default step timeout fits ``defaults.plan_timeout_s``.
+        slip_release_timeout_s: timeout of the OPEN_GRIPPER that starts a regrasp after a slip.
+        slip_retreat_mm: how far the arm backs off before the re-scan of a regrasp.
+        timeout_factor: a timeout recovery with no recovery entry multiplies the remaining steps' timeouts
+            by this (capped by ``plan_bounds.timeout_sec``).
+    """
+
+    generic: Mapping[str, tuple[str, ...]]
+    generic_gripper_timeout_s: float
+    slip_release_timeout_s: float
+    slip_retreat_mm: float
+    timeout_factor: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "generic_gripper_timeout_s", "slip_release_timeout_s", "slip_retreat_mm")
+        if not self.timeout_factor > 1:
+            problems.append(("timeout_factor", f"must be > 1 (it lengthens timeouts), got {self.timeout_factor}"))
+        missing = [t for t in GENERIC_TASKS if t not in self.generic]
+        if missing:
+            problems.append(("generic", f"missing tasks {missing} (needs {list(GENERIC_TASKS)})"))
+        for task in sorted(set(self.generic) - set(GENERIC_TASKS)):
+            problems.append((f"generic.{task}", f"unknown task (known: {', '.join(GENERIC_TASKS)})"))
+        problems += [(f"generic.{t}", "needs at least one action") for t, seq in self.generic.items() if not seq]
+        return problems
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """How a model planner talks to its endpoint (``--timeout`` and ``--max-reprompts`` override per call).
+
+    Attributes:
+        timeout_s: per-request timeout.
+        max_retries: the client library's own retries of transient errors (429, 5xx) before one is reported.
+        max_tokens: the answer budget (a plan of the maximum length fits well inside 4096).
+        temperature: sampling temperature (0 for repeatable plans); None = the endpoint's default, not sent.
+    """
+
+    timeout_s: float
+    max_retries: int
+    max_tokens: int
+    temperature: float | None = None
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "timeout_s", "max_tokens")
+        if self.max_retries < 0:
+            problems.append(("max_retries", f"must be >= 0, got {self.max_retries}"))
+        if self.temperature is not None and not 0 <= self.temperature <= 2:
+            problems.append(("temperature", f"must be in [0, 2], got {self.temperature}"))
+        return problems
+
+    def options(self) -> dict[str, Any]:
+        """Keyword options for a planner's constructor (those set)."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """``config/planning.yaml``: retrieval sizes, the offline planner's working values, the model clients."""
+
+    retrieval: RetrievalSettings
+    offline: OfflineSettings
+    anthropic: ModelSettings
+    openai: ModelSettings
+
+    def check_against(self, robot: RobotConfig) -> list[tuple[str, str]]:
+        """The values a plan carries must lie inside the plan bounds of ``robot.yaml``."""
+        off = self.offline
+        checks = [(f"offline.{key}", getattr(off, key), "timeout_sec")
+                  for key in ("generic_gripper_timeout_s", "slip_release_timeout_s")]
+        checks.append(("offline.slip_retreat_mm", off.slip_retreat_mm, "retreat_mm"))
+        problems = []
+        for key, value, bound in checks:
+            span = robot.plan_bounds.get(bound)
+            if not isinstance(span, tuple):
+                problems.append((key, f"robot.yaml has no plan_bounds.{bound} range to check {value} against"))
+            elif value not in Range(*span):
+                problems.append((key, f"{value} is outside robot.yaml plan_bounds.{bound} {list(span)}"))
+        return problems

@@ -1,0 +1,34 @@
+# Planning: how much knowledge a planner is given, and the offline planner's working values.
+# Limits stay in robot.yaml: every value here that ends up in a plan is checked against its plan_bounds.
+retrieval:
+  k: 8                                # entries per instruction: the template, the objects' affordances, safety
+  templates: 3                        # task templates retrieved on top of the k, so one is always offered
+  recovery_k: 8                       # entries retrieved for a runtime failure (offline recovery look-up)
+
+offline:
+  # The RAG-off skeletons: the plain action sequence per task, with the config's defaults.
+  generic:
+    pick_and_place: [OPEN_GRIPPER, SCAN_AREA, APPROACH_OBJECT, DESCEND_TO_GRASP, CLOSE_GRIPPER, RETREAT_Z,
+                     PLACE_ON, OPEN_GRIPPER, RETREAT_Z, GO_HOME]
+    pick: [OPEN_GRIPPER, SCAN_AREA, APPROACH_OBJECT, DESCEND_TO_GRASP, CLOSE_GRIPPER, RETREAT_Z]
+    place_on: [SCAN_AREA, PLACE_ON, OPEN_GRIPPER, RETREAT_Z, GO_HOME]
+    scan: [SCAN_AREA, GO_HOME]
+  # Gripper steps of the skeletons get short timeouts, so that ten steps at the default step timeout still
+  # fit defaults.plan_timeout_s (within plan_bounds.timeout_sec).
+  generic_gripper_timeout_s: 10.0
+  # Regrasp after a slip: open, back off (within plan_bounds.retreat_mm), re-scan, grasp again.
+  slip_release_timeout_s: 10.0
+  slip_retreat_mm: 60.0
+  # A timeout with no recovery entry lengthens the remaining steps' timeouts by this factor (capped).
+  timeout_factor: 1.5
+
+# The model planners' clients (--timeout overrides timeout_s per call).
+anthropic:
+  timeout_s: 60.0
+  max_retries: 2                      # the SDK's retries of 429 / 5xx / 529 before the error is reported
+  max_tokens: 4096
+openai:                               # any OpenAI-compatible endpoint (a local model is slower: longer timeout)
+  timeout_s: 120.0
+  max_retries: 1
+  max_tokens: 4096
+  temperature: 0.0                    # repeatable plans
