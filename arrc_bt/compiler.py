@@ -1,6 +1,6 @@
 """Plan → py_trees tree.
 
-The shape every plan compiles to (DESIGN §4)::
+The shape every plan compiles to (docs/ARCHITECTURE.md §5)::
 
     Selector "ARRC task"
     ├── Timeout <plan_timeout> (plan)
@@ -11,30 +11,30 @@ The shape every plan compiles to (DESIGN §4)::
     │           └── ...
     └── EmergencyRetreat: Timeout → Retreat to safe height, then Task failed
 
-Each step's leaf runs an executor action made by the :class:`~arrc_bt.executor.ActionFactory`; the
+Each step's leaf runs an executor action made by the :class:`~arrc_bt.lifecycle.ActionFactory`; the
 guards take their parameters from the step (validated against config) and run on the context's clock.
-Structure the plan does not spell out (the scan fallback, the replan node, the retreat) is added here, so
-a planner only ever chooses bounded parameters, never control flow.
+Structure the plan does not spell out (a fallback of variants an action declares, such as SCAN_AREA's,
+the replan node, the retreat) is added here, so a planner only ever chooses bounded parameters, never
+control flow.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import py_trees
 
+from arrc_bt.actions import REGISTRY, ActionDef
 from arrc_bt.behaviours.action import ActionLeaf
 from arrc_bt.behaviours.guards import Retry, SafetyGate, Timeout
 from arrc_bt.behaviours.replan import Replan, Replanner
 from arrc_bt.behaviours.retreat import emergency_retreat
-from arrc_bt.behaviours.scan import scan_fallback
+from arrc_bt.behaviours.scan import fallback
 from arrc_bt.config import Config
 from arrc_bt.context import TaskContext
-from arrc_bt.executor import SCAN_ARC, SCAN_HORIZONTAL, ActionFactory, Gate, OpenGate
+from arrc_bt.lifecycle import ActionFactory, Gate, OpenGate
 from arrc_bt.plan import Plan, Step
-
-_VARIANT_NAMES = {SCAN_HORIZONTAL: "horizontal sweep", SCAN_ARC: "arc scan LEFT/CENTER/RIGHT"}
 
 
 @dataclass
@@ -50,10 +50,14 @@ class CompiledTask:
         return self.tree.root
 
 
-def step_name(step: Step, kind: str | None = None) -> str:
-    """The leaf's display name: the 1-based step number, the action and its parameters."""
-    if kind in _VARIANT_NAMES:
-        return f"[{step.number}] {kind} ({_VARIANT_NAMES[kind]}{', target=' + step.target if step.target else ''})"
+def step_name(step: Step, kind: str | None = None, actions: Mapping[str, ActionDef] = REGISTRY) -> str:
+    """The leaf's display name: the 1-based step number, the action and its parameters.
+
+    A variant kind (SCAN_ARC for a SCAN_AREA step) shows its label instead of the step's parameters.
+    """
+    label = actions[kind].label if kind is not None and kind != step.action and kind in actions else ""
+    if label:
+        return f"[{step.number}] {kind} ({label}{', target=' + step.target if step.target else ''})"
     return f"[{step.number}] {step.describe()}"
 
 
@@ -65,34 +69,40 @@ class Compiler:
         factory: makes executor actions.
         context: the run's shared context.
         gate: step pre-conditions (the safety gate); default none.
+        actions: the action registry (variants and display labels of each kind).
     """
 
-    def __init__(self, config: Config, factory: ActionFactory, context: TaskContext, gate: Gate | None = None):
+    def __init__(self, config: Config, factory: ActionFactory, context: TaskContext, gate: Gate | None = None,
+                 actions: Mapping[str, ActionDef] = REGISTRY):
         self.config = config
         self.factory = factory
         self.context = context
         self.gate = gate or OpenGate()
+        self.actions = actions
 
     def guarded(self, step: Step, kind: str) -> py_trees.behaviour.Behaviour:
         """SafetyGate → Retry → Timeout → leaf for one action kind of a step."""
-        leaf = ActionLeaf(step_name(step, kind), self.factory(kind, step), self.context, step)
+        leaf = ActionLeaf(step_name(step, kind, self.actions), self.factory(kind, step), self.context, step)
         node: py_trees.behaviour.Behaviour = Timeout(leaf, self.context, step.timeout_sec, step)
         if step.retries > 0:
             node = Retry(node, self.context, step.retries, step)
         return SafetyGate(node, self.context, self.gate, step)
 
     def compile_step(self, step: Step) -> py_trees.behaviour.Behaviour:
-        if step.action == "SCAN_AREA":
-            return scan_fallback(step, lambda kind: self.guarded(step, kind))
+        """One step behind its guards; an action that declares variants becomes a fallback of them."""
+        variants = self.actions[step.action].variants
+        kinds = variants(step) if variants is not None else ()
+        if kinds:
+            return fallback(step, kinds, lambda kind: self.guarded(step, kind))
         return self.guarded(step, step.action)
 
     def compile_steps(self, plan: Plan) -> py_trees.behaviour.Behaviour:
         """The plan's own subtree: its steps in order, each behind its guards."""
-        self.context.data.setdefault("plans", []).append(plan)
-        self.context.events.emit("plan", version=len(self.context.data["plans"]), goal=plan.goal,
-                                 steps=[s.describe() for s in plan.steps])
+        plans = self.context.state.plans
+        plans.append(plan)
+        self.context.events.emit("plan", version=len(plans), goal=plan.goal, steps=[s.describe() for s in plan.steps])
         return py_trees.composites.Sequence(
-            name=f"Plan v{len(self.context.data['plans'])}: {plan.goal}", memory=True,
+            name=f"Plan v{len(plans)}: {plan.goal}", memory=True,
             children=[self.compile_step(s) for s in plan.steps])
 
     def compile(self, plan: Plan, replanner: Replanner | None = None, max_replans: int | None = None,
@@ -106,7 +116,7 @@ class Compiler:
         retreat = emergency_retreat(self.factory, self.context, defaults.retreat_timeout_s)
         root = py_trees.composites.Selector(name="ARRC task", memory=True, children=[timed, retreat])
         return CompiledTask(tree=py_trees.trees.BehaviourTree(root), context=self.context,
-                            plans=self.context.data["plans"])
+                            plans=self.context.state.plans)
 
 
 def compile_plan(plan: Plan, config: Config, factory: ActionFactory, context: TaskContext,

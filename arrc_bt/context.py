@@ -2,51 +2,36 @@
 
 py_trees' own blackboard is process-global storage, which would leak state between runs and tests; the
 context is an ordinary object handed to the compiler instead. It holds the clock, the event log, the world
-model, the latest failure (the context a replanner needs) and any safety violation (which ends the plan
-and triggers the emergency retreat instead of a replan).
+model, the failures so far (the latest is what a replanner needs), any safety violation (which ends the
+plan and triggers the emergency retreat instead of a replan) and the typed task state
+(:class:`~arrc_bt.state.TaskState`: what is held, per-target facts, plan versions, the planning log).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from arrc_bt.events import EventLog
+from arrc_bt.failures import Failure, FailureKind
 from arrc_bt.ports import Clock
+from arrc_bt.state import TaskState
 
+if TYPE_CHECKING:
+    from arrc_bt.safety import Violation
+    from arrc_bt.world import WorldModel
 
-@dataclass(frozen=True)
-class Failure:
-    """Why a step failed.
-
-    ``kind`` is one of ``failed`` (the action could not do it), ``refused`` (a safety gate said no before
-    anything moved: retrying the same step is pointless), ``timeout``, ``violation`` (the runtime monitor
-    stopped the arm), ``not_found`` (a required object was not observed), ``slip`` (a held object was
-    lost) or ``planner``.
-    """
-
-    step: int | None          # 0-based step index; None outside the plan (retreat, planner)
-    action: str
-    kind: str
-    reason: str
-    t: float
-
-    def to_json(self) -> dict[str, Any]:
-        return {"step": self.step, "action": self.action, "kind": self.kind, "reason": self.reason, "t": self.t}
-
-    def __str__(self) -> str:
-        where = f"step {self.step + 1} {self.action}" if self.step is not None else self.action
-        return f"{where}: {self.reason}"
+__all__ = ["Failure", "FailureKind", "TaskContext"]
 
 
 @dataclass
 class TaskContext:
     clock: Clock
     events: EventLog
-    world: Any = None                                  # arrc_bt.world.WorldModel when perception runs
+    world: WorldModel | None = None                    # set when perception runs
     failures: list[Failure] = field(default_factory=list)
-    violation: Any = None                              # the first runtime-monitor violation, if any
-    data: dict[str, Any] = field(default_factory=dict)  # action-to-action state (e.g. the held object)
+    violation: Violation | None = None                 # the first runtime-monitor violation, if any
+    state: TaskState = field(default_factory=TaskState)
 
     @classmethod
     def create(cls, clock: Clock, **kwargs: Any) -> TaskContext:
@@ -56,8 +41,10 @@ class TaskContext:
     def last_failure(self) -> Failure | None:
         return self.failures[-1] if self.failures else None
 
-    def fail(self, step: int | None, action: str, kind: str, reason: str) -> Failure:
+    def fail(self, step: int | None, action: str, kind: FailureKind | str, reason: str) -> Failure:
+        """Record a failure; ``kind`` must name a :class:`FailureKind` (a string is parsed, and refused if unknown)."""
+        kind = FailureKind.parse(kind)
         failure = Failure(step=step, action=action, kind=kind, reason=reason, t=self.clock.now())
         self.failures.append(failure)
-        self.events.emit("failure", step=step, action=action, kind=kind, reason=reason)
+        self.events.emit("failure", step=step, action=action, kind=kind.value, reason=reason)
         return failure

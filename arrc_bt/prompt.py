@@ -55,7 +55,11 @@ def _num(v: Any) -> str:
 
 
 def constraints_text(cfg: Config) -> str:
-    """The hard limits and plan bounds, each with the config key it comes from."""
+    """The hard limits and plan bounds, each with the config key it comes from.
+
+    The limits are the cell's; the plan-bound lines are generated from the action registry, one per range a
+    parameter is bounded by (so a new action's bound appears here without an edit).
+    """
     lim, pb, d = cfg.limits, cfg.robot.plan_bounds, cfg.robot.defaults
     ws = lim.workspace_mm
     rows = [
@@ -66,15 +70,12 @@ def constraints_text(cfg: Config) -> str:
         f"- TCP workspace (robot base frame, mm): x {_num(ws.x[0])}..{_num(ws.x[1])}, "
         f"y {_num(ws.y[0])}..{_num(ws.y[1])}, z {_num(ws.z[0])}..{_num(ws.z[1])} (limits.workspace_mm)",
         f"- single move <= {_num(lim.max_single_move_mm)} mm (limits.max_single_move_mm)",
-        f"- gripper force 1..{_num(lim.gripper_max_force)} and jaw speed 1..{_num(lim.gripper_max_speed)} "
-        f"SDK units; jaw width {_num(cfg.gripper.stroke_mm[0])}..{_num(cfg.gripper.stroke_mm[1])} mm",
-        f"- hover_mm {_num(pb.hover_mm[0])}..{_num(pb.hover_mm[1])}, retreat distance_mm "
-        f"{_num(pb.retreat_mm[0])}..{_num(pb.retreat_mm[1])}, place clearance_mm "
-        f"{_num(pb.place_clearance_mm[0])}..{_num(pb.place_clearance_mm[1])}, wait duration_sec "
-        f"{_num(pb.wait_sec[0])}..{_num(pb.wait_sec[1])}",
-        f"- step timeout_sec {_num(pb.timeout_sec[0])}..{_num(pb.timeout_sec[1])}, retries "
-        f"{pb.retries[0]}..{pb.retries[1]}; the sum over steps of timeout_sec x (1 + retries) must be <= "
-        f"{_num(d.plan_timeout_s)} s (defaults.plan_timeout_s)",
+        f"- gripper force {_num(pb.min_grip_force_sdk)}..{_num(lim.gripper_max_force)} and jaw speed "
+        f"{_num(pb.min_grip_speed_sdk)}..{_num(lim.gripper_max_speed)} SDK units; jaw width "
+        f"{_num(cfg.gripper.stroke_mm[0])}..{_num(cfg.gripper.stroke_mm[1])} mm",
+        *_bound_rows(cfg),
+        f"- the sum over steps of timeout_sec x (1 + retries) must be <= {_num(d.plan_timeout_s)} s "
+        "(defaults.plan_timeout_s)",
         f"- at most {d.max_plan_steps} steps (defaults.max_plan_steps)",
         f"- defaults when a parameter is omitted: speed {_num(d.speed_mm_s)} mm/s, hover {_num(d.hover_mm)} mm, "
         f"timeout {_num(d.step_timeout_s)} s, retries {d.retries}",
@@ -82,11 +83,36 @@ def constraints_text(cfg: Config) -> str:
     return "\n".join(rows)
 
 
+def _bound_rows(cfg: Config) -> list[str]:
+    """One line per ``plan_bounds`` range the vocabulary's parameters use: the range, its key, who uses it."""
+    users: dict[str, list[str]] = {}
+    units: dict[str, str] = {}
+    for spec in ACTIONS.values():
+        for name, p in spec.params.items():
+            key = p.bound_key if isinstance(p.bound_key, str) else None
+            if key is None and isinstance(p.bound_key, tuple) and len(set(p.bound_key)) == 1:
+                key = p.bound_key[0]
+            if key is None or not key.startswith("plan_bounds."):
+                continue
+            users.setdefault(key, [])
+            label = name if name in ("timeout_sec", "retries") else f"{spec.name}.{name}"
+            if label not in users[key]:
+                users[key].append(label)
+            units[key] = p.unit if p.unit not in ("-", "attempts") else ""
+    rows = []
+    for key, who in users.items():
+        lo, hi = cfg.robot.plan_bounds.range(key.split(".", 1)[1])
+        unit = f" {units[key]}" if units[key] else ""
+        rows.append(f"- {', '.join(who)}: {_num(lo)}..{_num(hi)}{unit} ({key})")
+    return rows
+
+
 def actions_text() -> str:
-    """One line per action with its parameters (required ones marked)."""
+    """One line per action with its parameters and units (required ones marked)."""
     lines = []
     for spec in ACTIONS.values():
-        ps = ", ".join(f"{n}{'*' if p.required else ''}" for n, p in spec.params.items())
+        ps = ", ".join(f"{n}{'*' if p.required else ''}{'' if p.unit in ('-', '') else ' [' + p.unit + ']'}"
+                       for n, p in spec.params.items())
         lines.append(f"- {spec.name}({ps}): {spec.doc}")
     return "\n".join(lines) + "\n(* = required)"
 
@@ -240,7 +266,7 @@ def build_replan_prompt(instruction: str, hits: Sequence[Hit], cfg: Config, fail
     """The prompt after a runtime failure: what failed, why, the world now, and the plan that failed.
 
     Args:
-        failure: a :class:`arrc_bt.planners.base.Failure` (reason, step_index, action, world, attempt, plan).
+        failure: a :class:`arrc_bt.planners.base.ReplanContext` (reason, step_index, action, world, attempt, plan).
     """
     ex = load_exemplars(knowledge) if exemplars is None else exemplars
     step = "plan level" if failure.step_index is None else f"step {failure.step_index + 1} ({failure.action})"

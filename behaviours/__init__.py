@@ -1,1 +1,1 @@
-"""py_trees behaviours: the action leaf, clock-driven guards, the scan fallback, replanning and retreat."""
+"""py_trees behaviours: the action leaf, clock-driven guards, the variants fallback, replanning and retreat."""

@@ -14,14 +14,14 @@ import py_trees
 from py_trees.common import Status
 
 from arrc_bt.context import TaskContext
-from arrc_bt.executor import Action, Progress
+from arrc_bt.lifecycle import Action, Progress
 from arrc_bt.plan import Step
 
 _STATUS = {Progress.RUNNING: Status.RUNNING, Progress.SUCCESS: Status.SUCCESS, Progress.FAILURE: Status.FAILURE}
 
 
 class ActionLeaf(py_trees.behaviour.Behaviour):
-    """A leaf that drives one :class:`~arrc_bt.executor.Action`.
+    """A leaf that drives one :class:`~arrc_bt.lifecycle.Action`.
 
     Args:
         name: the node name shown in trees and snapshots.

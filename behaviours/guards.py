@@ -14,6 +14,7 @@ from py_trees.common import Status
 
 from arrc_bt.context import TaskContext
 from arrc_bt.executor import Gate
+from arrc_bt.failures import NOT_RETRIED, FailureKind
 from arrc_bt.plan import Step
 
 
@@ -34,7 +35,7 @@ class Guard(py_trees.decorators.Decorator):
         self.context = context
         self.step = step
 
-    def veto(self) -> tuple[str, str] | None:
+    def veto(self) -> tuple[FailureKind, str] | None:
         """``(failure kind, reason)`` when the child must not run this tick."""
         return None
 
@@ -78,24 +79,19 @@ class Timeout(Guard):
     def initialise(self) -> None:
         self.started_at = self.context.clock.now()
 
-    def veto(self) -> tuple[str, str] | None:
+    def veto(self) -> tuple[FailureKind, str] | None:
         elapsed = self.context.clock.now() - self.started_at
         if elapsed >= self.duration - 1e-9:
             self.context.events.emit("timeout", node=self.name, step=_where(self.step)[0],
                                      duration=self.duration)
-            return "timeout", f"timed out after {self.duration:g} s"
+            return FailureKind.TIMEOUT, f"timed out after {self.duration:g} s"
         return None
-
-
-#: Failure kinds a retry cannot help: a refusal would repeat unchanged, a violation must reach the emergency
-#: retreat at once, and after a slip the plan's next steps (carry, place) no longer make sense: replan.
-NOT_RETRIED = frozenset({"refused", "violation", "slip"})
 
 
 class Retry(py_trees.decorators.Retry):
     """py_trees' Retry, counting attempts, reporting each retry, and never retrying what it cannot fix.
 
-    See :data:`NOT_RETRIED`: those failures go straight up to the Replan node (or the retreat).
+    See :data:`arrc_bt.failures.NOT_RETRIED`: those failures go straight up to the Replan node (or the retreat).
 
     Args:
         retries: extra attempts after the first (``retries=1`` means up to two attempts).
@@ -114,7 +110,7 @@ class Retry(py_trees.decorators.Retry):
             return status
         last = self.context.last_failure
         if (last is not None and last.kind in NOT_RETRIED) or self.context.violation is not None:
-            self.feedback_message = "not retried: " + (last.kind if last else "violation")
+            self.feedback_message = f"not retried: {last.kind if last else FailureKind.VIOLATION}"
             return Status.FAILURE
         if status == Status.RUNNING:
             self.context.events.emit("retry", node=self.name, step=_where(self.step)[0],
@@ -139,9 +135,9 @@ class SafetyGate(Guard):
     def initialise(self) -> None:
         self._refusal = None if self.context.violation is not None else self.gate.precheck(self.step)
 
-    def veto(self) -> tuple[str, str] | None:
+    def veto(self) -> tuple[FailureKind, str] | None:
         if self.context.violation is not None:
-            return "violation", f"safety violation: {self.context.violation}"
+            return FailureKind.VIOLATION, f"safety violation: {self.context.violation}"
         if self._refusal is not None:
-            return "refused", self._refusal
+            return FailureKind.REFUSED, self._refusal
         return None

@@ -13,7 +13,8 @@ from collections.abc import Callable
 import py_trees
 from py_trees.common import Status
 
-from arrc_bt.context import Failure, TaskContext
+from arrc_bt.context import TaskContext
+from arrc_bt.failures import Failure, FailureKind
 from arrc_bt.plan import Plan
 
 Replanner = Callable[[Failure, int], Plan]
@@ -51,14 +52,15 @@ class Replan(py_trees.decorators.Decorator):
             self.feedback_message = f"replans exhausted ({self.replans}/{self.max_replans})"
             self.context.events.emit("replans_exhausted", replans=self.replans, max_replans=self.max_replans)
             return Status.FAILURE
-        failure = self.context.last_failure or Failure(None, "plan", "failed", "plan failed", self.context.clock.now())
+        failure = self.context.last_failure or Failure(None, "plan", FailureKind.FAILED, "plan failed",
+                                                       self.context.clock.now())
         self.replans += 1
         self.context.events.emit("replan_request", attempt=self.replans, failure=failure.to_json())
         try:
             plan = self.replanner(failure, self.replans)
             subtree = self.build(plan)
         except Exception as exc:  # a planner that gives up or breaks ends the plan, not the run loop
-            self.context.fail(None, "planner", "planner", str(exc))
+            self.context.fail(None, "planner", FailureKind.PLANNER, str(exc))
             self.feedback_message = f"replanning failed: {exc}"
             return Status.FAILURE
         self.decorated = subtree

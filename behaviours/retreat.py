@@ -12,7 +12,7 @@ import py_trees
 from arrc_bt.behaviours.action import ActionLeaf
 from arrc_bt.behaviours.guards import Timeout
 from arrc_bt.context import TaskContext
-from arrc_bt.executor import EMERGENCY_RETREAT, ActionFactory
+from arrc_bt.lifecycle import EMERGENCY_RETREAT, ActionFactory
 
 
 def emergency_retreat(factory: ActionFactory, context: TaskContext, timeout_s: float) -> py_trees.composites.Sequence:

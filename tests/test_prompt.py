@@ -10,7 +10,7 @@ import pytest
 from arrc_bt.config import load_config
 from arrc_bt.knowledge import Hit
 from arrc_bt.plan import PlanError, plan_schema, validate
-from arrc_bt.planners.base import Failure
+from arrc_bt.planners.base import ReplanContext
 from arrc_bt.prompt import build_prompt, build_replan_prompt, feedback_text, load_exemplars
 
 WORLD = [
@@ -51,7 +51,8 @@ def test_prompt_states_schema_limits_world_and_knowledge(cfg):
 
 def test_limits_in_the_prompt_follow_the_config(cfg):
     limits = dataclasses.replace(cfg.robot.limits, max_tcp_speed_mm_s=90.0)
-    slow = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, limits=limits))
+    defaults = dataclasses.replace(cfg.robot.defaults, speed_mm_s=80.0)     # the loader holds defaults under caps
+    slow = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, limits=limits, defaults=defaults))
     p = build_prompt("pick up the bottle", [], WORLD, slow)
     assert "<= 90 mm/s (limits.max_tcp_speed_mm_s)" in p.system
     assert '"maximum":90.0' in p.system
@@ -82,8 +83,8 @@ def test_feedback_quotes_the_validator_errors_verbatim(cfg):
 def test_replan_prompt_carries_the_failure_context(cfg):
     plan = validate({"goal": "g", "steps": [{"action": "SCAN_AREA", "params": {"target": "bottle"}},
                                             {"action": "APPROACH_OBJECT", "params": {"target": "bottle"}}]}, cfg)
-    failure = Failure(reason="target 'bottle' not observed", step_index=1, action="APPROACH_OBJECT",
-                      target="bottle", world=tuple(WORLD[:1]), attempt=2, plan=plan)
+    failure = ReplanContext(reason="target 'bottle' not observed", step_index=1, action="APPROACH_OBJECT",
+                            target="bottle", world=tuple(WORLD[:1]), attempt=2, plan=plan)
     p = build_replan_prompt("pick up the bottle", [HIT], cfg, failure, WORLD)
     assert "failed at step 2 (APPROACH_OBJECT): target 'bottle' not observed" in p.user
     assert "replan attempt 2" in p.user
