@@ -1,7 +1,7 @@
 """AprilTag + depth perception: one RGB-D :class:`~arrc_bt.ports.Frame` in, base-frame observations out.
 
 Every approach and grasp depends on where the system believes objects are, so the pipeline takes each
-quantity from the sensor that measures it best (FIELD_NOTES §6):
+quantity from the sensor that measures it best (docs/CELL.md §4):
 
 - **Which object**: the tagStandard41h12 code found by libapriltag (pupil-apriltags) in the colour image.
 - **Where**: the depth camera. The valid depth pixels inside the tag's quad are fitted robustly (MAD gating,
@@ -15,9 +15,10 @@ quantity from the sensor that measures it best (FIELD_NOTES §6):
   no TCP offset).
 
 When the tag region has no usable depth (holes, dropout) the tag's own pose (``tag_size`` = 5/9 of the
-printed width) is used with a lower confidence, or the tag is dropped (``PerceptionOptions.fallback``);
-when depth and the tag pose disagree about the range the observation's confidence is cut, so a bad depth
-patch can never become a confident wrong position.
+printed width) is used with a lower confidence, or the tag is dropped (``perception.fallback`` in
+``config/perception.yaml``, where every threshold of this module is set); when depth and the tag pose disagree
+about the range the observation's confidence is cut, so a bad depth patch can never become a confident wrong
+position.
 
 Pixel conventions: :class:`~arrc_bt.ports.Intrinsics` follow OpenCV (pixel centres at integer coordinates);
 libapriltag puts pixel centres at +0.5. Detected centres and corners are shifted by -0.5 on the way in,
@@ -40,7 +41,7 @@ import numpy as np
 from pupil_apriltags import Detector
 
 from arrc_bt import kinematics as kin
-from arrc_bt.config import Config, ConfigError, MountConfig, read_yaml
+from arrc_bt.config import Config, ConfigError, MountConfig, PerceptionOptions, read_yaml
 from arrc_bt.ports import Frame, Intrinsics
 from arrc_bt.tags import FAMILY, pose_tag_size_mm, tag_corners_mm
 
@@ -68,94 +69,6 @@ class TagSpec:
     def pose_size_mm(self) -> float:
         """Edge of the square the detector's corners and pose refer to (5/9 of the printed width)."""
         return pose_tag_size_mm(self.printed_mm)
-
-
-@dataclass(frozen=True)
-class PerceptionOptions:
-    """Detector settings and the gates that turn detections into observations.
-
-    Attributes:
-        quad_decimate: 1.0 keeps full resolution: a 45 mm tag at 60 cm spans only ~25 px of black ring
-            and decimation costs both detections and corner accuracy; 640x480 still detects in ~10 ms.
-        quad_sigma: Gaussian blur (px) before quad detection only (edges are refined on the original image).
-            0.8 lifts detection of aliased renders from 82 % to 93 % of visible tags at the same accuracy,
-            and of mildly blurred (realistic) frames from 93 % to 94 %; on already heavily blurred frames it
-            costs a few % (bench/bench_perception.py).
-        refine_edges, decode_sharpening, nthreads: passed to the libapriltag detector.
-        max_hamming: corrected bits accepted (tagStandard41h12 has minimum distance 12; 0-1 is safe).
-        min_decision_margin: detections below this are dropped as likely false positives.
-        good_decision_margin: margin at and above which it no longer lowers confidence.
-        min_side_px, good_side_px: black-ring side (px) below which a tag is dropped / above which its size
-            no longer lowers confidence.
-        region_shrink: the depth region is the detected quad scaled about its centre by this factor, keeping
-            clear of the tag's edge where depth pixels mix with the background.
-        mad_k: inliers are within ``mad_k`` robust sigmas (1.4826 * MAD) of the median / the plane.
-        mad_floor_mm: lower bound of the robust sigma (clean synthetic depth has MAD 0).
-        min_depth_pixels: fewer valid depth pixels than this in the region means "no depth".
-        min_valid_fraction: fewer valid-and-inlier pixels than this fraction of the region means "no depth".
-        range_tolerance: relative disagreement between the depth range and the tag-pose range beyond which
-            the observation is marked inconsistent and its confidence cut to ``inconsistent_confidence``.
-        fallback: ``"tag_pose"`` uses the tag's own pose when depth is missing; ``"drop"`` drops the tag.
-        fallback_confidence: factor applied to the confidence of a tag-pose fallback, which is further
-            scaled by ``1 / (1 + (sigma / fallback_sigma_mm)^2)`` with the expected range error
-            ``sigma = fallback_size_px * range / side_px``: a tag pose gets its range from the tag's apparent
-            size, so its error grows with range over pixel size (measured in the sim: up to 0.47 px
-            equivalent, typically 0.2; 18 mm at 74 cm for a 19 px tag). Close up (the hover pose) a
-            fallback can still be fused; far away it is reported but not believed.
-        inconsistent_confidence: factor applied when depth and tag pose disagree.
-        depth_sigma_mm: standard error (mm) of the fitted centre depth at which confidence halves.
-        depth_effective_pixels: cap on the independent samples assumed in a region (correlated noise).
-    """
-
-    quad_decimate: float = 1.0
-    quad_sigma: float = 0.8
-    refine_edges: bool = True
-    decode_sharpening: float = 0.25
-    nthreads: int = 1
-    max_hamming: int = 1
-    min_decision_margin: float = 20.0
-    good_decision_margin: float = 60.0
-    min_side_px: float = 8.0
-    good_side_px: float = 20.0
-    region_shrink: float = 0.8
-    mad_k: float = 3.5
-    mad_floor_mm: float = 0.5
-    min_depth_pixels: int = 12
-    min_valid_fraction: float = 0.25
-    range_tolerance: float = 0.12
-    fallback: str = "tag_pose"
-    fallback_confidence: float = 0.5
-    fallback_size_px: float = 0.3
-    fallback_sigma_mm: float = 3.0
-    inconsistent_confidence: float = 0.2
-    depth_sigma_mm: float = 1.5
-    depth_effective_pixels: int = 25
-
-    def check(self) -> list[tuple[str, str]]:
-        """Value problems as ``(key, reason)``: usable by :func:`arrc_bt.config.load_dataclass` from a YAML."""
-        problems = []
-        if self.fallback not in ("tag_pose", "drop"):
-            problems.append(("fallback", f"must be 'tag_pose' or 'drop', got {self.fallback!r}"))
-        if not 0.1 <= self.region_shrink <= 1.0:
-            problems.append(("region_shrink", f"must be in [0.1, 1], got {self.region_shrink}"))
-        if self.quad_decimate < 1.0:
-            problems.append(("quad_decimate", f"must be >= 1, got {self.quad_decimate}"))
-        if not self.good_side_px > self.min_side_px > 0:
-            problems.append(("good_side_px", f"needs good_side_px > min_side_px > 0, got {self.good_side_px}, "
-                                             f"{self.min_side_px}"))
-        if not self.good_decision_margin > 0:
-            problems.append(("good_decision_margin", f"must be > 0, got {self.good_decision_margin}"))
-        for name in ("mad_k", "mad_floor_mm", "depth_sigma_mm", "fallback_sigma_mm", "range_tolerance"):
-            if not getattr(self, name) > 0:
-                problems.append((name, f"must be > 0, got {getattr(self, name)}"))
-        return problems
-
-    def validated(self) -> PerceptionOptions:
-        """``self``, or ValueError naming every bad value (checked where the options are used)."""
-        problems = self.check()
-        if problems:
-            raise ValueError("PerceptionOptions: " + "; ".join(f"{k}: {r}" for k, r in problems))
-        return self
 
 
 @dataclass(frozen=True)
@@ -381,15 +294,17 @@ def _mad_sigma(x: np.ndarray) -> float:
 
 
 def robust_region_depth(depth_m: np.ndarray, corners_px: np.ndarray, center_px: np.ndarray,
-                        intr: Intrinsics, options: PerceptionOptions = PerceptionOptions(),
+                        intr: Intrinsics, options: PerceptionOptions | None = None,
                         depth_range_m: tuple[float, float] = (0.05, 10.0)) -> DepthEstimate | None:
     """The robust depth (mm) of a tag region on the ray through its centre, or None when there is none.
 
     Zeros, non-finite values and values outside ``depth_range_m`` are holes. Of the rest, pixels more than
     ``mad_k`` robust sigmas from the median are rejected, a plane ``1/z = a*x + b*y + c`` (exact for a planar
-    tag under perspective) is fitted to the inliers and re-gated on its residuals twice. With too few pixels
-    for a stable plane the inlier median is used, which is exact for a fronto-parallel tag.
+    tag under perspective) is fitted to the inliers and re-gated on its residuals (``plane_iterations``
+    rounds). With too few pixels for a stable plane the inlier median is used, which is exact for a
+    fronto-parallel tag. ``options`` default to the code's (a run passes ``config.perception``).
     """
+    options = options or PerceptionOptions()
     rr, cc = region_pixels(corners_px, center_px, depth_m.shape, options.region_shrink)
     n_region = int(rr.size)
     if n_region == 0:
@@ -405,21 +320,7 @@ def robust_region_depth(depth_m: np.ndarray, corners_px: np.ndarray, center_px: 
     keep = np.abs(z - med) <= options.mad_k * max(_mad_sigma(z), floor)
     xn, yn = normalised(cc, rr, intr)
     xc, yc = normalised(center_px[0], center_px[1], intr)
-    plane: tuple[float, float, float] | None = None
-    resid = z[keep] - float(np.median(z[keep]))
-    if int(keep.sum()) >= max(options.min_depth_pixels, 12):
-        for _ in range(3):
-            A = np.column_stack([xn[keep], yn[keep], np.ones(int(keep.sum()))])
-            coef, *_ = np.linalg.lstsq(A, 1.0 / z[keep], rcond=None)
-            zfit = 1.0 / (xn * coef[0] + yn * coef[1] + coef[2])
-            r_all = z - zfit
-            sigma = max(_mad_sigma(r_all[keep]), floor)
-            new_keep = np.abs(r_all) <= options.mad_k * sigma
-            if int(new_keep.sum()) < options.min_depth_pixels:
-                break
-            keep = new_keep
-            plane = (float(coef[0]), float(coef[1]), float(coef[2]))
-            resid = r_all[keep]
+    keep, plane, resid = _fit_inverse_depth_plane(z, xn, yn, keep, options)
     n_in = int(keep.sum())
     if n_in < options.min_depth_pixels or n_in < options.min_valid_fraction * n_region:
         return None
@@ -438,6 +339,32 @@ def robust_region_depth(depth_m: np.ndarray, corners_px: np.ndarray, center_px: 
     # independent: cap the effective sample size rather than trusting sqrt(n) of a few hundred pixels.
     stderr = 1.2533 * max(spread, 1e-3) / math.sqrt(min(n_in, options.depth_effective_pixels))
     return DepthEstimate(float(z_c), float(spread), float(stderr), n_in, n_region, plane)
+
+
+def _fit_inverse_depth_plane(z: np.ndarray, xn: np.ndarray, yn: np.ndarray, keep: np.ndarray,
+                             options: PerceptionOptions
+                             ) -> tuple[np.ndarray, tuple[float, float, float] | None, np.ndarray]:
+    """Fit ``1/z = a*x + b*y + c`` to the inliers, re-gating on the residuals each round.
+
+    Returns the final inlier mask, the plane (None when there were too few inliers to fit one, or a round
+    would leave too few) and the inliers' residuals (mm).
+    """
+    plane: tuple[float, float, float] | None = None
+    resid = z[keep] - float(np.median(z[keep]))
+    if int(keep.sum()) < max(options.min_depth_pixels, options.plane_min_pixels):
+        return keep, plane, resid
+    for _ in range(options.plane_iterations):
+        A = np.column_stack([xn[keep], yn[keep], np.ones(int(keep.sum()))])
+        coef, *_ = np.linalg.lstsq(A, 1.0 / z[keep], rcond=None)
+        r_all = z - 1.0 / (xn * coef[0] + yn * coef[1] + coef[2])
+        sigma = max(_mad_sigma(r_all[keep]), options.mad_floor_mm)
+        new_keep = np.abs(r_all) <= options.mad_k * sigma
+        if int(new_keep.sum()) < options.min_depth_pixels:
+            break
+        keep = new_keep
+        plane = (float(coef[0]), float(coef[1]), float(coef[2]))
+        resid = r_all[keep]
+    return keep, plane, resid
 
 
 def fit_rotation(model: np.ndarray, measured: np.ndarray) -> np.ndarray:
@@ -505,16 +432,18 @@ class TagPerception:
     Args:
         hand_eye: ``H_flange_cam`` as the config's mount or a 4x4 (mm).
         tags: tag id -> :class:`TagSpec`; tags not in it are detected but not observed.
-        options: detector settings and gates.
+        options: detector settings and gates (``config.perception``; None = the code's defaults, for
+            library use: :meth:`from_config` is what a run uses).
         depth_range_m: valid depth range of the sensor (``config.camera.depth``).
     """
 
     def __init__(self, hand_eye: MountConfig | np.ndarray, tags: Mapping[int, TagSpec],
-                 options: PerceptionOptions = PerceptionOptions(),
+                 options: PerceptionOptions | None = None,
                  depth_range_m: tuple[float, float] = (0.1, 3.0)):
+        options = (options or PerceptionOptions()).validated()
         self.H_flange_cam = hand_eye_matrix(hand_eye)
         self.tags = dict(tags)
-        self.options = options.validated()
+        self.options = options
         self.depth_range_m = depth_range_m
         self._detector = make_detector(options)
         #: ids decoded in the last frame that are not in ``tags`` (a mislabelled scene shows up here).
@@ -522,12 +451,14 @@ class TagPerception:
 
     @classmethod
     def from_config(cls, config: Config, tags: Mapping[int, TagSpec] | None = None,
-                    options: PerceptionOptions = PerceptionOptions()) -> TagPerception:
-        """Build from ``config/camera.yaml`` (hand-eye, depth range) and ``config/objects.yaml`` (tags)."""
+                    options: PerceptionOptions | None = None) -> TagPerception:
+        """Build from ``config/camera.yaml`` (hand-eye, depth range), ``config/objects.yaml`` (tags) and
+        ``config/perception.yaml`` (``options``, unless given: a benchmark trying other settings)."""
         if tags is None:
             tags = tag_specs_from_objects(config.objects_file)
         d = config.camera.depth
-        return cls(config.camera.hand_eye, tags, options, (d.min_m, d.max_m))
+        return cls(config.camera.hand_eye, tags, config.perception if options is None else options,
+                   (d.min_m, d.max_m))
 
     # -------------------------------------------------------------------------------- image space
 
@@ -573,21 +504,20 @@ class TagPerception:
             T_base_cam: camera pose (mm) overriding FK, e.g. for a fixed camera or a synthetic test.
 
         Raises:
-            ValueError: the frame has no joints and no camera pose was given.
+            ValueError: the frame has no joints and no camera pose was given, or its depth is not aligned.
 
         Confidence = margin · hamming · size · depth quality · source · consistency, each in [0, 1]:
-        ``min(1, margin / good_decision_margin)``; ``1, 0.6, 0.3`` for 0, 1, 2 corrected bits; the black-ring side
-        ramped from ``min_side_px`` to ``good_side_px``; ``1 / (1 + (stderr / depth_sigma_mm)^2) · min(1, valid
-        fraction / 0.6)``; for a tag-pose fallback instead ``fallback_confidence`` scaled by its expected range
-        error (see :class:`PerceptionOptions`); ``inconsistent_confidence`` when depth and tag pose disagree by
-        more than ``range_tolerance``.
+        ``min(1, margin / good_decision_margin)``; ``hamming_confidence`` by corrected bits; the black-ring
+        side ramped from ``min_side_px`` to ``good_side_px``; ``1 / (1 + (stderr / depth_sigma_mm)^2) · min(1,
+        valid fraction / full_valid_fraction)``; for a tag-pose fallback instead ``fallback_confidence`` scaled
+        by its expected range error (see :class:`PerceptionOptions`); ``inconsistent_confidence`` when depth
+        and tag pose disagree by more than ``range_tolerance``.
         """
         if T_base_cam is None:
             if frame.joints is None:
                 raise ValueError("frame.joints is None: perception needs the arm's joint angles at capture "
                                  "(or an explicit T_base_cam) to place the camera")
             T_base_cam = camera_pose(np.asarray(frame.joints, dtype=float), self.H_flange_cam)
-        opts = self.options
         intr = frame.intrinsics
         depth = np.asarray(frame.depth_m)
         if depth.shape != (intr.height, intr.width):
@@ -595,57 +525,82 @@ class TagPerception:
                              f"{(intr.height, intr.width)}: depth must be aligned to colour")
         dets = self.detect(frame)
         self.unknown_ids = sorted({d.tag_id for d in dets if d.tag_id not in self.tags})
-        R_bc, t_bc = T_base_cam[:3, :3], T_base_cam[:3, 3]
         out: list[Observation] = []
         for det in dets:
             spec = self.tags.get(det.tag_id)
-            if spec is None or det.side_px < opts.min_side_px:
+            if spec is None or det.side_px < self.options.min_side_px:
                 continue
-            model = tag_corners_mm(spec.printed_mm)
-            dz = robust_region_depth(depth, det.corners_px, det.center_px, intr, opts, self.depth_range_m)
-            consistent = True
-            if dz is not None:
-                p_cam = backproject(det.center_px[0], det.center_px[1], dz.z_mm, intr)
-                xn, yn = normalised(det.corners_px[:, 0], det.corners_px[:, 1], intr)
-                zc = dz.depth_at(xn, yn)
-                corners_cam = np.column_stack([xn * zc, yn * zc, zc])
-                if dz.plane is not None and np.all(np.isfinite(corners_cam)) and np.all(zc > 0):
-                    R_ct = fit_rotation(model, corners_cam)
-                elif det.T_cam_tag is not None:
-                    R_ct = det.T_cam_tag[:3, :3]
-                else:
-                    R_ct = np.eye(3)
-                f_depth = (1.0 / (1.0 + (dz.stderr_mm / opts.depth_sigma_mm) ** 2)
-                           * min(1.0, dz.valid_fraction / 0.6))
-                if det.T_cam_tag is not None:
-                    r_tag = float(np.linalg.norm(det.T_cam_tag[:3, 3]))
-                    r_depth = float(np.linalg.norm(p_cam))
-                    consistent = abs(r_depth - r_tag) <= opts.range_tolerance * r_tag
-                source, spread = "depth", dz.spread_mm
-            else:
-                if opts.fallback == "drop" or det.T_cam_tag is None:
-                    continue
-                p_cam = det.T_cam_tag[:3, 3].copy()
-                R_ct = det.T_cam_tag[:3, :3]
-                sigma = opts.fallback_size_px * float(np.linalg.norm(p_cam)) / det.side_px
-                f_depth = opts.fallback_confidence / (1.0 + (sigma / opts.fallback_sigma_mm) ** 2)
-                source, spread = "tag_pose", math.nan
-            f_margin = min(1.0, det.decision_margin / opts.good_decision_margin)
-            f_ham = (1.0, 0.6, 0.3)[min(det.hamming, 2)]
-            f_size = float(np.clip((det.side_px - opts.min_side_px) / (opts.good_side_px - opts.min_side_px),
-                                   0.05, 1.0))
-            conf = f_margin * f_ham * f_size * f_depth * (1.0 if consistent else opts.inconsistent_confidence)
-            p_base = R_bc @ p_cam + t_bc
-            R_bt = R_bc @ R_ct
-            out.append(Observation(
-                tag_id=det.tag_id, label=spec.label, bbox=det.bbox,
-                position_mm=(float(p_base[0]), float(p_base[1]), float(p_base[2])),
-                yaw_deg=yaw_of(R_bt), confidence=float(np.clip(conf, 0.0, 1.0)), stamp=float(frame.stamp),
-                pixel_size=det.side_px, depth_spread_mm=float(spread), source=source, consistent=consistent,
-                hamming=det.hamming, decision_margin=det.decision_margin, R_base_tag=R_bt,
-                camera_xyz_mm=(float(t_bc[0]), float(t_bc[1]), float(t_bc[2])),
-            ))
+            placed = self._in_camera(det, spec, depth, intr)
+            if placed is not None:
+                out.append(self._in_base(det, spec, placed, T_base_cam, float(frame.stamp)))
         return out
+
+    def _in_camera(self, det: TagDetection, spec: TagSpec, depth: np.ndarray, intr: Intrinsics
+                   ) -> _Placement | None:
+        """Where the tag is in the camera frame: from depth when there is some, else (maybe) its own pose."""
+        opts = self.options
+        dz = robust_region_depth(depth, det.corners_px, det.center_px, intr, opts, self.depth_range_m)
+        if dz is None:
+            if opts.fallback == "drop" or det.T_cam_tag is None:
+                return None
+            p_cam = det.T_cam_tag[:3, 3].copy()
+            sigma = opts.fallback_size_px * float(np.linalg.norm(p_cam)) / det.side_px
+            f_source = opts.fallback_confidence / (1.0 + (sigma / opts.fallback_sigma_mm) ** 2)
+            return _Placement(p_cam, det.T_cam_tag[:3, :3], f_source, "tag_pose", math.nan, True)
+        p_cam = backproject(det.center_px[0], det.center_px[1], dz.z_mm, intr)
+        xn, yn = normalised(det.corners_px[:, 0], det.corners_px[:, 1], intr)
+        zc = dz.depth_at(xn, yn)
+        corners_cam = np.column_stack([xn * zc, yn * zc, zc])
+        if dz.plane is not None and np.all(np.isfinite(corners_cam)) and np.all(zc > 0):
+            R_ct = fit_rotation(tag_corners_mm(spec.printed_mm), corners_cam)
+        elif det.T_cam_tag is not None:
+            R_ct = det.T_cam_tag[:3, :3]
+        else:
+            R_ct = np.eye(3)
+        f_source = (1.0 / (1.0 + (dz.stderr_mm / opts.depth_sigma_mm) ** 2)
+                    * min(1.0, dz.valid_fraction / opts.full_valid_fraction))
+        consistent = True
+        if det.T_cam_tag is not None:
+            r_tag = float(np.linalg.norm(det.T_cam_tag[:3, 3]))
+            consistent = abs(float(np.linalg.norm(p_cam)) - r_tag) <= opts.range_tolerance * r_tag
+        return _Placement(p_cam, R_ct, f_source, "depth", dz.spread_mm, consistent)
+
+    def _in_base(self, det: TagDetection, spec: TagSpec, placed: _Placement, T_base_cam: np.ndarray,
+                 stamp: float) -> Observation:
+        """The observation in the base frame, with its confidence (see :meth:`observe`)."""
+        opts = self.options
+        f_margin = min(1.0, det.decision_margin / opts.good_decision_margin)
+        f_ham = opts.hamming_confidence[min(det.hamming, len(opts.hamming_confidence) - 1)]
+        f_size = float(np.clip((det.side_px - opts.min_side_px) / (opts.good_side_px - opts.min_side_px),
+                               opts.min_size_factor, 1.0))
+        conf = (f_margin * f_ham * f_size * placed.f_source
+                * (1.0 if placed.consistent else opts.inconsistent_confidence))
+        R_bc, t_bc = T_base_cam[:3, :3], T_base_cam[:3, 3]
+        p_base = R_bc @ placed.p_cam + t_bc
+        R_bt = R_bc @ placed.R_cam_tag
+        return Observation(
+            tag_id=det.tag_id, label=spec.label, bbox=det.bbox,
+            position_mm=(float(p_base[0]), float(p_base[1]), float(p_base[2])),
+            yaw_deg=yaw_of(R_bt), confidence=float(np.clip(conf, 0.0, 1.0)), stamp=stamp,
+            pixel_size=det.side_px, depth_spread_mm=float(placed.spread_mm), source=placed.source,
+            consistent=placed.consistent, hamming=det.hamming, decision_margin=det.decision_margin, R_base_tag=R_bt,
+            camera_xyz_mm=(float(t_bc[0]), float(t_bc[1]), float(t_bc[2])),
+        )
+
+
+@dataclass(frozen=True)
+class _Placement:
+    """A tag placed in the camera frame, before confidence and the base frame.
+
+    ``f_source`` is the depth-quality factor (or the fallback's factor); ``spread_mm`` is NaN for a fallback.
+    """
+
+    p_cam: np.ndarray
+    R_cam_tag: np.ndarray
+    f_source: float
+    source: str
+    spread_mm: float
+    consistent: bool
 
 
 def _pose_from_corners(corners_apriltag_px: np.ndarray, params: tuple[float, float, float, float],

@@ -2,8 +2,9 @@
 
 This is the glue between the pieces ``arrc plan`` and ``arrc run`` share: it retrieves knowledge for the
 instruction and the current world summary, asks the planner (which validates and, for LLMs, re-prompts),
-and later turns a runtime failure from the tree into the planner's failure context for a replan. Every
-plan version, the prompt and the planning statistics go into the run record.
+and later turns a runtime failure from the tree into the planner's replan context. Every plan version and
+the prompt go into the run record; the planning log (each call's attempts and validity) goes into
+``context.state.planning``, which the run's summary reads.
 """
 
 from __future__ import annotations
@@ -13,19 +14,24 @@ from collections.abc import Callable
 from typing import Any
 
 from arrc_bt.config import Config
-from arrc_bt.context import Failure as TreeFailure
 from arrc_bt.context import TaskContext
+from arrc_bt.failures import Failure
 from arrc_bt.plan import Plan
 
 
 class Planning:
-    """Retrieval + planner for one run; :meth:`replanner` gives the tree its Replan callback."""
+    """Retrieval + planner for one run; :meth:`replanner` gives the tree its Replan callback.
+
+    Args:
+        k: entries retrieved per instruction; None = ``retrieval.k`` of ``config/planning.yaml``.
+    """
 
     def __init__(self, config: Config, instruction: str, planner: Any, retriever: Any, context: TaskContext,
-                 k: int = 8, use_rag: bool = True, flags: dict[str, Any] | None = None,
+                 k: int | None = None, use_rag: bool = True, flags: dict[str, Any] | None = None,
                  record: Any = None, say: Callable[[str], None] = print, knowledge: Any = None):
         self.config, self.instruction, self.planner, self.retriever = config, instruction, planner, retriever
-        self.context, self.k, self.use_rag, self.flags = context, k, use_rag, flags or {}
+        self.k = config.planning.retrieval.k if k is None else k
+        self.context, self.use_rag, self.flags = context, use_rag, flags or {}
         self.record, self.say, self.knowledge = record, say, knowledge
         self.results: list[Any] = []
         self.prompts: list[str] = []
@@ -35,15 +41,17 @@ class Planning:
     @classmethod
     def create(cls, config: Config, options: Any, context: TaskContext, record: Any = None,
                say: Callable[[str], None] = print) -> Planning:
+        from arrc_bt.actions import prepare
         from arrc_bt.knowledge import Retriever
         from arrc_bt.planners import make_planner
 
+        prepare(config)
         retriever = Retriever(config, knowledge=options.knowledge, store=options.kb_store,
                               chroma_url=options.chroma_url) if options.rag else None
         given = (("llm_url", options.llm_url), ("model", options.model), ("timeout_s", options.timeout_s),
                  ("max_reprompts", options.max_reprompts))
         llm = {k: v for k, v in given if v is not None}
-        planner = make_planner(options.planner, retriever=retriever, knowledge=options.knowledge, **llm)
+        planner = make_planner(options.planner, retriever=retriever, knowledge=options.knowledge, config=config, **llm)
         return cls(config, options.instruction, planner, retriever, context, options.k, options.rag,
                    {"scene": options.scene, "seed": options.seed}, record, say, options.knowledge)
 
@@ -60,7 +68,8 @@ class Planning:
     def retrieve(self) -> tuple:
         if not self.use_rag or self.retriever is None:
             return ()
-        return tuple(self.retriever.retrieve_for_planning(self.instruction, self.world(), k=self.k))
+        return tuple(self.retriever.retrieve_for_planning(self.instruction, self.world(), k=self.k,
+                                                          templates=self.config.planning.retrieval.templates))
 
     def first_plan(self) -> Plan:
         """Retrieve, plan and record the first plan (raises the planner's error when there is none)."""
@@ -81,17 +90,18 @@ class Planning:
         self.current = plan
         return plan
 
-    def replanner(self, compiler: Any = None) -> Callable[[TreeFailure, int], Plan]:
-        """The Replan node's callback: the tree's failure becomes the planner's failure context."""
-        from arrc_bt.planners.base import Failure
+    def replanner(self, compiler: Any = None) -> Callable[[Failure, int], Plan]:
+        """The Replan node's callback: the tree's failure becomes the planner's replan context."""
+        from arrc_bt.planners.base import ReplanContext
 
-        def replan(failure: TreeFailure, attempt: int) -> Plan:
+        def replan(failure: Failure, attempt: int) -> Plan:
             current = self.current
             target = None
             if current is not None and failure.step is not None and failure.step < len(current.steps):
                 target = current.steps[failure.step].target
-            context = Failure(reason=failure.reason, step_index=failure.step, action=failure.action, target=target,
-                              world=self.world(), attempt=attempt, plan=current, kind=failure.kind)
+            context = ReplanContext(reason=failure.reason, step_index=failure.step, action=failure.action,
+                                    target=target, world=self.world(), attempt=attempt, plan=current,
+                                    kind=failure.kind)
             self.say(f"replanning ({attempt}) after: {failure}")
             request = self.request(self.retrieve())
             try:
@@ -104,13 +114,19 @@ class Planning:
         return replan
 
     def _keep(self, note: str, request: Any, failure: Any = None) -> None:
-        """Record the planner's attempts, the plan and the prompt of one planning call."""
+        """Record the planner's attempts, the plan and the prompt of one planning call.
+
+        A call that left no result (a planner that gave up before answering) is logged as invalid, so the
+        log holds one entry per call.
+        """
         result = getattr(self.planner, "last_result", None)
+        log = self.context.state.planning
         if result is not None:
             self.results.append(result)
-            stats = self.context.data.setdefault("planning_stats", {"calls": []})
-            stats["calls"].append({"note": note, **{k: v for k, v in result.to_json().items() if k != "plan"}})
-            stats["first_try_valid"] = self.results[0].first_try_valid
+            log.calls.append({"note": note, **{k: v for k, v in result.to_json().items() if k != "plan"}})
+            log.first_try_valid = self.results[0].first_try_valid
+        else:
+            log.calls.append({"note": note, "planner": getattr(self.planner, "name", "?"), "valid": False})
         if self.record is None:
             return
         self.prompts.append(f"===== {note} =====\n{self._prompt(request, failure, result)}")

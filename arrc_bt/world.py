@@ -24,6 +24,7 @@ here (``summary``), so it must be hard to fool:
   height is allowed stays the validator's and the executor's business (they know the object's hints).
 
 Time comes only from the stamps and the ``now`` arguments (the cell's :class:`~arrc_bt.ports.Clock`).
+The knobs named here are the ``world:`` section of ``config/perception.yaml``.
 """
 
 from __future__ import annotations
@@ -37,57 +38,8 @@ from typing import Any
 import numpy as np
 
 from arrc_bt import kinematics as kin
-from arrc_bt.config import Config, Workspace
+from arrc_bt.config import Config, Workspace, WorldOptions
 from arrc_bt.perception import Observation
-
-
-@dataclass(frozen=True)
-class WorldOptions:
-    """The filter's and the reachability check's knobs.
-
-    Attributes:
-        window: accepted observations kept per track (median over them).
-        gate_mm: an observation farther than this from the estimate is a candidate move, not fused.
-        yaw_gate_deg: same for the in-plane yaw.
-        confirm_n: consecutive, mutually consistent candidates that make a genuine move.
-        confirm_spread_mm: candidates must all lie within this of their own median to confirm.
-        min_confidence: observations below it are ignored.
-        max_age_s: default staleness threshold (clock seconds since the last fused capture).
-        grasp_depth_mm: how far below the object's top (its tag) a top-down grasp puts the TCP.
-        reach_pad_mm: the x/y workspace box is shrunk by this for the reachability check.
-        max_below_floor_mm: how far an object's top may lie under the TCP floor ``z_min`` and still count as
-            reachable (a tray floor, a flat part on the table); lower means it is not on the table.
-        check_ik: also require an IK solution for a top-down TCP pose at the grasp point.
-    """
-
-    window: int = 5
-    gate_mm: float = 12.0
-    yaw_gate_deg: float = 20.0
-    confirm_n: int = 3
-    confirm_spread_mm: float = 12.0
-    min_confidence: float = 0.3
-    max_age_s: float = 10.0
-    grasp_depth_mm: float = 15.0
-    reach_pad_mm: float = 0.0
-    max_below_floor_mm: float = 40.0
-    check_ik: bool = True
-
-    def check(self) -> list[tuple[str, str]]:
-        """Value problems as ``(key, reason)``: usable by :func:`arrc_bt.config.load_dataclass` from a YAML."""
-        problems = [(n, f"must be >= 1, got {getattr(self, n)}") for n in ("window", "confirm_n")
-                    if getattr(self, n) < 1]
-        problems += [(n, f"must be > 0, got {getattr(self, n)}")
-                     for n in ("gate_mm", "yaw_gate_deg", "confirm_spread_mm", "max_age_s") if not getattr(self, n) > 0]
-        if not 0 <= self.min_confidence <= 1:
-            problems.append(("min_confidence", f"must be in [0, 1], got {self.min_confidence}"))
-        return problems
-
-    def validated(self) -> WorldOptions:
-        """``self``, or ValueError naming every bad value (checked where the options are used)."""
-        problems = self.check()
-        if problems:
-            raise ValueError("WorldOptions: " + "; ".join(f"{k}: {r}" for k, r in problems))
-        return self
 
 
 @dataclass(frozen=True)
@@ -196,24 +148,26 @@ class WorldModel:
 
     Args:
         workspace: the TCP box (``config.robot.limits.workspace_mm``).
-        options: filter and reachability knobs.
+        options: filter and reachability knobs (``config.world``; None = the code's defaults, for library use:
+            :meth:`from_config` is what a run uses).
         tcp_offset_mm: the gripper's TCP in the flange frame (for the IK reachability check).
         ik_seed: joint angles (rad) to seed the IK check from (e.g. the home pose).
     """
 
-    def __init__(self, workspace: Workspace, options: WorldOptions = WorldOptions(),
+    def __init__(self, workspace: Workspace, options: WorldOptions | None = None,
                  tcp_offset_mm: Sequence[float] = (0.0, 0.0, 0.0), ik_seed: Sequence[float] | None = None):
         self.workspace = workspace
-        self.options = options.validated()
+        self.options = (options or WorldOptions()).validated()
         self.tcp_offset_mm = tuple(float(v) for v in tcp_offset_mm)
         self.ik_seed = np.zeros(6) if ik_seed is None else np.asarray(ik_seed, dtype=float)
         self._tracks: dict[str, _Track] = {}
 
     @classmethod
-    def from_config(cls, config: Config, options: WorldOptions = WorldOptions()) -> WorldModel:
-        """Workspace, TCP offset and IK seed (home pose) from the cell's config."""
-        return cls(config.robot.limits.workspace_mm, options, config.gripper.tcp_offset_mm,
-                   np.radians(config.robot.poses.home_joints_deg))
+    def from_config(cls, config: Config, options: WorldOptions | None = None) -> WorldModel:
+        """Workspace, TCP offset and IK seed (home pose) from the cell's config; the filter's knobs from
+        ``config/perception.yaml`` (``world:``) unless ``options`` are given (a test's shorter max age)."""
+        return cls(config.robot.limits.workspace_mm, config.world if options is None else options,
+                   config.gripper.tcp_offset_mm, np.radians(config.robot.poses.home_joints_deg))
 
     # ---------------------------------------------------------------------------------------- input
 

@@ -269,6 +269,29 @@ def test_options_are_checked_where_used_and_load_from_yaml(tmp_path):
         load_dataclass(PerceptionOptions, f)
 
 
+def test_from_config_takes_the_perception_section_of_perception_yaml(tmp_path):
+    import shutil
+
+    import yaml
+
+    from arrc_bt.config import DEFAULT_CONFIG_DIR, load_config
+
+    shutil.copytree(DEFAULT_CONFIG_DIR, tmp_path / "config")
+    f = tmp_path / "config" / "perception.yaml"
+    data = yaml.safe_load(f.read_text())
+    data["perception"].update(fallback="drop", min_side_px=45.0, good_side_px=90.0)
+    f.write_text(yaml.safe_dump(data))
+    cfg = load_config(tmp_path / "config")
+    p = TagPerception.from_config(cfg, tags=SPECS)
+    assert p.options == cfg.perception and p.options.fallback == "drop"
+    T_cam = look_at((400, 0, 480), (400, 0, 0))
+    color, depth = render([(3, 45, flat_tag((400, 40, 60), 0))], T_cam)
+    frame = frame_of(color, depth)
+    assert p.observe(frame, T_cam) == []                       # its ~37 px side is under min_side_px 45
+    assert [o.label for o in TagPerception(np.eye(4), SPECS).observe(frame, T_cam)] == ["screwdriver"]
+    assert TagPerception.from_config(cfg, tags=SPECS, options=PerceptionOptions()).options.fallback == "tag_pose"
+
+
 def test_unknown_tags_are_reported_but_not_observed():
     only_cube = TagPerception(np.eye(4), {5: SPECS[5]})
     T_cam = look_at((400, 0, 480), (400, 0, 0))
@@ -460,9 +483,8 @@ def test_noise_and_dropout_degrade_gracefully_never_confidently_wrong(sim_config
     from arrc_bt.calibration import move_joints
     from arrc_bt.sim.camera import CameraNoise
     from arrc_bt.sim.cell import make_sim_cell
-    from arrc_bt.world import WorldOptions
 
-    min_conf = WorldOptions().min_confidence
+    min_conf = sim_config.world.min_confidence
     cell = make_sim_cell(sim_config, "default", seed=0, camera_noise=CameraNoise(seed=1, **noise))
     try:
         perception = TagPerception.from_config(sim_config)

@@ -14,11 +14,13 @@ import httpx2
 import pytest
 from kb_fixtures import cfg, indexed, kb_copy, kb_store, retriever  # noqa: F401
 
+from arrc_bt.config import ConfigError
+from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge import Hit, Retriever, load_entries
 from arrc_bt.plan import validate
 from arrc_bt.planners import make_planner, plan_instruction
 from arrc_bt.planners.anthropic import TOOL_NAME, AnthropicPlanner
-from arrc_bt.planners.base import Failure, PlannerError, PlanRequest, extract_json
+from arrc_bt.planners.base import PlannerError, PlanRequest, ReplanContext, extract_json
 from arrc_bt.planners.offline import OfflinePlanner
 from arrc_bt.planners.openai_compat import OpenAICompatPlanner
 
@@ -163,8 +165,8 @@ def test_claude_replan_sends_the_failure_context(cfg):
     script = Script((200, _message([_tool(GOOD)])))
     planner = _claude(script)
     plan = validate(GOOD, cfg)
-    planner.replan(_request(cfg), Failure("target 'bottle' not observed", 1, "APPROACH_OBJECT", "bottle",
-                                          WORLD, 1, plan))
+    planner.replan(_request(cfg), ReplanContext("target 'bottle' not observed", 1, "APPROACH_OBJECT", "bottle",
+                                                WORLD, 1, plan))
     text = script.requests[0]["messages"][0]["content"]
     assert "failed at step 2 (APPROACH_OBJECT): target 'bottle' not observed" in text
 
@@ -293,12 +295,13 @@ def test_offline_replan_not_found_arc_scan_then_gives_up(cfg):
     hits = _entry_hits(cfg, ["template-pick-and-place", "safety-recovery-missed-detection"])
     req = _request(cfg, "put the bottle in the tray", hits)
     plan = planner.plan(req)
-    new = planner.replan(req, Failure("target 'bottle' not observed", 2, "APPROACH_OBJECT", "bottle", plan=plan))
+    new = planner.replan(req, ReplanContext("target 'bottle' not observed", 2, "APPROACH_OBJECT", "bottle", plan=plan))
     assert new.steps[0].action == "SCAN_AREA" and new.steps[0].params["strategy"] == "arc"
     assert new.steps[0].params["target"] == "bottle" and new.steps[1].action == "APPROACH_OBJECT"
     assert "safety-recovery-missed-detection" in new.reasoning
     with pytest.raises(PlannerError, match="the bottle cannot be found"):
-        planner.replan(req, Failure("target 'bottle' not observed", 0, "SCAN_AREA", "bottle", attempt=2, plan=new))
+        planner.replan(req, ReplanContext("target 'bottle' not observed", 0, "SCAN_AREA", "bottle", attempt=2,
+                                          plan=new))
 
 
 def test_offline_replan_slip_regrasps_deeper_and_slower(cfg):
@@ -307,7 +310,7 @@ def test_offline_replan_slip_regrasps_deeper_and_slower(cfg):
     req = _request(cfg, "put the box in the tray", hits)
     plan = planner.plan(req)
     close = next(s.index for s in plan.steps if s.action == "CLOSE_GRIPPER")
-    new = planner.replan(req, Failure("grasp check failed: no object held", close, "CLOSE_GRIPPER", plan=plan))
+    new = planner.replan(req, ReplanContext("grasp check failed: no object held", close, "CLOSE_GRIPPER", plan=plan))
     actions = [s.action for s in new.steps]
     assert actions[:4] == ["OPEN_GRIPPER", "RETREAT_Z", "SCAN_AREA", "APPROACH_OBJECT"]
     old_d = next(s for s in plan.steps if s.action == "DESCEND_TO_GRASP")
@@ -322,8 +325,8 @@ def test_offline_replan_refuses_violations_and_unreachable_targets(cfg):
     req = _request(cfg, "pick up the bottle", _entry_hits(cfg, ["template-pick"]))
     plan = planner.plan(req)
     with pytest.raises(PlannerError, match="no recovery"):
-        planner.replan(req, Failure("safety violation: TCP speed 180 mm/s over the cap", 3, "DESCEND_TO_GRASP",
-                                    plan=plan))
+        planner.replan(req, ReplanContext("safety violation: TCP speed 180 mm/s over the cap", 3,
+                                          "DESCEND_TO_GRASP", plan=plan))
     far = ({**WORLD[0], "reachable": False, "reason": "x=700 mm is outside the workspace"},)
     with pytest.raises(PlannerError, match="unreachable: x=700 mm is outside the workspace"):
         planner.plan(PlanRequest("pick up the bottle", cfg, req.hits, far))
@@ -500,10 +503,10 @@ def test_offline_replan_follows_the_runner_kind(cfg):
     req = _request(cfg, "pick up the bottle", _entry_hits(cfg, ["template-pick", "safety-recovery-timeout"]))
     plan = planner.plan(req)
     with pytest.raises(PlannerError, match=r"no recovery for this failure \(violation\)"):
-        planner.replan(req, Failure("object not observed", 2, "APPROACH_OBJECT", "bottle", plan=plan,
-                                    kind="violation"))
-    new = planner.replan(req, Failure("step ran out of time", 2, "APPROACH_OBJECT", "bottle", plan=plan,
-                                      kind="timeout"))
+        planner.replan(req, ReplanContext("object not observed", 2, "APPROACH_OBJECT", "bottle", plan=plan,
+                                          kind=FailureKind.VIOLATION))
+    new = planner.replan(req, ReplanContext("step ran out of time", 2, "APPROACH_OBJECT", "bottle", plan=plan,
+                                            kind=FailureKind.TIMEOUT))
     assert new.steps[0].action == "APPROACH_OBJECT" and new.steps[0].params["timeout_sec"] == 60
     assert OpenAICompatPlanner(base_url="http://127.0.0.1:1/v1").llm_url == "http://127.0.0.1:1/v1"
 
@@ -567,3 +570,120 @@ def test_offline_it_means_the_only_movable_object_when_nothing_else_fits(cfg):
     crowded = (*WORLD, {**WORLD[0], "label": "box"})
     with pytest.raises(PlannerError, match="no known object"):
         planner.plan(PlanRequest("pick it up", cfg, (), crowded, use_rag=False))
+
+
+# --------------------------------------------------------------- failure kinds, config values, success
+
+
+def test_replan_context_takes_failure_kinds_and_names_unknown_ones():
+    assert ReplanContext("r", kind="slip").kind is FailureKind.SLIP
+    assert ReplanContext("r").to_json()["kind"] is None
+    assert ReplanContext("r", kind=FailureKind.TIMEOUT).to_json()["kind"] == "timeout"
+    with pytest.raises(ValueError, match=r"unknown failure kind 'slipped' \(known: failed, refused"):
+        ReplanContext("r", kind="slipped")
+
+
+def test_offline_failure_class_is_a_failure_kind_and_never_recovers_a_violation(cfg):
+    planner = OfflinePlanner()
+    assert planner.classify("target 'cup' not observed in 3 views") is FailureKind.NOT_FOUND
+    assert planner.classify("the gripper closed on nothing held") is FailureKind.SLIP
+    assert planner.classify("the arm is tired") is None
+    ctx = ReplanContext("target 'cup' not observed", kind=FailureKind.FAILED)
+    assert planner.failure_class(ctx) is FailureKind.NOT_FOUND                 # FAILED: the reason decides
+    for kind in (FailureKind.VIOLATION, FailureKind.REFUSED, FailureKind.PLANNER):
+        assert planner.failure_class(ReplanContext("target 'cup' not observed", kind=kind)) is None
+    assert planner.failure_class(ReplanContext("anything", kind=FailureKind.SLIP)) is FailureKind.SLIP
+
+
+def _with_offline(cfg, **changes):
+    import dataclasses
+
+    offline = dataclasses.replace(cfg.planning.offline, **changes)
+    return dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, offline=offline))
+
+
+def test_offline_generic_skeleton_and_recovery_values_come_from_config(cfg):
+    planner = OfflinePlanner()
+    generic = {**cfg.planning.offline.generic, "pick": ("OPEN_GRIPPER", "SCAN_AREA", "APPROACH_OBJECT",
+                                                        "DESCEND_TO_GRASP", "CLOSE_GRIPPER", "GO_HOME")}
+    tuned = _with_offline(cfg, generic=generic, generic_gripper_timeout_s=7.0, slip_retreat_mm=45.0,
+                          slip_release_timeout_s=8.0)
+    plan = planner.plan(_request(tuned, "pick up the bottle", use_rag=False))
+    assert [s.action for s in plan.steps][-1] == "GO_HOME" and "RETREAT_Z" not in [s.action for s in plan.steps]
+    assert [s.params["timeout_sec"] for s in plan.steps if s.action.endswith("_GRIPPER")] == [7.0, 7.0]
+    close = next(s.index for s in plan.steps if s.action == "CLOSE_GRIPPER")
+    new = planner.replan(_request(tuned, "pick up the bottle", use_rag=False),
+                         ReplanContext("grasp check failed: no object held", close, "CLOSE_GRIPPER", plan=plan))
+    assert (new.steps[0].params["timeout_sec"], new.steps[1].params["distance_mm"]) == (8.0, 45.0)
+    bad = _with_offline(cfg, generic={**generic, "pick": ("OPEN_GRIPPER", "TELEPORT")})
+    with pytest.raises(ConfigError, match=r"planning.yaml: offline.generic.pick: unknown action\(s\) \['TELEPORT'\]"):
+        planner.plan(_request(bad, "pick up the bottle", use_rag=False))
+
+
+def test_offline_timeout_recovery_without_an_entry_uses_the_configured_factor(cfg):
+    planner = OfflinePlanner()
+    req = _request(_with_offline(cfg, timeout_factor=2.0), "pick up the bottle", _entry_hits(cfg, ["template-pick"]))
+    plan = planner.plan(req)
+    approach = next(s for s in plan.steps if s.action == "APPROACH_OBJECT")
+    new = planner.replan(req, ReplanContext("step ran out of time", approach.index, "APPROACH_OBJECT", "bottle",
+                                            plan=plan, kind=FailureKind.TIMEOUT))
+    cap = cfg.robot.plan_bounds.timeout_sec[1]
+    assert new.steps[0].params["timeout_sec"] == min(cap, 2.0 * approach.params["timeout_sec"])
+
+
+def test_plan_instruction_retrieves_the_configured_number_of_entries(cfg):
+    seen = {}
+
+    class Counting:
+        def retrieve_for_planning(self, instruction, world, k, templates):
+            seen.update(k=k, templates=templates)
+            return _entry_hits(cfg, ["template-pick"])
+
+    plan_instruction("pick up the bottle", cfg, retriever=Counting(), world=WORLD)
+    r = cfg.planning.retrieval
+    assert seen == {"k": r.k, "templates": r.templates}
+    plan_instruction("pick up the bottle", cfg, retriever=Counting(), world=WORLD, k=3)
+    assert seen["k"] == 3
+
+
+def _template_with_success(cfg, template_id, success):
+    import dataclasses
+
+    hit = _entry_hits(cfg, [template_id])[0]
+    return dataclasses.replace(hit, success=tuple(success))
+
+
+def test_offline_copies_the_templates_success_declaration_with_its_roles_filled(cfg):
+    tpl = _template_with_success(cfg, "template-pick-and-place",
+                                 [{"placed": {"object": "$target", "on": "$destination"}}])
+    doc, _ = OfflinePlanner().draft(_request(cfg, "put the bottle on the tray", [tpl]))
+    assert doc["success"] == [{"placed": {"object": "bottle", "on": "tray"}}]
+    both = (*WORLD, {**WORLD[0], "label": "can", "position_mm": [300.0, 50.0, 120.0]})
+    doc, _ = OfflinePlanner().draft(PlanRequest("put the bottle and the can in the tray", cfg, (tpl,), both))
+    assert doc["success"] == [{"placed": {"object": "bottle", "on": "tray"}},
+                              {"placed": {"object": "can", "on": "tray"}}]
+    generic, _ = OfflinePlanner().draft(_request(cfg, "put the bottle on the tray", use_rag=False))
+    assert "success" not in generic                                # derived from the steps instead
+
+
+def test_offline_replan_keeps_the_failed_plans_success_declaration(cfg):
+    tpl = _template_with_success(cfg, "template-pick-and-place",
+                                 [{"placed": {"object": "$target", "on": "$destination"}}])
+    planner = OfflinePlanner()
+    req = _request(cfg, "put the bottle in the tray", [tpl])
+    plan = planner.plan(req)
+    assert [dict(c) for c in plan.success] == [{"placed": {"object": "bottle", "on": "tray"}}]
+    new = planner.replan(req, ReplanContext("target 'bottle' not observed", 2, "APPROACH_OBJECT", "bottle",
+                                            plan=plan, kind=FailureKind.NOT_FOUND))
+    assert new.success == plan.success
+
+
+def test_model_planners_take_their_client_settings_from_config(cfg):
+    import dataclasses
+
+    slow = dataclasses.replace(cfg.planning.openai, timeout_s=300.0, max_tokens=2048)
+    tuned = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, openai=slow))
+    p = make_planner("openai", config=tuned, llm_url="http://127.0.0.1:1/v1")
+    assert (p.timeout_s, p.max_tokens, p.temperature) == (300.0, 2048, 0.0)
+    a = make_planner("anthropic", config=cfg, api_key="x", timeout_s=5)       # an explicit option wins
+    assert (a.timeout_s, a.max_retries) == (5, cfg.planning.anthropic.max_retries)

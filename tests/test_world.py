@@ -168,3 +168,25 @@ def test_options_are_checked_where_used_and_load_from_yaml(tmp_path, config):
     assert "window" in str(err.value) and "min_confidence" in str(err.value)
     f.write_text("gate_mm: 8.0\nmax_age_s: 4\n")
     assert load_dataclass(WorldOptions, f) == WorldOptions(gate_mm=8.0, max_age_s=4.0)
+
+
+def test_from_config_takes_the_world_section_of_perception_yaml(tmp_path):
+    import shutil
+
+    import yaml
+
+    from arrc_bt.config import DEFAULT_CONFIG_DIR
+
+    shutil.copytree(DEFAULT_CONFIG_DIR, tmp_path / "config")
+    f = tmp_path / "config" / "perception.yaml"
+    data = yaml.safe_load(f.read_text())
+    data["world"].update(gate_mm=5.0, max_age_s=2.0)
+    f.write_text(yaml.safe_dump(data))
+    cfg = load_config(tmp_path / "config")
+    w = WorldModel.from_config(cfg)
+    assert w.options == cfg.world and (w.options.gate_mm, w.options.max_age_s) == (5.0, 2.0)
+    w.update(obs(xyz=(400, 50, 70), stamp=0.0))
+    assert w.update(obs(xyz=(400, 57, 70), stamp=0.1))[0].outcome == "candidate"     # 7 mm: over the 5 mm gate
+    assert w.get("screwdriver", 2.5) is None and w.estimate("screwdriver", 2.5).stale
+    assert WorldModel.from_config(cfg, WorldOptions(max_age_s=1.0)).options.max_age_s == 1.0
+

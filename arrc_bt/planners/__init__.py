@@ -24,33 +24,33 @@ from arrc_bt.knowledge import Hit, Retriever
 from arrc_bt.plan import Plan
 from arrc_bt.planners.base import (
     Attempt,
-    Failure,
     Planner,
     PlannerError,
     PlanRequest,
     PlanResult,
+    ReplanContext,
     check_answer,
     extract_json,
     reprompt_loop,
 )
 
-__all__ = ["PLANNERS", "Attempt", "Failure", "PlanOutcome", "PlanRequest", "PlanResult", "Planner", "PlannerError",
-           "check_answer", "extract_json", "make_planner", "plan_instruction", "reprompt_loop"]
+__all__ = ["PLANNERS", "Attempt", "PlanOutcome", "PlanRequest", "PlanResult", "Planner", "PlannerError",
+           "ReplanContext", "check_answer", "extract_json", "make_planner", "plan_instruction", "reprompt_loop"]
 
 PLANNERS = ("offline", "anthropic", "openai")
 
-#: Entries retrieved per instruction: the template, the objects' affordances, safety and primitives.
-DEFAULT_K = 8
-
 
 def make_planner(name: str = "offline", retriever: Retriever | None = None, knowledge: Any = None,
-                 **options: Any) -> Planner:
+                 config: Config | None = None, **options: Any) -> Planner:
     """A planner by name.
 
     Args:
         name: ``offline`` | ``anthropic`` | ``openai``.
         retriever: given to the offline planner for recovery look-ups when replanning.
-        options: passed to the planner (``model``, ``timeout_s``, ``llm_url``, ``max_reprompts``, ...).
+        config: a model planner's client settings come from its section of ``config/planning.yaml``
+            (None = the planner's own defaults, for library use).
+        options: passed to the planner (``model``, ``timeout_s``, ``llm_url``, ``max_reprompts``, ...),
+            over the config's settings.
 
     Raises:
         ValueError: unknown planner name.
@@ -62,11 +62,13 @@ def make_planner(name: str = "offline", retriever: Retriever | None = None, know
     if name == "anthropic":
         from arrc_bt.planners.anthropic import AnthropicPlanner
 
-        return AnthropicPlanner(knowledge=knowledge, **options)
+        settings = config.planning.anthropic.options() if config is not None else {}
+        return AnthropicPlanner(knowledge=knowledge, **{**settings, **options})
     if name in ("openai", "openai-compatible", "openai_compat"):
         from arrc_bt.planners.openai_compat import OpenAICompatPlanner
 
-        return OpenAICompatPlanner(knowledge=knowledge, **options)
+        settings = config.planning.openai.options() if config is not None else {}
+        return OpenAICompatPlanner(knowledge=knowledge, **{**settings, **options})
     raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNERS)})")
 
 
@@ -86,7 +88,7 @@ class PlanOutcome:
 
 
 def plan_instruction(instruction: str, config: Config, planner: str | Planner = "offline",
-                     world: Iterable[Mapping[str, Any]] | None = None, use_rag: bool = True, k: int = DEFAULT_K,
+                     world: Iterable[Mapping[str, Any]] | None = None, use_rag: bool = True, k: int | None = None,
                      retriever: Retriever | None = None, store: Any = None, chroma_url: str | None = None,
                      knowledge: Any = None, **options: Any) -> PlanOutcome:
     """Retrieve, plan, validate (re-prompting a model as needed) and return the outcome.
@@ -97,7 +99,7 @@ def plan_instruction(instruction: str, config: Config, planner: str | Planner = 
         planner: a name for :func:`make_planner`, or a planner instance.
         world: the world summary (``World.summary(now)``); empty = nothing observed yet.
         use_rag: False = the RAG-off ablation (no retrieval at all).
-        k: entries to retrieve.
+        k: entries to retrieve; None = ``retrieval.k`` of ``config/planning.yaml``.
         retriever / store / chroma_url / knowledge: where the knowledge comes from.
         options: planner options (see :func:`make_planner`).
 
@@ -109,9 +111,10 @@ def plan_instruction(instruction: str, config: Config, planner: str | Planner = 
     hits: list[Hit] = []
     if use_rag:
         retriever = retriever or Retriever(config, knowledge=knowledge, store=store, chroma_url=chroma_url)
-        hits = retriever.retrieve_for_planning(instruction, rows, k=k)
-    p = make_planner(planner, retriever=retriever, knowledge=knowledge, **options) if isinstance(planner, str) \
-        else planner
+        r = config.planning.retrieval
+        hits = retriever.retrieve_for_planning(instruction, rows, k=r.k if k is None else k, templates=r.templates)
+    p = make_planner(planner, retriever=retriever, knowledge=knowledge, config=config, **options) \
+        if isinstance(planner, str) else planner
     request = PlanRequest(instruction=instruction, config=config, hits=tuple(hits), world=rows, use_rag=use_rag,
                           knowledge=knowledge)
     if hasattr(p, "prompt_for"):

@@ -1,4 +1,4 @@
-"""The planner protocol, its request and failure types, and the validate-and-re-prompt loop.
+"""The planner protocol, its request and replan-context types, and the validate-and-re-prompt loop.
 
 Every planner turns a :class:`PlanRequest` into a validated :class:`~arrc_bt.plan.Plan`; none returns
 anything the validator has not accepted. Language models get the validator's exact errors back and try
@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 from arrc_bt.config import Config
+from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge import Hit
 from arrc_bt.plan import Plan, PlanError, PlanIssue, validate
 
@@ -65,8 +66,11 @@ class PlanRequest:
 
 
 @dataclass(frozen=True)
-class Failure:
-    """The runtime failure a replan answers (built by the runner's Replan node).
+class ReplanContext:
+    """What a planner is told about the runtime failure a replan answers.
+
+    Built by :meth:`arrc_bt.planning.Planning.replanner` from the tree's :class:`arrc_bt.failures.Failure`,
+    with what a planner needs besides it: the plan that failed, the world now, the attempt number.
 
     Attributes:
         reason: the failed step's reason, e.g. ``"target 'bottle' not observed"``.
@@ -77,8 +81,8 @@ class Failure:
         attempt: 1 for the first replan of this run, 2 for the second, ...
         plan: the plan that failed (planners continue from the failed step).
         hits: knowledge retrieved for the failure (e.g. recovery entries), if the caller queried for them.
-        kind: the runner's classification, if it has one: ``not_found``, ``timeout``, ``violation``,
-            ``refused``, ``failed`` (then the reason text decides), ``planner``.
+        kind: the tree's classification, if it has one (a string naming a kind is accepted); for
+            :attr:`FailureKind.FAILED` or None the reason text decides.
     """
 
     reason: str
@@ -89,10 +93,14 @@ class Failure:
     attempt: int = 1
     plan: Plan | None = None
     hits: tuple[Hit, ...] = ()
-    kind: str = ""
+    kind: FailureKind | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind is not None and not isinstance(self.kind, FailureKind):
+            object.__setattr__(self, "kind", FailureKind.parse(self.kind))
 
     def to_json(self) -> dict[str, Any]:
-        return {"reason": self.reason, "kind": self.kind,
+        return {"reason": self.reason, "kind": None if self.kind is None else self.kind.value,
                 "step": None if self.step_index is None else self.step_index + 1,
                 "action": self.action, "target": self.target, "attempt": self.attempt}
 
@@ -161,7 +169,7 @@ class Planner(Protocol):
 
     def plan(self, request: PlanRequest) -> Plan: ...
 
-    def replan(self, request: PlanRequest, failure: Failure) -> Plan: ...
+    def replan(self, request: PlanRequest, failure: ReplanContext) -> Plan: ...
 
 
 # --------------------------------------------------------------------------------------- JSON from text

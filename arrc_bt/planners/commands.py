@@ -15,7 +15,7 @@ from typing import Any, TextIO
 
 from arrc_bt.config import Config, ConfigError, load_config
 from arrc_bt.knowledge import KINDS, Hit, KnowledgeError, kb_index, kb_list, kb_query
-from arrc_bt.planners import DEFAULT_K, PLANNERS, PlannerError, PlanOutcome, plan_instruction
+from arrc_bt.planners import PLANNERS, PlannerError, PlanOutcome, plan_instruction
 
 
 def add_store_arguments(p: argparse.ArgumentParser) -> None:
@@ -100,7 +100,8 @@ def add_plan_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``arrc plan`` (and of the planning part of ``arrc run``)."""
     p.add_argument("--planner", choices=PLANNERS, default="offline", help="default: offline (no key, no network)")
     p.add_argument("--no-rag", action="store_true", help="ablation: plan without retrieval")
-    p.add_argument("-k", type=int, default=DEFAULT_K, help=f"entries to retrieve (default {DEFAULT_K})")
+    p.add_argument("-k", type=int, default=None, help="entries to retrieve (default: retrieval.k in "
+                                                       "config/planning.yaml)")
     p.add_argument("--model", help="model name for --planner anthropic|openai")
     p.add_argument("--llm-url", metavar="URL", help="OpenAI-compatible endpoint, e.g. http://127.0.0.1:11434/v1")
     p.add_argument("--timeout", type=float, metavar="S", help="per-request timeout of a model planner")

@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from arrc_bt.plan import Plan
-from arrc_bt.planners.base import Failure, PlannerError, PlanRequest, PlanResult, reprompt_loop
+from arrc_bt.planners.base import PlannerError, PlanRequest, PlanResult, ReplanContext, reprompt_loop
 from arrc_bt.prompt import Prompt, build_prompt, build_replan_prompt
 
 
@@ -46,7 +46,7 @@ class LLMPlanner:
     def plan(self, request: PlanRequest) -> Plan:
         return self._run(self.prompt_for(request), request)
 
-    def replan(self, request: PlanRequest, failure: Failure) -> Plan:
+    def replan(self, request: PlanRequest, failure: ReplanContext) -> Plan:
         prompt = build_replan_prompt(request.instruction, request.knowledge_hits, request.config, failure,
                                      request.world, self.exemplars, request.knowledge or self.knowledge)
         return self._run(prompt, request)

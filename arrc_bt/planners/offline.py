@@ -17,11 +17,17 @@ How it plans (every choice is recorded in the plan's ``reasoning``):
    object or the held object, then entries whose ``cues`` the instruction contains. Speeds take the
    gentlest value of all (retrieved knowledge may slow a plan down, never speed it up).
 
-With retrieval off (the ablation) it falls back to a generic skeleton with the config's defaults, so the
-comparison measures what the knowledge adds. The result is always passed through ``validate()``.
+4. **Success.** The template's ``success`` declaration, its roles filled in, becomes the plan's ``success``
+   (with several targets, one copy per target). A generic plan declares none: success is then derived from
+   its steps.
 
-Replanning (:meth:`OfflinePlanner.replan`) classifies the failure (the runner's ``kind``, else the
-lexicon's ``failure_classes`` phrases in the reason) and applies the matching ``recovery`` entry,
+With retrieval off (the ablation) it falls back to a generic skeleton (``offline.generic`` in
+``config/planning.yaml``) with the config's defaults, so the comparison measures what the knowledge adds.
+The result is always passed through ``validate()``.
+
+Replanning (:meth:`OfflinePlanner.replan`) classifies the failure (the tree's
+:class:`~arrc_bt.failures.FailureKind`, else the lexicon's ``failure_classes`` phrases in the reason) and
+applies the matching ``recovery`` entry,
 continuing from the failed step of the failed plan: a missed detection gets an arc scan of the missing object,
 then gives up; a slip gets a re-scan and a deeper, slower grasp, then gives up; a timeout gets longer
 timeouts for the rest of the plan, then gives up. Anything else (a safety violation, an unreachable
@@ -37,27 +43,21 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from arrc_bt.actions import check_generic_plans
 from arrc_bt.config import Config
+from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge import Hit, Lexicon, Mention, find_mentions, load_lexicon, normalise
 from arrc_bt.plan import ACTIONS, Plan, PlanError, validate
-from arrc_bt.planners.base import Attempt, Failure, PlannerError, PlanRequest, PlanResult
+from arrc_bt.planners.base import Attempt, PlannerError, PlanRequest, PlanResult, ReplanContext
+from arrc_bt.success import instantiate
 
-#: Parameters where the gentlest value wins, whoever set it.
-SPEED_PARAMS = ("speed_mm_s", "speed_sdk", "joint_speed_deg_s")
-
-# Priority of a parameter source (higher wins, except for SPEED_PARAMS).
+# Priority of a parameter source (higher wins, except for speeds: see _gentlest_wins).
 _GENERAL, _TEMPLATE, _HELD, _TARGET, _CUE = 1, 2, 3, 4, 5
 
-# The RAG-off skeletons: the plain action sequence with no knowledge, gripper steps given short timeouts
-# so that ten steps at the config's default timeout still fit the plan timeout.
-_GENERIC = {
-    "pick_and_place": ["OPEN_GRIPPER", "SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP", "CLOSE_GRIPPER",
-                       "RETREAT_Z", "PLACE_ON", "OPEN_GRIPPER", "RETREAT_Z", "GO_HOME"],
-    "pick": ["OPEN_GRIPPER", "SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP", "CLOSE_GRIPPER", "RETREAT_Z"],
-    "place_on": ["SCAN_AREA", "PLACE_ON", "OPEN_GRIPPER", "RETREAT_Z", "GO_HOME"],
-    "scan": ["SCAN_AREA", "GO_HOME"],
-}
-_GENERIC_GRIPPER_TIMEOUT_S = 10.0
+#: What a give-up says, per failure kind recovered from ({label} is the object concerned).
+_GIVE_UP = {FailureKind.NOT_FOUND: ("the {label} cannot be found", "target"),
+            FailureKind.SLIP: ("the {label} cannot be grasped reliably", "object"),
+            FailureKind.TIMEOUT: ("the task keeps timing out", "")}
 
 
 @dataclass(frozen=True)
@@ -158,6 +158,7 @@ class OfflinePlanner:
 
     def plan(self, request: PlanRequest) -> Plan:
         """A validated plan for the request (``last_result`` records the single attempt)."""
+        self.last_result = None
         t0 = time.perf_counter()
         doc, notes = self.draft(request)
         return self._finish(doc, request, notes, t0)
@@ -212,6 +213,7 @@ class OfflinePlanner:
                  + (f" ignored={list(roles.ignored)}" if roles.ignored else "")
                  + (" (the only movable object in view)" if roles.names[-1:] == ("(the only object in view)",)
                     else "")]
+        success: list[dict[str, Any]] = []
         if chosen is None:
             task, steps, targets, dest = self._generic(roles, request.instruction, cfg)
             notes.append(f"template: none retrieved{' (retrieval off)' if not request.use_rag else ''}; "
@@ -224,6 +226,7 @@ class OfflinePlanner:
                 targets = targets[:1]
             steps = self._instantiate(tpl.steps, targets, dest, cfg)
             steps += self._follow_ups(tpl, steps, hits, request.instruction, notes)
+            success = _declared_success(tpl, targets, dest)
         notes += _catalogue_notes(cfg, targets, dest, steps)
         steps, provenance = self._fill(steps, hits, request.instruction, targets, dest)
         if provenance:
@@ -234,6 +237,8 @@ class OfflinePlanner:
                                f"{cfg.robot.defaults.max_plan_steps}: split the instruction")
         doc = {"goal": request.instruction.strip()[:500] or "task", "reasoning": " | ".join(notes)[:4000],
                "steps": steps}
+        if success:
+            doc["success"] = success
         return doc, notes
 
     @staticmethod
@@ -357,8 +362,10 @@ class OfflinePlanner:
             raise PlannerError("no known object is named in the instruction and no retrieved task template "
                                f"fits it; known objects: {', '.join(known) or '(none)'} (add names to "
                                "knowledge/lexicon.yaml or an entry's aliases)")
+        offline = cfg.planning.offline
+        check_generic_plans(cfg)
         steps: list[dict[str, Any]] = []
-        for a in _GENERIC[task]:
+        for a in offline.generic[task]:
             params: dict[str, Any] = {}
             if a in ("SCAN_AREA", "APPROACH_OBJECT", "DESCEND_TO_GRASP"):
                 if targets:
@@ -368,7 +375,7 @@ class OfflinePlanner:
             if a == "PLACE_ON":
                 params["target"] = "$destination"
             if a in ("OPEN_GRIPPER", "CLOSE_GRIPPER"):
-                params["timeout_sec"] = _GENERIC_GRIPPER_TIMEOUT_S
+                params["timeout_sec"] = offline.generic_gripper_timeout_s
             steps.append({"action": a, "params": params})
         return task, self._instantiate(steps, targets, dest, cfg), targets, dest
 
@@ -419,38 +426,16 @@ class OfflinePlanner:
         out = []
         for i, step in enumerate(steps):
             action = step["action"]
-            target = step["params"].get("target")
             if action == "DESCEND_TO_GRASP":
-                last_grasped = target
-            candidates: dict[str, list[tuple[int, float, str, Any]]] = {}
-            for name, v in step["params"].items():
-                candidates.setdefault(name, []).append((_TEMPLATE, 1.0, "template", v))
-            for h in hits:
-                if h.kind == "template" or action not in h.params:
-                    continue
-                if h.cues and not cue_ok[h.id]:
-                    continue
-                objs = set(h.objects)
-                if h.cues:
-                    level = _CUE
-                elif not objs:
-                    level = _GENERAL
-                elif target in objs:
-                    level = _TARGET
-                elif held in objs or (action == "CLOSE_GRIPPER" and last_grasped in objs):
-                    level = _HELD
-                else:
-                    continue
-                for name, v in h.params[action].items():
-                    if name == "target":
-                        continue
-                    candidates.setdefault(name, []).append((level, h.score, h.id, v))
+                last_grasped = step["params"].get("target")
+            about_held = last_grasped if action == "CLOSE_GRIPPER" else None
+            candidates = _candidates(step, hits, cue_ok, held, about_held)
             params = {}
             for name, cands in candidates.items():
-                if name in SPEED_PARAMS:
-                    level, _, src, v = min(cands, key=lambda c: (c[3], -c[0], c[2]))
+                if _gentlest_wins(action, name):
+                    _, _, src, v = min(cands, key=lambda c: (c[3], -c[0], c[2]))
                 else:
-                    level, _, src, v = max(cands, key=lambda c: (c[0], round(c[1], 6), c[2]))
+                    _, _, src, v = max(cands, key=lambda c: (c[0], round(c[1], 6), c[2]))
                 params[name] = v
                 if src != "template" and name != "target":
                     provenance.append(f"{i + 1}.{action}.{name}={_fmt(v)} ({src})")
@@ -463,97 +448,119 @@ class OfflinePlanner:
 
     # ---------------------------------------------------------------------------------------- replan
 
-    def classify(self, reason: str) -> str:
-        """The failure class of a runtime reason (``failure_classes`` in the lexicon), or ``"other"``."""
+    #: Failure kinds no replan may work around, whatever the reason says: a violation must end in the
+    #: emergency retreat, a refusal would be repeated, and a planner that gave up has nothing to add.
+    NO_RECOVERY_KINDS = frozenset({FailureKind.VIOLATION, FailureKind.REFUSED, FailureKind.PLANNER})
+
+    #: The failure kinds this planner has a recovery for (see the module docstring).
+    RECOVERABLE = frozenset(_GIVE_UP)
+
+    def classify(self, reason: str) -> FailureKind | None:
+        """The failure kind a runtime reason names (``failure_classes`` phrases in the lexicon), or None."""
         low = " " + normalise(reason) + " "
-        best, best_len = "other", 0
+        best, best_len = None, 0
         for cls, phrases in self.lexicon.failure_classes.items():
             for p in phrases:
                 n = normalise(p)
                 if n and re.search(r"(?<![\w-])" + re.escape(n) + r"(?![\w-])", low) and len(n) > best_len:
                     best, best_len = cls, len(n)
-        return best
+        return None if best is None else FailureKind.parse(best)
 
-    #: Runner failure kinds that no replan may work around.
-    NO_RECOVERY_KINDS = ("violation", "refused", "planner")
+    def failure_class(self, failure: ReplanContext) -> FailureKind | None:
+        """What to recover from: the tree's kind when the lexicon classes it, else the kind the reason names.
 
-    def failure_class(self, failure: Failure) -> str:
-        """The runner's kind when it names a class the lexicon knows; never a recovery after a violation."""
+        None when there is no recovery: never after a violation, a refusal or a planner failure, and not for a
+        kind this planner has no recovery for.
+        """
         if failure.kind in self.NO_RECOVERY_KINDS:
-            return "other"
-        if failure.kind in self.lexicon.failure_classes:
-            return failure.kind
-        return self.classify(failure.reason)
+            return None
+        kind = failure.kind if failure.kind in self.lexicon.failure_classes else self.classify(failure.reason)
+        return kind if kind in self.RECOVERABLE else None
 
-    def _recovery(self, cls: str, request: PlanRequest, failure: Failure) -> Hit | None:
+    def _recovery(self, kind: FailureKind, request: PlanRequest, failure: ReplanContext) -> Hit | None:
         hits = list(failure.hits) + list(request.knowledge_hits)
         if request.use_rag and self.retriever is not None:
             try:
                 hits += self.retriever.retrieve(f"recovery after failure: {failure.reason}", failure.world or
-                                                request.world, k=8)
+                                                request.world, k=request.config.planning.retrieval.recovery_k)
             except Exception as exc:       # retrieval trouble must not hide the failure being handled
                 raise PlannerError(f"could not retrieve recovery knowledge: {exc}") from exc
-        found = [h for h in hits if h.recovery is not None and h.recovery.failure == cls]
+        found = [h for h in hits if h.recovery is not None and h.recovery.failure == kind]
         return max(found, key=lambda h: (round(h.score, 6), h.id)) if found else None
 
-    def replan(self, request: PlanRequest, failure: Failure) -> Plan:
-        """A recovery plan continuing from the failed step, or a PlannerError saying why there is none."""
+    def replan(self, request: PlanRequest, failure: ReplanContext) -> Plan:
+        """A recovery plan continuing from the failed step, or a PlannerError saying why there is none.
+
+        The new plan keeps the failed plan's goal and success declaration: the task has not changed.
+        """
+        self.last_result = None          # a give-up must not leave the previous call's result behind
         t0 = time.perf_counter()
         cfg = request.config
-        cls = self.failure_class(failure)
+        kind = self.failure_class(failure)
         where = "" if failure.step_index is None else f" at step {failure.step_index + 1} ({failure.action})"
-        if cls == "other":
-            kind = f" ({failure.kind})" if failure.kind else ""
-            raise PlannerError(f"no recovery for this failure{kind}{where}: {failure.reason}")
-        rec = self._recovery(cls, request, failure) if request.use_rag else None
+        if kind is None:
+            named = f" ({failure.kind})" if failure.kind else ""
+            raise PlannerError(f"no recovery for this failure{named}{where}: {failure.reason}")
+        rec = self._recovery(kind, request, failure) if request.use_rag else None
         allowed = rec.recovery.attempts if rec is not None and rec.recovery is not None else 1
-        base = failure.plan
-        if base is None:
-            base = validate(self.draft(request)[0], request.config)
+        base = failure.plan if failure.plan is not None else validate(self.draft(request)[0], cfg)
         steps = [{"action": s.action, "params": dict(s.params)} for s in base.steps]
         idx = failure.step_index if failure.step_index is not None and 0 <= failure.step_index < len(steps) else 0
         label = failure.target or steps[idx]["params"].get("target") or self._label_in(failure.reason, request)
         if failure.attempt > allowed:
-            what = {"not_found": f"the {label or 'target'} cannot be found",
-                    "slip": f"the {label or 'object'} cannot be grasped reliably",
-                    "timeout": "the task keeps timing out"}[cls]
-            raise PlannerError(f"giving up: {what} after {failure.attempt - 1} recovery attempt(s){where}: "
-                               f"{failure.reason}")
+            what, default = _GIVE_UP[kind]
+            raise PlannerError(f"giving up: {what.format(label=label or default)} after {failure.attempt - 1} "
+                               f"recovery attempt(s){where}: {failure.reason}")
         rparams = rec.recovery.params if rec is not None and rec.recovery is not None else {}
-        notes = [f"replan {failure.attempt} after '{cls}'{where}: {failure.reason}",
+        notes = [f"replan {failure.attempt} after '{kind}'{where}: {failure.reason}",
                  f"recovery: {rec.id if rec else 'generic default (no recovery entry retrieved)'}"]
-        if cls == "not_found":
-            scan = {"action": "SCAN_AREA", "params": {"strategy": "arc"}}
-            if label:
-                scan["params"]["target"] = label
-            rest = steps[idx + 1:] if steps[idx]["action"] == "SCAN_AREA" else steps[idx:]
-            new = [self._apply(scan, rparams, cfg), *rest]
-        elif cls == "slip":
-            start = idx
-            while start > 0 and steps[start]["action"] not in ("APPROACH_OBJECT",):
-                start -= 1
-            grasp_target = label or steps[start]["params"].get("target")
-            end = idx
-            while end < len(steps) and steps[end]["action"] != "CLOSE_GRIPPER":
-                end += 1
-            prefix = [{"action": "OPEN_GRIPPER", "params": {"timeout_sec": 10}},
-                      {"action": "RETREAT_Z", "params": {"distance_mm": 60}},
-                      {"action": "SCAN_AREA", "params": {"target": grasp_target} if grasp_target else {}}]
-            core = [dict(s, params=dict(s["params"])) for s in steps[start:end + 1]]
-            tail = steps[end + 1:]
-            if tail and tail[0]["action"] == "RETREAT_Z":
-                tail = [self._apply(tail[0], rparams, cfg), *tail[1:]]
-            new = prefix + [self._apply(s, rparams, cfg) for s in core] + tail
-        else:  # timeout
-            new = [self._apply(s, rparams, cfg) if s["action"] in rparams else s for s in steps[idx:]]
-            if not rparams:
-                pb = cfg.robot.plan_bounds
-                new = [dict(s, params={**s["params"], "timeout_sec": min(pb.timeout_sec[1],
-                                                                          1.5 * float(s["params"]["timeout_sec"]))})
-                       if s["action"] not in ("OPEN_GRIPPER", "CLOSE_GRIPPER") else s for s in new]
+        recover = {FailureKind.NOT_FOUND: self._rescan, FailureKind.SLIP: self._regrasp,
+                   FailureKind.TIMEOUT: self._extend}[kind]
+        new = recover(steps, idx, label, rparams, cfg)
         new = self._fit_budget([{"action": s["action"], "params": dict(s["params"])} for s in new], cfg, notes)
-        doc = {"goal": base.goal, "reasoning": " | ".join(notes), "steps": new}
+        doc: dict[str, Any] = {"goal": base.goal, "reasoning": " | ".join(notes), "steps": new}
+        if base.success:
+            doc["success"] = [dict(c) for c in base.success]
         return self._finish(doc, request, notes, t0)
+
+    def _rescan(self, steps: list[dict[str, Any]], idx: int, label: str | None,
+                rparams: Mapping[str, Mapping[str, Any]], cfg: Config) -> list[dict[str, Any]]:
+        """Not found: an arc scan for the missing object, then the rest of the plan from the failed step."""
+        scan: dict[str, Any] = {"action": "SCAN_AREA", "params": {"strategy": "arc"}}
+        if label:
+            scan["params"]["target"] = label
+        rest = steps[idx + 1:] if steps[idx]["action"] == "SCAN_AREA" else steps[idx:]
+        return [self._apply(scan, rparams, cfg), *rest]
+
+    def _regrasp(self, steps: list[dict[str, Any]], idx: int, label: str | None,
+                 rparams: Mapping[str, Mapping[str, Any]], cfg: Config) -> list[dict[str, Any]]:
+        """Slip: open, back off, re-scan, then the grasp from its approach to its close, deeper and slower."""
+        off = cfg.planning.offline
+        start = idx
+        while start > 0 and steps[start]["action"] != "APPROACH_OBJECT":
+            start -= 1
+        grasp_target = label or steps[start]["params"].get("target")
+        end = idx
+        while end < len(steps) and steps[end]["action"] != "CLOSE_GRIPPER":
+            end += 1
+        prefix = [{"action": "OPEN_GRIPPER", "params": {"timeout_sec": off.slip_release_timeout_s}},
+                  {"action": "RETREAT_Z", "params": {"distance_mm": off.slip_retreat_mm}},
+                  {"action": "SCAN_AREA", "params": {"target": grasp_target} if grasp_target else {}}]
+        core = [dict(s, params=dict(s["params"])) for s in steps[start:end + 1]]
+        tail = steps[end + 1:]
+        if tail and tail[0]["action"] == "RETREAT_Z":
+            tail = [self._apply(tail[0], rparams, cfg), *tail[1:]]
+        return prefix + [self._apply(s, rparams, cfg) for s in core] + tail
+
+    def _extend(self, steps: list[dict[str, Any]], idx: int, label: str | None,
+                rparams: Mapping[str, Mapping[str, Any]], cfg: Config) -> list[dict[str, Any]]:
+        """Timeout: the recovery entry's params on the rest of the plan, or longer (capped) timeouts."""
+        new = [self._apply(s, rparams, cfg) if s["action"] in rparams else s for s in steps[idx:]]
+        if rparams:
+            return new
+        cap, factor = cfg.robot.plan_bounds.timeout_sec[1], cfg.planning.offline.timeout_factor
+        return [dict(s, params={**s["params"], "timeout_sec": min(cap, factor * float(s["params"]["timeout_sec"]))})
+                if s["action"] not in ("OPEN_GRIPPER", "CLOSE_GRIPPER") else s for s in new]
 
     def _label_in(self, reason: str, request: PlanRequest) -> str | None:
         ms = find_mentions(reason, self.names(request), self.lexicon.ignore_phrases)
@@ -568,13 +575,64 @@ class OfflinePlanner:
                 bound = ACTIONS["DESCEND_TO_GRASP"].params["offset_mm"].bound
                 lo, hi = bound(cfg) if bound else (-math.inf, math.inf)
                 params[name] = max(lo, min(hi, float(params.get(name, 0.0)) + float(v)))
-            elif name in SPEED_PARAMS and name in params:
+            elif _gentlest_wins(step["action"], name) and name in params:
                 params[name] = min(params[name], v)
             elif name == "timeout_sec" and name in params:
                 params[name] = max(params[name], v)
             else:
                 params[name] = v
         return {"action": step["action"], "params": params}
+
+
+def _gentlest_wins(action: str, name: str) -> bool:
+    """A speed (a parameter whose limit is a speed: ``Param.limit_kind``): the gentlest value offered wins."""
+    p = ACTIONS[action].params.get(name) if action in ACTIONS else None
+    return p is not None and p.limit_kind == "speed"
+
+
+#: One candidate value of a step parameter: (priority level, entry score, source id, value).
+Candidate = tuple[int, float, str, Any]
+
+
+def _candidates(step: Mapping[str, Any], hits: Sequence[Hit], cue_ok: Mapping[str, bool], held: str | None,
+                closing_on: str | None) -> dict[str, list[Candidate]]:
+    """Every value offered for each of a step's parameters: the template's own, and each retrieved entry's
+    that is general, about the step's target, about the held object (or the one being closed on), or cued."""
+    action, target = step["action"], step["params"].get("target")
+    candidates: dict[str, list[Candidate]] = {}
+    for name, v in step["params"].items():
+        candidates.setdefault(name, []).append((_TEMPLATE, 1.0, "template", v))
+    for h in hits:
+        if h.kind == "template" or action not in h.params or (h.cues and not cue_ok[h.id]):
+            continue
+        objs = set(h.objects)
+        if h.cues:
+            level = _CUE
+        elif not objs:
+            level = _GENERAL
+        elif target in objs:
+            level = _TARGET
+        elif held in objs or (closing_on is not None and closing_on in objs):
+            level = _HELD
+        else:
+            continue
+        for name, v in h.params[action].items():
+            if name != "target":
+                candidates.setdefault(name, []).append((level, h.score, h.id, v))
+    return candidates
+
+
+def _declared_success(tpl: Hit, targets: Sequence[str], dest: str | None) -> list[dict[str, Any]]:
+    """The template's ``success`` declaration with its roles filled in: one copy per target when the template
+    is repeated for several, each condition once. Empty when the template declares none."""
+    if not tpl.success:
+        return []
+    out: list[dict[str, Any]] = []
+    for target in targets or (None,):
+        for condition in instantiate(tpl.success, {"target": target, "destination": dest}):
+            if condition not in out:
+                out.append(condition)
+    return out
 
 
 def _catalogue(cfg: Config) -> Mapping[str, Any]:
