@@ -55,7 +55,7 @@ class JointSpec:
 _PI = math.pi
 _HALF = math.pi / 2
 
-#: The UF850's joints, from UFactory's xarm_description (FIELD_NOTES §1).
+#: The UF850's joints, from UFactory's xarm_description.
 UF850_JOINTS: tuple[JointSpec, ...] = (
     JointSpec("joint1", (0.0, 0.0, 0.364), (0.0, 0.0, 0.0), -2 * _PI, 2 * _PI, 4.807),
     JointSpec("joint2", (0.0, 0.0, 0.0), (_HALF, -_HALF, 0.0), -2.3038, 2.3038, 3.28),
@@ -302,6 +302,61 @@ def _constrained_step(J: np.ndarray, ew: np.ndarray, lam: float, q: np.ndarray, 
     return dq
 
 
+def _errors(e: np.ndarray) -> tuple[float, float]:
+    """Position (mm) and rotation (deg) error of an error twist."""
+    return float(np.linalg.norm(e[:3])), math.degrees(float(np.linalg.norm(e[3:])))
+
+
+def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm: ArrayLike, lo: np.ndarray,
+             hi: np.ndarray, pos_tol_mm: float, rot_tol: float, max_iter: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Levenberg-Marquardt from ``q``: ``(q, error, converged)``, the best iterate when not converged.
+
+    The damping adapts (down after a step that lowers the weighted error, up after one that does not), and
+    every step is bounded by ``_MAX_STEP_RAD`` and clamped into the limits.
+    """
+    W = np.diag([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
+    e = _error(frames(q)[5] @ tool, target)
+    cost = _weighted_norm(e)
+    lam = 1e-2 * _ROT_WEIGHT_MM**2
+    best_q, best_e = q.copy(), e
+    for _ in range(max_iter):
+        if np.linalg.norm(e[:3]) <= pos_tol_mm and np.linalg.norm(e[3:]) <= rot_tol:
+            return q, e, True
+        J = W @ jacobian(q, tcp_offset_mm)
+        ew = W @ e
+        improved = False
+        for _ in range(12):
+            dq = _constrained_step(J, ew, lam, q, lo, hi)
+            m = float(np.max(np.abs(dq)))
+            if m > _MAX_STEP_RAD:
+                dq *= _MAX_STEP_RAD / m
+            q_new = np.clip(q + dq, lo, hi)
+            e_new = _error(frames(q_new)[5] @ tool, target)
+            c_new = _weighted_norm(e_new)
+            if c_new < cost:
+                q, e, cost = q_new, e_new, c_new
+                lam = max(lam / 3.0, 1e-9)
+                improved = True
+                break
+            lam *= 4.0
+        if _weighted_norm(e) < _weighted_norm(best_e):
+            best_q, best_e = q.copy(), e
+        if not improved:
+            break
+    return best_q, best_e, False
+
+
+def _failure_reason(seed: np.ndarray, best_q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
+    """Why the solver stopped short: a seed outside the limits, a joint held at its limit, or no convergence."""
+    outside = np.nonzero((seed < lo - 1e-9) | (seed > hi + 1e-9))[0]
+    at_limit = [i + 1 for i in range(6) if min(best_q[i] - lo[i], hi[i] - best_q[i]) < 1e-6]
+    if len(outside):
+        return f"seed outside joint limits at J{', J'.join(str(i + 1) for i in outside)}"
+    if at_limit:
+        return f"joint limit at J{', J'.join(str(i) for i in at_limit)} blocks the target"
+    return "did not converge (singular or unreachable orientation)"
+
+
 def ik(
     target_T: np.ndarray,
     q_seed: ArrayLike,
@@ -339,59 +394,18 @@ def ik(
     lim = JOINT_LIMITS_RAD if limits is None else np.asarray(limits, dtype=float)
     lo, hi = lim[:, 0], lim[:, 1]
     tool = _tool(tcp_offset_mm)
-    outside = np.nonzero((seed < lo - 1e-9) | (seed > hi + 1e-9))[0]
     q = np.clip(seed, lo, hi)
-
     if _out_of_reach(target, tool):
-        e = _error(frames(q)[5] @ tool, target)
-        pos_err, rot_err = float(np.linalg.norm(e[:3])), math.degrees(float(np.linalg.norm(e[3:])))
+        pos_err, rot_err = _errors(_error(frames(q)[5] @ tool, target))
         return IKResult(seed.copy(), False, pos_err, rot_err,
                         f"target out of reach: the wrist centre would be beyond {_MAX_SHOULDER_TO_WRIST_MM:.0f} mm "
                         f"from the shoulder (error from the seed {pos_err:.1f} mm / {rot_err:.1f} deg)")
-
-    W = np.diag([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
-    rot_tol = math.radians(rot_tol_deg)
-    T = frames(q)[5] @ tool
-    e = _error(T, target)
-    cost = _weighted_norm(e)
-    lam = 1e-2 * _ROT_WEIGHT_MM**2
-    best_q, best_e = q.copy(), e
-    for _ in range(max_iter):
-        if np.linalg.norm(e[:3]) <= pos_tol_mm and np.linalg.norm(e[3:]) <= rot_tol:
-            return IKResult(q, True, float(np.linalg.norm(e[:3])), math.degrees(float(np.linalg.norm(e[3:]))), "")
-        J = W @ jacobian(q, tcp_offset_mm)
-        ew = W @ e
-        improved = False
-        for _ in range(12):
-            dq = _constrained_step(J, ew, lam, q, lo, hi)
-            m = float(np.max(np.abs(dq)))
-            if m > _MAX_STEP_RAD:
-                dq *= _MAX_STEP_RAD / m
-            q_new = np.clip(q + dq, lo, hi)
-            T_new = frames(q_new)[5] @ tool
-            e_new = _error(T_new, target)
-            c_new = _weighted_norm(e_new)
-            if c_new < cost:
-                q, e, cost = q_new, e_new, c_new
-                lam = max(lam / 3.0, 1e-9)
-                improved = True
-                break
-            lam *= 4.0
-        if _weighted_norm(e) < _weighted_norm(best_e):
-            best_q, best_e = q.copy(), e
-        if not improved:
-            break
-    pos_err = float(np.linalg.norm(best_e[:3]))
-    rot_err = math.degrees(float(np.linalg.norm(best_e[3:])))
-    at_limit = [i + 1 for i in range(6) if min(best_q[i] - lo[i], hi[i] - best_q[i]) < 1e-6]
-    if len(outside):
-        reason = f"seed outside joint limits at J{', J'.join(str(i + 1) for i in outside)}"
-    elif at_limit:
-        reason = f"joint limit at J{', J'.join(str(i) for i in at_limit)} blocks the target"
-    else:
-        reason = "did not converge (singular or unreachable orientation)"
+    q, e, ok = _descend(q, target, tool, tcp_offset_mm, lo, hi, pos_tol_mm, math.radians(rot_tol_deg), max_iter)
+    pos_err, rot_err = _errors(e)
+    if ok:
+        return IKResult(q, True, pos_err, rot_err, "")
     return IKResult(seed.copy(), False, pos_err, rot_err,
-                    f"{reason}: best error {pos_err:.2f} mm / {rot_err:.2f} deg")
+                    f"{_failure_reason(seed, q, lo, hi)}: best error {pos_err:.2f} mm / {rot_err:.2f} deg")
 
 
 #: Shoulder (J2 axis) height and the longest shoulder-to-wrist-centre distance (mm), for a clear reason

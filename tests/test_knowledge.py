@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 
 import pytest
@@ -19,7 +20,10 @@ from kb_fixtures import cfg, indexed, kb_copy, kb_store, retriever  # noqa: F401
 from arrc_bt.knowledge import (
     DEFAULT_KB_DIR,
     KINDS,
+    SCHEMA_VERSION,
     Entry,
+    EntryContent,
+    Hit,
     KnowledgeError,
     Retriever,
     find_mentions,
@@ -28,6 +32,7 @@ from arrc_bt.knowledge import (
     kb_query,
     load_entries,
     load_lexicon,
+    open_collection,
 )
 from arrc_bt.plan import ACTIONS
 
@@ -122,6 +127,55 @@ def test_flat_params_apply_to_every_action_that_has_them_and_extra_keys_only_war
     assert any("'source' ignored" in w for w in e.warnings) and any("short" in w for w in e.warnings)
 
 
+TEMPLATE = """---
+id: {id}
+kind: {kind}
+task: place_on
+requires: [{requires}]
+steps:
+  - {{action: PLACE_ON, params: {{target: $destination}}}}
+  - {{action: OPEN_GRIPPER}}
+success:
+{success}
+---
+""" + BODY
+
+
+def _template(tmp_path: Path, success: str, requires: str = "target, destination", kind: str = "template") -> Path:
+    return _write(tmp_path, "tpl.md", TEMPLATE.format(id="tpl-place", kind=kind, requires=requires, success=success))
+
+
+def test_a_template_declares_success_with_its_roles(cfg, tmp_path):
+    """``on`` stays a key (YAML 1.1 would read it as True), and the declaration reaches the hits."""
+    _template(tmp_path, "  - placed: {object: $target, on: $destination}")
+    (e,) = load_entries(cfg, tmp_path)
+    assert e.success == ({"placed": {"object": "$target", "on": "$destination"}},)
+    assert Hit.from_entry(e).success == e.success
+
+
+@pytest.mark.parametrize("success, requires, kind, reason", [
+    ("  - levitating: {object: $target}", "target, destination", "template", "success"),
+    ("  - placed: {object: $target}", "target, destination", "template", "success"),
+    ("  placed: {object: $target, on: $destination}", "target, destination", "template", "success"),
+    ("  - holding: {object: $target}", "destination", "template",
+     "success: names $target, which neither 'requires' nor the steps use"),
+    ("  - placed: {object: mug, on: tray}", "target", "affordance", "only templates may declare 'success'"),
+])
+def test_a_bad_success_declaration_fails_with_file_and_key(cfg, tmp_path, success, requires, kind, reason):
+    bad = _template(tmp_path, success, requires, kind)
+    with pytest.raises(KnowledgeError) as err:
+        load_entries(cfg, tmp_path)
+    (file, why), = [p for p in err.value.problems if "success" in p[1]]
+    assert file == str(bad) and reason in why
+
+
+def test_hits_and_entries_share_one_list_of_content_fields():
+    """A field added to an entry's content reaches the hits without a second list to keep in step."""
+    content = {f.name for f in fields(EntryContent)}
+    assert content <= {f.name for f in fields(Entry)} and content <= {f.name for f in fields(Hit)}
+    assert {"success", "steps", "recovery", "params"} <= content
+
+
 def test_duplicate_ids_name_both_files(cfg, tmp_path):
     a = _write(tmp_path, "a.md", GOOD.format(id="mug-note", speed=20, body=BODY))
     b = _write(tmp_path, "b.md", GOOD.format(id="mug-note", speed=30, body=BODY))
@@ -197,6 +251,21 @@ def test_incremental_add_edit_delete_reembed_only_that_entry(cfg, kb_copy, tmp_p
     r = kb_index(cfg, store=store, knowledge=kb)
     assert r.deleted == ("affordance-mug",) and r.embedded == ()
     assert "affordance-mug" not in {h.id for h in kb_list(store=store, knowledge=kb, index=False)}
+
+
+@pytest.mark.kb
+def test_success_travels_through_the_store_and_an_older_layout_is_reembedded(cfg, kb_copy, tmp_path):
+    kb = _small_kb(kb_copy, tmp_path / "knowledge", n=2)
+    store = tmp_path / "store"
+    _template(kb, "  - placed: {object: $target, on: $destination}\n  - seen: {objects: [$target]}")
+    kb_index(cfg, store=store, knowledge=kb)
+    (hit,) = [h for h in kb_list(store=store, knowledge=kb, index=False) if h.id == "tpl-place"]
+    assert hit.success == ({"placed": {"object": "$target", "on": "$destination"}},
+                           {"seen": {"objects": ["$target"]}})
+    col = open_collection(kb, store)
+    col.update(ids=["tpl-place"], metadatas=[dict(col.get(ids=["tpl-place"])["metadatas"][0],
+                                                  schema=SCHEMA_VERSION - 1)])
+    assert kb_index(cfg, store=store, knowledge=kb).updated == ("tpl-place",)
 
 
 @pytest.mark.kb
@@ -331,3 +400,20 @@ def test_a_lexicon_edit_refreshes_metadata_without_re_embedding(cfg, kb_copy, tm
     r = kb_index(cfg, store=store, knowledge=kb)
     assert r.refreshed == ("mug-grip",) and r.embedded == ()
     assert mug().params == {"CLOSE_GRIPPER": {"force_sdk": 30}}
+
+
+#: Every public name of the single module this package replaced: imports elsewhere keep working.
+FORMER_KNOWLEDGE_NAMES = (
+    "CUE_BONUS", "CUE_WORD_BONUS", "DEFAULT_KB_DIR", "EMBEDDING_FUNCTION_NAME", "Entry", "Hit", "IndexReport",
+    "KINDS", "KnowledgeError", "Lexicon", "MAX_TOKENS", "MIN_TOKENS", "MODEL_NAME", "Mention", "OBJECT_BONUS",
+    "OBJECT_MISMATCH", "ROLES", "Recovery", "Retriever", "SCHEMA_VERSION", "TAG_BONUS", "TAG_CAP",
+    "collection_name", "count_tokens", "default_store_dir", "embed", "embedding_function", "embedding_model",
+    "expand_params", "find_mentions", "kb_dir", "kb_index", "kb_list", "kb_query", "load_entries", "load_lexicon",
+    "normalise", "open_collection", "parse_entry", "query_collection", "query_vector", "rerank", "scene_text",
+)
+
+
+def test_the_knowledge_package_keeps_every_name_of_the_former_module():
+    import arrc_bt.knowledge as pkg
+
+    assert [n for n in FORMER_KNOWLEDGE_NAMES if not hasattr(pkg, n) or n not in pkg.__all__] == []

@@ -73,7 +73,7 @@ def start_q(xyz, yaw):
 
 
 def test_field_notes_check_figure_closed_form():
-    # FIELD_NOTES §8: 300 mm, 150 mm/s, 1000 mm/s², 10 m/s³ -> 2.25 s = L/v + v/a + a/j.
+    # docs/CELL.md §3: 300 mm, 150 mm/s, 1000 mm/s², 10 m/s³ -> 2.25 s = L/v + v/a + a/j.
     assert time_optimal_duration(300.0, 150.0, 1000.0, 10000.0) == pytest.approx(2.25, abs=1e-9)
     # Short move that never reaches v: symmetric, and growing with the distance.
     assert time_optimal_duration(10.0, 150.0, 1000.0, 10000.0) < time_optimal_duration(20.0, 150.0, 1000.0, 10000.0)
@@ -389,3 +389,17 @@ def test_the_slowest_speed_a_plan_may_ask_for_is_honoured():
     _, _, P = sample(traj, dt=0.01)
     assert speeds(P, 0.01).max() <= v_min * 1.002
     assert traj.info.binding == "requested"
+
+
+#: Every public name of the single module this package replaced: imports elsewhere keep working.
+FORMER_MOTION_NAMES = (
+    "CompositeTrajectory", "HoldTrajectory", "JointTrajectory", "LinePath", "LinearTrajectory", "MotionCaps",
+    "MotionError", "MotionFollower", "MoveInfo", "Trajectory", "brake", "brake_joint", "plan_joint", "plan_linear",
+    "retarget", "time_optimal_duration",
+)
+
+
+def test_the_motion_package_keeps_every_name_of_the_former_module():
+    import arrc_bt.motion as pkg
+
+    assert [n for n in FORMER_MOTION_NAMES if not hasattr(pkg, n) or n not in pkg.__all__] == []

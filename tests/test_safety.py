@@ -5,14 +5,16 @@ from __future__ import annotations
 import logging
 import math
 import re
+import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from arrc_bt import kinematics as kin
-from arrc_bt.config import load_config
+from arrc_bt.config import ConfigError, load_config
 from arrc_bt.motion import HoldTrajectory, MotionError, plan_linear
-from arrc_bt.ports import Cell, GripperState, ManualClock
+from arrc_bt.ports import GripperState, ManualClock, PortCell
 from arrc_bt.safety import (
     GraspMonitor,
     GraspOutcome,
@@ -218,7 +220,21 @@ def test_retreat_rises_straight_up_to_safe_height_within_caps():
     assert kin.rotation_angle_deg(T1[:3, :3], T0[:3, :3]) < 0.1
     m = SafetyMonitor(CONFIG)
     assert all(v is None for v in run_monitor(m, traj))
-    assert m.report()["peak_tcp_speed_mm_s"] <= CONFIG.robot.defaults.speed_mm_s * 1.001
+    assert m.report()["peak_tcp_speed_mm_s"] <= CONFIG.robot.safety.retreat_speed_mm_s * 1.001
+
+
+def test_retreat_speed_comes_from_the_config_and_may_not_exceed_the_cap(tmp_path):
+    slow = replace(CONFIG, robot=replace(CONFIG.robot, safety=replace(CONFIG.robot.safety, retreat_speed_mm_s=40.0)))
+    q = q_at((450.0, -100.0, 80.0))
+    fast, gentle = plan_retreat(q, CONFIG), plan_retreat(q, slow)
+    m = SafetyMonitor(slow)
+    run_monitor(m, gentle)
+    assert 39.0 < m.report()["peak_tcp_speed_mm_s"] <= 40.0 * 1.001 and gentle.duration > 1.5 * fast.duration
+    folder = shutil.copytree(CONFIG.root, tmp_path / "config")
+    robot = folder / "robot.yaml"
+    robot.write_text(robot.read_text().replace("retreat_speed_mm_s: 100.0", "retreat_speed_mm_s: 400.0"))
+    with pytest.raises(ConfigError, match=r"safety\.retreat_speed_mm_s.*400\.0 exceeds limits\.max_tcp_speed_mm_s"):
+        load_config(folder)
 
 
 def test_retreat_from_above_safe_height_holds():
@@ -262,7 +278,7 @@ def closing(w0, w1, n, load=0.0):
 
 
 def test_grasp_on_an_object_is_holding_then_slip_is_detected():
-    gm = GraspMonitor(CONFIG)
+    gm = GraspMonitor.from_config(CONFIG)
     gm.start(0.0)
     assert feed(gm, closing(80.0, 30.0, 20)) == GraspOutcome.PENDING
     assert feed(gm, [GripperState(30.0, 20.0, False)] * 20, t0=0.4) == GraspOutcome.HOLDING
@@ -271,15 +287,40 @@ def test_grasp_on_an_object_is_holding_then_slip_is_detected():
     assert not gm.emergency_open
 
 
+def test_the_slip_load_fraction_comes_from_the_gripper_config():
+    """A load of 2 (grasp_min_load 5) is a slip at the shipped fraction 0.5, not at 0.3."""
+    gm_cfg = CONFIG.gripper.grasp_monitor
+    lax = replace(CONFIG, gripper=replace(CONFIG.gripper, grasp_monitor=replace(gm_cfg, slip_load_fraction=0.3)))
+    verdicts = []
+    for cfg in (CONFIG, lax):
+        gm = GraspMonitor.from_config(cfg)
+        gm.start(0.0)
+        feed(gm, [GripperState(30.0, 20.0, False)] * 30)
+        verdicts.append(gm.update(1.0, GripperState(30.0, 2.0, False)))
+    assert verdicts == [GraspOutcome.SLIPPED, GraspOutcome.HOLDING]
+
+
 def test_grasp_closing_on_nothing():
-    gm = GraspMonitor(CONFIG)
+    gm = GraspMonitor.from_config(CONFIG)
     gm.start(0.0)
     feed(gm, closing(80.0, 0.0, 40))
     assert feed(gm, [GripperState(0.0, 0.5, False)] * 20, t0=0.8) == GraspOutcome.NOTHING
 
 
+def test_grasp_monitor_thresholds_come_from_the_gripper_config():
+    """A longer settle time in the config keeps the verdict pending where the shipped one has decided."""
+    gm_cfg = CONFIG.gripper.grasp_monitor
+    patient = replace(CONFIG, gripper=replace(CONFIG.gripper, grasp_monitor=replace(gm_cfg, settle_s=1.0)))
+    a, b = GraspMonitor.from_config(CONFIG), GraspMonitor.from_config(patient)
+    assert a.settings is gm_cfg and b.settings.settle_s == 1.0
+    for gm in (a, b):
+        gm.start(0.0)
+    held = [GripperState(30.0, 20.0, False)] * int(0.5 / DT)
+    assert feed(a, held) == GraspOutcome.HOLDING and feed(b, held) == GraspOutcome.PENDING
+
+
 def test_grasp_overload_stall_and_fault_need_an_emergency_open():
-    gm = GraspMonitor(CONFIG)
+    gm = GraspMonitor.from_config(CONFIG)
     gm.start(0.0)
     assert gm.update(0.0, GripperState(30.0, LIM.gripper_max_force * 1.3, False)) == GraspOutcome.OVERLOAD
     assert gm.emergency_open
@@ -297,7 +338,7 @@ def test_grasp_overload_stall_and_fault_need_an_emergency_open():
 def test_caps_off_is_refused_on_hardware():
     with pytest.raises(SafetyModeError, match="refused on backend 'xarm'"):
         SafetyMode(caps_off=True, backend="xarm")
-    hw = Cell(arm=None, gripper=None, camera=None, clock=ManualClock(), advance=lambda dt: None, backend="xarm")
+    hw = PortCell(arm=None, gripper=None, camera=None, clock=ManualClock(), advance=lambda dt: None, backend="xarm")
     with pytest.raises(SafetyModeError, match="hardware"):
         SafetyMode.for_cell(hw, caps_off=True)
     assert SafetyMode.for_cell(hw).caps_off is False
@@ -355,3 +396,18 @@ def test_gated_retarget_checks_the_new_goal_and_continues_from_the_current_state
     assert np.allclose(new.joints_at(0.0), traj.joints_at(t), atol=1e-9)
     end = kin.fk(new.joints_at(new.duration), OFFSET)[:3, 3]
     assert np.linalg.norm(end - [400.0, -50.0, 150.0]) < 0.1
+
+
+#: Every public name of the single module this package replaced: imports elsewhere keep working.
+FORMER_SAFETY_NAMES = (
+    "EmergencyResponse", "FENCE_STEP_MM", "GRIPPER_KINDS", "GraspMonitor", "GraspOutcome", "HardwareSpec", "NORMAL",
+    "RATE_KINDS", "Refusal", "SAMPLE_TOL_MM", "SafetyMode", "SafetyModeError", "SafetyMonitor", "ToolEnvelope",
+    "UF850_SPEC", "Violation", "check_gripper_command", "check_pose", "check_single_move", "check_tcp_in_workspace",
+    "check_trajectory", "emergency_response", "gate_joint", "gate_linear", "gate_retarget", "plan_retreat",
+)
+
+
+def test_the_safety_package_keeps_every_name_of_the_former_module():
+    import arrc_bt.safety as pkg
+
+    assert [n for n in FORMER_SAFETY_NAMES if not hasattr(pkg, n) or n not in pkg.__all__] == []

@@ -1,0 +1,256 @@
+"""The runtime monitor: the measured state judged every control tick, and the run's safety report.
+
+:class:`SafetyMonitor` checks the TCP inside the workspace box, TCP and joint speeds within the caps (plus
+``limits.measurement_tolerance``), gripper load within the force cap, gripper and arm faults, and the
+step/plan timeouts the tree asks about. A finding is a :class:`Violation`; the monitor also keeps the run's
+safety report (peaks, margins, violations, one entry per episode).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from arrc_bt import kinematics as kin
+from arrc_bt.config import Config
+from arrc_bt.ports import GripperState
+from arrc_bt.safety.modes import SafetyMode
+
+log = logging.getLogger(__name__)
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A runtime-monitor finding: what, how much, against which limit, when.
+
+    ``kind`` is one of ``workspace``, ``tcp_speed``, ``joint_speed``, ``gripper_force``, ``gripper_fault``,
+    ``arm_fault``, ``single_move``, ``step_timeout``, ``plan_timeout``.
+    """
+
+    kind: str
+    value: float
+    limit: float
+    time: float
+    message: str
+
+    @property
+    def gripper_anomaly(self) -> bool:
+        """True when the emergency response must open the gripper (overload or a gripper fault)."""
+        return self.kind in GRIPPER_KINDS
+
+    def __str__(self) -> str:
+        return self.message
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (plain floats)."""
+        return {k: float(v) if isinstance(v, (float, np.floating)) else v for k, v in asdict(self).items()}
+
+
+GRIPPER_KINDS = frozenset({"gripper_force", "gripper_fault"})
+RATE_KINDS = frozenset({"tcp_speed", "joint_speed", "gripper_force"})
+
+
+@dataclass
+class _Episode:
+    violation: Violation
+    peak: float
+    ticks: int = 1
+    last_time: float = 0.0
+
+
+@dataclass
+class SafetyMonitor:
+    """The runtime monitor: call :meth:`update` once per control tick with the measured state.
+
+    Speeds are finite differences between consecutive updates (so call it every tick, at the clock's time).
+    ``limits.check_interval_s`` is an upper bound on the spacing of updates: a longer gap is logged and the
+    longest one is in the report (it is not a violation: the arm may be at rest while a planner thinks).
+    A violation is returned on every tick it holds; the report keeps one entry per episode (a run of
+    consecutive ticks with the same kind) with its peak value.
+
+    Args:
+        config: the cell's configuration (caps, workspace, tolerance).
+        tcp_offset_mm: TCP in the flange frame; default ``config.gripper.tcp_offset_mm``.
+        mode: :class:`SafetyMode`; with caps off, rate caps are not reported (the fence still is).
+    """
+
+    config: Config
+    tcp_offset_mm: Vec3 | None = None
+    mode: SafetyMode = field(default_factory=SafetyMode)
+    peak_tcp_speed_mm_s: float = 0.0
+    peak_joint_speed_deg_s: float = 0.0
+    min_workspace_margin_mm: float = math.inf
+    ticks: int = 0
+    max_update_gap_s: float = 0.0
+    episodes: list[_Episode] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.tcp_offset_mm is None:
+            self.tcp_offset_mm = tuple(self.config.gripper.tcp_offset_mm)
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._active: dict[str, _Episode] = {}
+        self._move_start: np.ndarray | None = None
+
+    # -- inputs besides the per-tick state
+    def begin_move(self, q: Any) -> None:
+        """Mark the start of a motion: the TCP's distance from here is checked against the single-move cap."""
+        self._move_start = kin.fk(np.asarray(q, dtype=float), self.tcp_offset_mm)[:3, 3]
+
+    def end_move(self) -> None:
+        self._move_start = None
+
+    def check_timeout(self, now: float, started_at: float, timeout_s: float, kind: str = "step_timeout",
+                      name: str = "") -> Violation | None:
+        """A ``step_timeout`` / ``plan_timeout`` violation (recorded) once ``now - started_at > timeout_s``."""
+        elapsed = now - started_at
+        if elapsed <= timeout_s:
+            return None
+        what = f"{kind.replace('_', ' ')}{' of ' + name if name else ''}"
+        v = Violation(kind, elapsed, timeout_s, now, f"{what}: {elapsed:.2f} s exceeds {timeout_s:.2f} s")
+        self._record([v], now)
+        return v
+
+    # -- the per-tick check
+    def update(self, now: float, q: Any, gripper_state: GripperState | None = None,
+               arm_fault: str | None = None) -> Violation | None:
+        """Judge one tick's measured state; returns the most important violation (or None).
+
+        Args:
+            now: clock time (s).
+            q: measured joints (rad).
+            gripper_state: the gripper's state, if a gripper is fitted.
+            arm_fault: ``Arm.fault()``.
+        """
+        q = np.asarray(q, dtype=float)
+        p = kin.fk(q, self.tcp_offset_mm)[:3, 3]
+        found = self._faults(now, gripper_state, arm_fault) + self._fence(now, p) + self._rates(now, q, p)
+        found += self._gripper_load(now, gripper_state)
+        self._prev = (now, q.copy(), p.copy())
+        self.ticks += 1
+        self._record(found, now)
+        return found[0] if found else None
+
+    @property
+    def _tolerance(self) -> float:
+        return 1.0 + self.config.robot.limits.measurement_tolerance
+
+    def _faults(self, now: float, gripper_state: GripperState | None, arm_fault: str | None) -> list[Violation]:
+        found = []
+        if arm_fault:
+            found.append(Violation("arm_fault", 1.0, 0.0, now, f"arm fault: {arm_fault}"))
+        if gripper_state is not None and gripper_state.fault:
+            found.append(Violation("gripper_fault", 1.0, 0.0, now, f"gripper fault: {gripper_state.fault}"))
+        return found
+
+    def _fence(self, now: float, p: np.ndarray) -> list[Violation]:
+        """The geometric checks (workspace box, single move): on whatever the safety mode."""
+        lim = self.config.robot.limits
+        found = []
+        margin = float(lim.workspace_mm.margin(p))
+        self.min_workspace_margin_mm = min(self.min_workspace_margin_mm, margin)
+        if margin < 0:
+            axis, val, bound, side = _worst_axis(p, lim.workspace_mm)
+            found.append(Violation("workspace", val, bound, now,
+                                   f"TCP {axis} {val:.1f} mm is {side} workspace {axis} "
+                                   f"{'min' if side == 'below' else 'max'} {bound:.1f} mm"))
+        if self._move_start is not None:
+            d = float(np.linalg.norm(p - self._move_start))
+            if d > lim.max_single_move_mm * self._tolerance:
+                found.append(Violation("single_move", d, lim.max_single_move_mm, now, f"single move {d:.1f} mm "
+                                       f"exceeds max_single_move_mm {lim.max_single_move_mm:.1f}"))
+        return found
+
+    def _rates(self, now: float, q: np.ndarray, p: np.ndarray) -> list[Violation]:
+        """TCP and joint speeds as finite differences from the previous update; peaks and the longest gap."""
+        if self._prev is None or now <= self._prev[0]:
+            return []
+        lim = self.config.robot.limits
+        dt = now - self._prev[0]
+        if dt > self.max_update_gap_s:
+            self.max_update_gap_s = dt
+            if dt > lim.check_interval_s:
+                log.warning("safety monitor not updated for %.3f s (check_interval_s %.3f)", dt, lim.check_interval_s)
+        v_tcp = float(np.linalg.norm(p - self._prev[2])) / dt
+        qd = np.abs(q - self._prev[1]) / dt
+        v_joint = math.degrees(float(np.max(qd)))
+        self.peak_tcp_speed_mm_s = max(self.peak_tcp_speed_mm_s, v_tcp)
+        self.peak_joint_speed_deg_s = max(self.peak_joint_speed_deg_s, v_joint)
+        if self.mode.caps_off:
+            return []
+        found = []
+        tol = f"(+{lim.measurement_tolerance:.0%} tolerance)"
+        if v_tcp > lim.max_tcp_speed_mm_s * self._tolerance:
+            found.append(Violation("tcp_speed", v_tcp, lim.max_tcp_speed_mm_s, now, f"TCP speed {v_tcp:.1f} mm/s "
+                                   f"exceeds max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s:.1f} {tol}"))
+        if v_joint > lim.max_joint_speed_deg_s * self._tolerance:
+            j = int(np.argmax(qd)) + 1
+            found.append(Violation("joint_speed", v_joint, lim.max_joint_speed_deg_s, now, f"J{j} speed "
+                                   f"{v_joint:.1f} deg/s exceeds max_joint_speed_deg_s "
+                                   f"{lim.max_joint_speed_deg_s:.1f} {tol}"))
+        return found
+
+    def _gripper_load(self, now: float, gripper_state: GripperState | None) -> list[Violation]:
+        lim = self.config.robot.limits
+        if self.mode.caps_off or gripper_state is None or gripper_state.load <= lim.gripper_max_force * self._tolerance:
+            return []
+        return [Violation("gripper_force", gripper_state.load, lim.gripper_max_force, now,
+                          f"gripper load {gripper_state.load:.1f} exceeds gripper_max_force "
+                          f"{lim.gripper_max_force:.1f}")]
+
+    def poll(self, now: float, arm: Any, gripper: Any = None) -> Violation | None:
+        """:meth:`update` from the ports: reads joints and fault from ``arm`` and the state of ``gripper``."""
+        return self.update(now, arm.joint_positions(), gripper.state() if gripper is not None else None,
+                           arm.fault())
+
+    def _record(self, found: list[Violation], now: float) -> None:
+        kinds = {v.kind for v in found}
+        for v in found:
+            ep = self._active.get(v.kind)
+            if ep is None:
+                ep = _Episode(v, v.value, last_time=now)
+                self._active[v.kind] = ep
+                self.episodes.append(ep)
+                log.warning("safety violation at t=%.3f s: %s", now, v.message)
+            else:
+                ep.ticks += 1
+                ep.peak = max(ep.peak, v.value)
+                ep.last_time = now
+        for k in [k for k in self._active if k not in kinds and k not in ("step_timeout", "plan_timeout")]:
+            del self._active[k]
+
+    @property
+    def violations(self) -> list[Violation]:
+        return [e.violation for e in self.episodes]
+
+    def report(self) -> dict[str, Any]:
+        """The run's safety report (JSON-ready)."""
+        lim = self.config.robot.limits
+        return {
+            "peak_tcp_speed_mm_s": round(float(self.peak_tcp_speed_mm_s), 3),
+            "peak_joint_speed_deg_s": round(float(self.peak_joint_speed_deg_s), 3),
+            "min_workspace_margin_mm": None if math.isinf(self.min_workspace_margin_mm)
+            else round(float(self.min_workspace_margin_mm), 3),
+            "caps": {"max_tcp_speed_mm_s": lim.max_tcp_speed_mm_s, "max_joint_speed_deg_s": lim.max_joint_speed_deg_s,
+                     "gripper_max_force": lim.gripper_max_force, "measurement_tolerance": lim.measurement_tolerance},
+            "caps_off": self.mode.caps_off,
+            "ticks": self.ticks,
+            "max_update_gap_s": round(float(self.max_update_gap_s), 4),
+            "check_interval_s": lim.check_interval_s,
+            "violations": [dict(e.violation.to_dict(), peak=float(e.peak), ticks=e.ticks, until=float(e.last_time))
+                           for e in self.episodes],
+        }
+
+
+def _worst_axis(p: np.ndarray, ws: Any) -> tuple[str, float, float, str]:
+    worst = ("x", 0.0, 0.0, "below", math.inf)
+    for name, v, (lo, hi) in zip("xyz", p, (ws.x, ws.y, ws.z)):
+        for m, bound, side in ((v - lo, lo, "below"), (hi - v, hi, "above")):
+            if m < worst[4]:
+                worst = (name, float(v), bound, side, m)
+    return worst[:4]
