@@ -8,7 +8,7 @@ which is the classic ``AX = XB`` problem solved by OpenCV's ``cv2.calibrateHandE
 Target pose per view, two sources (both reported):
 
 - ``"apriltag"``: the full tag pose from pupil-apriltags (``tag_size`` = 5/9 of the printed width). Its
-  range is good to ~1 % and its tilt, near fronto-parallel, only to several degrees (FIELD_NOTES §6).
+  range is good to ~1 % and its tilt, near fronto-parallel, only to several degrees (docs/CELL.md §4).
 - ``"depth"`` (default): position from the robust depth plane and orientation from the four corners lifted
   onto that plane (:mod:`arrc_bt.perception`), good to a fraction of a millimetre and a few tenths of a
   degree, because the depth map measures exactly what the corners alone determine poorly.
@@ -267,21 +267,12 @@ def refine(samples: Sequence[CalibrationSample], X0: np.ndarray, printed_mm: flo
     sample's tag pose), ``m_k`` the tag's model corners; the unknowns are ``X`` and ``T_bt`` (6 + 6).
     """
     model = tag_corners_mm(printed_mm)
-    meas = []
-    for s in samples:
-        c = s.corners_cam_mm if s.corners_cam_mm is not None else (
-            (s.T_cam_tag @ np.c_[model, np.ones(4)].T)[:3].T)
-        meas.append(c)
+    meas = [s.corners_cam_mm if s.corners_cam_mm is not None else (s.T_cam_tag @ np.c_[model, np.ones(4)].T)[:3].T
+            for s in samples]
     T_bt0, _, _ = consensus(samples, X0)
 
     def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        X = X0.copy()
-        X[:3, :3] = _exp_so3(p[0:3]) @ X0[:3, :3]
-        X[:3, 3] = X0[:3, 3] + p[3:6]
-        T = T_bt0.copy()
-        T[:3, :3] = _exp_so3(p[6:9]) @ T_bt0[:3, :3]
-        T[:3, 3] = T_bt0[:3, 3] + p[9:12]
-        return X, T
+        return _perturb(X0, p[0:6]), _perturb(T_bt0, p[6:12])
 
     def residuals(p: np.ndarray) -> np.ndarray:
         X, T = unpack(p)
@@ -292,19 +283,36 @@ def refine(samples: Sequence[CalibrationSample], X0: np.ndarray, printed_mm: flo
             out.append((c @ M[:3, :3].T + M[:3, 3]) - target)
         return np.concatenate(out).ravel()
 
-    p = np.zeros(12)
+    X, _ = unpack(_levenberg_marquardt(residuals, 12, iterations))
+    return X
+
+
+def _perturb(T0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``T0`` turned by the rotation vector ``p[:3]`` (on the left) and shifted by ``p[3:6]`` (mm)."""
+    T = T0.copy()
+    T[:3, :3] = _exp_so3(p[0:3]) @ T0[:3, :3]
+    T[:3, 3] = T0[:3, 3] + p[3:6]
+    return T
+
+
+def _levenberg_marquardt(residuals: Any, n: int, iterations: int) -> np.ndarray:
+    """Minimise ``|residuals(p)|^2`` from ``p = 0`` with a forward-difference Jacobian.
+
+    Parameters come in blocks of six (rotation vector, then translation in mm), so the difference step is
+    small for the angles and larger for the millimetres.
+    """
+    p = np.zeros(n)
     r = residuals(p)
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(iterations):
-        J = np.empty((r.size, 12))
-        for k in range(12):
-            dp = np.zeros(12)
+        J = np.empty((r.size, n))
+        for k in range(n):
+            dp = np.zeros(n)
             h = 1e-6 if k % 6 < 3 else 1e-4
             dp[k] = h
             J[:, k] = (residuals(p + dp) - r) / h
-        A = J.T @ J
-        g = J.T @ r
+        A, g = J.T @ J, J.T @ r
         improved = False
         for _ in range(10):
             step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
@@ -318,8 +326,7 @@ def refine(samples: Sequence[CalibrationSample], X0: np.ndarray, printed_mm: flo
             lam *= 10
         if not improved or float(np.abs(step).max()) < 1e-10:
             break
-    X, _ = unpack(p)
-    return X
+    return p
 
 
 def mount_error(X: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
@@ -345,28 +352,14 @@ def solve_hand_eye(samples: Sequence[CalibrationSample], method: str = DEFAULT_M
         ValueError: too few views, or views that do not rotate the camera enough to determine the mount.
     """
     samples = list(samples)
-    if len(samples) < 3:
-        raise ValueError(f"hand-eye calibration needs at least 3 views of the tag, got {len(samples)}")
-    rel = [kin.rotation_angle_deg(a.T_base_flange[:3, :3], b.T_base_flange[:3, :3])
-           for a, b in itertools.pairwise(samples)]
-    if max(rel) < 5.0:
-        raise ValueError(f"the views barely rotate the flange (largest step {max(rel):.1f} deg): "
-                         "hand-eye needs rotations of 10+ deg about different axes")
+    _check_views(samples)
     ref = None if reference is None else hand_eye_matrix(reference)
     methods: dict[str, dict[str, Any]] = {}
     for name in (METHODS if compare else [method]):
         try:
-            Xm = _cv_solve(samples, name)
+            methods[name] = _method_entry(samples, _cv_solve(samples, name), ref)
         except cv2.error as exc:  # a degenerate configuration for that method
             methods[name] = {"error": str(exc).strip().splitlines()[-1]}
-            continue
-        _, res, _ = consensus(samples, Xm)
-        xyz, rpy = kin.xyz_rpy(Xm)
-        entry: dict[str, Any] = {"xyz_mm": xyz.tolist(), "rpy_deg": rpy.tolist(),
-                                 "residual_mm_median": float(np.median(res))}
-        if ref is not None:
-            entry["error_mm"], entry["error_deg"] = mount_error(Xm, ref)
-        methods[name] = entry
     X = _cv_solve(samples, method)
     label = method
     if refine_corners:
@@ -374,17 +367,33 @@ def solve_hand_eye(samples: Sequence[CalibrationSample], method: str = DEFAULT_M
             raise ValueError("refine_corners needs the tag's printed width (printed_mm)")
         X = refine(samples, X, printed_mm)
         label = f"{method}+refine"
-        _, res, _ = consensus(samples, X)
-        entry = {"xyz_mm": kin.xyz_rpy(X)[0].tolist(), "rpy_deg": kin.xyz_rpy(X)[1].tolist(),
-                 "residual_mm_median": float(np.median(res))}
-        if ref is not None:
-            entry["error_mm"], entry["error_deg"] = mount_error(X, ref)
-        methods[label] = entry
+        methods[label] = _method_entry(samples, X, ref)
     T_bt, res_mm, res_deg = consensus(samples, X)
     xyz, rpy = kin.xyz_rpy(X)
     err = mount_error(X, ref) if ref is not None else (None, None)
     return HandEyeResult(X, tuple(float(v) for v in xyz), tuple(float(v) for v in rpy), label, res_mm, res_deg,
                          T_bt, methods, err[0], err[1], tuple(samples))
+
+
+def _check_views(samples: Sequence[CalibrationSample]) -> None:
+    if len(samples) < 3:
+        raise ValueError(f"hand-eye calibration needs at least 3 views of the tag, got {len(samples)}")
+    rel = [kin.rotation_angle_deg(a.T_base_flange[:3, :3], b.T_base_flange[:3, :3])
+           for a, b in itertools.pairwise(samples)]
+    if max(rel) < 5.0:
+        raise ValueError(f"the views barely rotate the flange (largest step {max(rel):.1f} deg): "
+                         "hand-eye needs rotations of 10+ deg about different axes")
+
+
+def _method_entry(samples: Sequence[CalibrationSample], X: np.ndarray, ref: np.ndarray | None) -> dict[str, Any]:
+    """One solver's answer for the report: the mount, its residual and, with a reference, its error."""
+    _, res, _ = consensus(samples, X)
+    xyz, rpy = kin.xyz_rpy(X)
+    entry: dict[str, Any] = {"xyz_mm": xyz.tolist(), "rpy_deg": rpy.tolist(),
+                             "residual_mm_median": float(np.median(res))}
+    if ref is not None:
+        entry["error_mm"], entry["error_deg"] = mount_error(X, ref)
+    return entry
 
 
 # -------------------------------------------------------------------------------------- arm motion
@@ -537,7 +546,7 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
     """
     speed = min(config.robot.scan.arc.joint_speed_deg_s, config.robot.limits.max_joint_speed_deg_s)
     d = config.camera.depth
-    estimator = TagPoseEstimator(tag, depth_range_m=(d.min_m, d.max_m))
+    estimator = TagPoseEstimator(tag, config.perception, depth_range_m=(d.min_m, d.max_m))
     H_nom = hand_eye_matrix(config.camera.hand_eye)
     q_start = np.radians(config.robot.poses.home_joints_deg) if start_joints is None else np.asarray(start_joints)
     q = move_joints(cell, q_start, config, speed)
@@ -579,41 +588,6 @@ def calibration_tag(config: Config, label: str | None = None, among: Iterable[st
     if not specs:
         raise ValueError(f"no tagged object to calibrate on ({config.objects_file})")
     return max(specs, key=lambda s: s.printed_mm)
-
-
-def calibrate_hand_eye_sim(config: Config, n_poses: int = 12, seed: int = 0, write: bool = False,
-                           scene: str = "default", tag_label: str | None = None, method: str = DEFAULT_METHOD,
-                           source: str = "depth", refine_corners: bool = True,
-                           true_mount: MountConfig | None = None, camera_noise: Any = None) -> HandEyeResult:
-    """Build the PyBullet cell and calibrate on it (the ``arrc calibrate hand-eye`` simulation path).
-
-    Args:
-        config: the cell's config; its mount aims the views and is the reference the answer is checked
-            against unless ``true_mount`` says the simulated camera sits elsewhere.
-        n_poses, seed: how many views, and the random stream that picks them.
-        write: write the solved mount into ``config/camera.yaml`` of ``config.root``.
-        scene: the scene to load; ``tag_label``: the object whose tag is the target (default: the largest
-            tag in the scene).
-        true_mount: mount the simulated camera really has (to check that calibration finds it, not the
-            configured one).
-        camera_noise: ``arrc_bt.sim.camera.CameraNoise`` for the frames.
-    """
-    from arrc_bt.sim.cell import make_sim_cell
-
-    sim_config = config
-    if true_mount is not None:
-        sim_config = replace(config, camera=replace(config.camera, hand_eye=true_mount))
-    cell = make_sim_cell(sim_config, scene=scene, seed=seed, camera_noise=camera_noise)
-    try:
-        tag = calibration_tag(config, tag_label, cell.ground_truth.labels())
-        reference = true_mount if true_mount is not None else config.camera.hand_eye
-        result = calibrate_hand_eye(cell, config, tag, n_poses, seed, method, source, refine_corners, reference)
-    finally:
-        cell.close()
-    if write:
-        path = write_hand_eye(config.root, result.xyz_mm, result.rpy_deg)
-        result = replace(result, written_to=path)
-    return result
 
 
 # ------------------------------------------------------------------------------------------- writing

@@ -1,8 +1,9 @@
 """The ``arrc`` command.
 
-Exit codes: 0 success, 1 the task failed, 2 usage or configuration error (a bad plan file is a usage
-error: nothing ran). Heavy libraries (torch, PyBullet, chromadb) are imported only by the sub-commands
-that need them, so ``arrc validate`` and ``arrc render`` answer at once.
+Exit codes: 0 success, 1 the task failed, 2 usage or configuration error (a bad plan file, an unknown
+backend: nothing ran). Heavy libraries (torch, PyBullet, chromadb) are imported only by the sub-commands
+that need them, so ``arrc validate`` and ``arrc render`` answer at once, and the simulator is reached only
+through :mod:`arrc_bt.backends`, so every command but the twin's runs where PyBullet is absent.
 """
 
 from __future__ import annotations
@@ -13,15 +14,17 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from arrc_bt.actions import prepare
+from arrc_bt.backends import BACKENDS, DEFAULT_BACKEND, BackendError, check_rate, get_backend
 from arrc_bt.config import Config, ConfigError, load_config
 from arrc_bt.knowledge import KnowledgeError
 from arrc_bt.plan import PlanError, plan_schema, validate
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-PHYSICS_HZ = 240.0          # arrc_bt.sim.ports.PHYSICS_HZ, without importing PyBullet for every command
 
 
 class UsageError(Exception):
@@ -104,27 +107,41 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
 
     if not args.instruction and not args.plan:
         raise UsageError("give an instruction, or --plan FILE to run a reviewed plan")
-    if args.scene not in cfg.scene_names():
-        raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
-    rate = args.rate or cfg.robot.control.rate_hz
-    steps = PHYSICS_HZ / rate if rate > 0 else 0.0
-    if steps < 1 or abs(steps - round(steps)) > 1e-6:
-        divisors = ", ".join(f"{PHYSICS_HZ / n:g}" for n in (1, 2, 3, 4, 5, 6, 8, 10))
-        raise UsageError(f"control rate {rate:g} Hz: the simulator steps physics at {PHYSICS_HZ:g} Hz, so the rate "
-                         f"must divide it (e.g. {divisors}); an uneven tick makes measured speeds jitter")
+    _check_run_arguments(args, cfg)
     if args.plan:
         _read_plan(args.plan, cfg)              # a bad plan file is a usage error: report it before any set-up
     options = RunOptions(
-        instruction=args.instruction or "", scene=args.scene, seed=args.seed, planner=args.planner,
+        instruction=args.instruction or "", backend=args.backend, scene=args.scene, seed=args.seed,
+        planner=args.planner,
         rag=not args.no_rag, k=args.k, max_replans=args.max_replans, knowledge=args.knowledge,
         kb_store=args.kb_store, timeout_s=args.timeout, max_reprompts=args.max_reprompts,
         record_dir=Path(args.record) if args.record else None, gui=args.gui, confirm=args.confirm,
         rate_hz=args.rate, plan_file=Path(args.plan) if args.plan else None,
         video=Path(args.video) if args.video else None, caps_off=args.safety_caps_off, renderer=args.renderer,
-        chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model)
+        chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model, max_ticks=args.max_ticks)
     outcome = run_task(cfg, options, say=lambda line: print(line, flush=True))
     print(summary_text(outcome))
     return EXIT_OK if outcome.success else EXIT_FAILED
+
+
+def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
+    """Everything about ``arrc run``'s options that can be wrong, said before anything is built."""
+    row = get_backend(args.backend)
+    if "scene" in row.run_options and args.scene not in cfg.scene_names():
+        raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    problem = check_rate(row.name, args.rate or cfg.robot.control.rate_hz)
+    if problem:
+        raise UsageError(problem)
+    if args.max_ticks is not None and args.max_ticks < 1:
+        raise UsageError(f"--max-ticks {args.max_ticks}: give at least 1")
+    if args.video:
+        from arrc_bt.backends import sim_tools
+
+        if row.name != "sim":
+            raise UsageError(f"--video films the simulated cell; the {row.name!r} backend has no scene camera")
+        suffixes = sim_tools().video_suffixes
+        if Path(args.video).suffix.lower() not in suffixes:
+            raise UsageError(f"--video {args.video}: use a {' or '.join(suffixes)} file name")
 
 
 def cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
@@ -149,19 +166,16 @@ def cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
 
 def _a_look_from_home(cfg: Config, scene: str) -> list[dict]:
     """The world summary after one frame from home in a simulated scene: what a planner would know."""
+    from arrc_bt.backends import make_cell
     from arrc_bt.perception import TagPerception
-    from arrc_bt.sim.cell import make_sim_cell
     from arrc_bt.world import WorldModel
 
     if scene not in cfg.scene_names():
         raise UsageError(f"unknown scene {scene!r} (scenes: {', '.join(cfg.scene_names())})")
-    cell = make_sim_cell(cfg, scene=scene)
-    try:
+    with make_cell(cfg, "sim", scene=scene) as cell:
         world = WorldModel.from_config(cfg)
         world.update(TagPerception.from_config(cfg).observe(cell.camera.capture()))
         return world.summary(cell.clock.now())
-    finally:
-        cell.close()
 
 
 def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
@@ -171,19 +185,22 @@ def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
-    from arrc_bt.sim.show import scene_show
+    from arrc_bt.backends import sim_tools
 
     if args.name not in cfg.scene_names():
         raise UsageError(f"unknown scene {args.name!r} (scenes: {', '.join(cfg.scene_names())})")
-    for path in scene_show(cfg, args.name, args.seed, args.out, renderer=args.renderer):
+    for path in sim_tools().scene_show(cfg, args.name, args.seed, args.out, renderer=args.renderer):
         print(path)
     return EXIT_OK
 
 
 def cmd_calibrate(args: argparse.Namespace, cfg: Config) -> int:
-    from arrc_bt.calibration import calibrate_hand_eye_sim
+    from arrc_bt.backends import sim_tools
 
-    result = calibrate_hand_eye_sim(cfg, n_poses=args.poses, seed=args.seed, write=args.write, scene=args.scene)
+    if args.scene not in cfg.scene_names():
+        raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    result = sim_tools().calibrate_hand_eye(cfg, n_poses=args.poses, seed=args.seed, write=args.write,
+                                            scene=args.scene)
     print(f"hand-eye ({result.method}, {len(result.samples)} views): xyz_mm "
           f"{[round(v, 2) for v in result.xyz_mm]}, rpy_deg {[round(v, 3) for v in result.rpy_deg]}")
     print(f"  residuals: median {float(np.median(result.residual_mm)):.2f} mm, "
@@ -198,15 +215,52 @@ def cmd_calibrate(args: argparse.Namespace, cfg: Config) -> int:
     return EXIT_OK
 
 
+def cmd_actions(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt.actions import catalogue_text
+
+    print(catalogue_text(cfg).rstrip())
+    return EXIT_OK
+
+
+def cmd_init(args: argparse.Namespace) -> int:
+    """Copy the shipped config and knowledge out for editing; needs no config of its own."""
+    from arrc_bt.defaults import init_folder
+
+    try:
+        config, knowledge = init_folder(args.dir, force=args.force)
+    except FileExistsError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"wrote {config} and {knowledge}")
+    print("edit them, then point arrc at them (--config before the command, --knowledge after it):")
+    print(f'  arrc --config {config} run "pick up the screwdriver and place it on the tray" --knowledge {knowledge}')
+    print(f"  or once for the shell: export ARRC_CONFIG={config} ARRC_KNOWLEDGE={knowledge}")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------------ parser
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="arrc", description=__doc__.splitlines()[0] if __doc__ else None)
-    parser.add_argument("--config", metavar="DIR", help="config folder (default: $ARRC_CONFIG or ./config)")
+    parser.add_argument("--config", metavar="DIR",
+                        help="config folder (default: $ARRC_CONFIG, else the shipped defaults; see arrc init)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    from arrc_bt.planners.commands import add_kb_parser, add_plan_arguments
+    _add_review_commands(sub)
+    _add_run_command(sub)
+    _add_plan_command(sub)
+    from arrc_bt.planners.commands import add_kb_parser
 
+    add_kb_parser(sub).set_defaults(func=cmd_kb)
+    _add_sim_commands(sub)
+    p = sub.add_parser("init", help="copy the shipped config/ and knowledge/ into DIR for you to edit")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--force", action="store_true", help="write into a non-empty DIR (your extra files are kept)")
+    p.set_defaults(func=cmd_init, needs_config=False)
+    return parser
+
+
+def _add_review_commands(sub: Any) -> None:
+    """What a person uses before anything moves: validate, render, schema, actions."""
     p = sub.add_parser("validate", help="check a plan file against the schema and the cell's limits")
     p.add_argument("plan", help="plan JSON file")
     p.add_argument("--json", action="store_true", help="print the plan with defaults filled in")
@@ -219,13 +273,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dot", metavar="FILE", help="also write Graphviz dot")
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("run", help="plan and execute an instruction on the simulated cell")
+    p = sub.add_parser("schema", help="print the plan JSON Schema as handed to an LLM")
+    p.add_argument("--full", action="store_true", help="include the limit annotations the validator uses")
+    p.set_defaults(func=cmd_schema)
+
+    p = sub.add_parser("actions", help="list the action vocabulary: parameters, units, bounds, the risk each "
+                                       "step is flagged for, the success condition it establishes")
+    p.set_defaults(func=cmd_actions)
+
+
+def _add_run_command(sub: Any) -> None:
+    from arrc_bt.planners.commands import add_plan_arguments
+
+    backends = "; ".join(f"{b.name}: {b.doc}" for b in BACKENDS.values())
+    p = sub.add_parser("run", help="plan and execute an instruction on a cell (default: the simulated one)")
     p.add_argument("instruction", nargs="?", help='e.g. "pick up the screwdriver and place it on the tray"')
     p.add_argument("--plan", metavar="FILE", help="execute this reviewed plan exactly as written (no planner)")
+    p.add_argument("--backend", default=DEFAULT_BACKEND, metavar="NAME",
+                   help=f"the cell to drive (default {DEFAULT_BACKEND}; {backends})")
     p.add_argument("--scene", default="default", help="scene name from config/scenes (default: default)")
     p.add_argument("--seed", type=int, default=0, help="seed of randomised scenes (default 0)")
     add_plan_arguments(p)
     p.add_argument("--max-replans", type=int, metavar="N", help="replanning budget (default: config)")
+    p.add_argument("--max-ticks", type=int, metavar="N", help="stop after N control ticks (exit 1; default: "
+                                                               "the plan and retreat timeouts)")
     p.add_argument("--record", metavar="DIR", help="run record folder (default: runs/<timestamp>)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window (needs a display)")
     p.add_argument("--confirm", action="store_true", help="ask before steps the validator marks high-risk")
@@ -236,6 +307,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation ablation: loosen the rate caps (simulation only, printed loudly)")
     p.set_defaults(func=cmd_run)
 
+
+def _add_plan_command(sub: Any) -> None:
+    from arrc_bt.planners.commands import add_plan_arguments
+
     p = sub.add_parser("plan", help="retrieve and plan an instruction; print the plan and its tree (no motion)")
     p.add_argument("instruction")
     p.add_argument("--scene", help="plan with what the camera sees from home in this simulated scene")
@@ -243,8 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_plan_arguments(p)
     p.set_defaults(func=cmd_plan)
 
-    add_kb_parser(sub).set_defaults(func=cmd_kb)
 
+def _add_sim_commands(sub: Any) -> None:
+    """The twin's own commands: scene pictures and calibration against the simulated mount."""
     p = sub.add_parser("scene", help="simulated scenes")
     scene_sub = p.add_subparsers(dest="scene_command", required=True, metavar="SCENE_COMMAND")
     q = scene_sub.add_parser("show", help="write pictures and the object list of a scene")
@@ -263,12 +339,6 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--write", action="store_true", help="write the result into config/camera.yaml")
     q.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("schema", help="print the plan JSON Schema as handed to an LLM")
-    p.add_argument("--full", action="store_true", help="include the limit annotations the validator uses")
-    p.set_defaults(func=cmd_schema)
-
-    return parser
-
 
 def main(argv: Sequence[str] | None = None) -> int:
     # Library chatter (model-loading progress bars, telemetry) would bury the tree and the summary.
@@ -278,7 +348,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if not getattr(args, "needs_config", True):
+            return int(args.func(args))
         cfg = load_config(args.config)
+        prepare(cfg)                    # the config's own action modules, and every action's keys checked
         return int(args.func(args, cfg))
     except ConfigError as err:
         print(f"arrc: configuration error:\n{err}", file=sys.stderr)
@@ -288,7 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for issue in err.err.issues:
             print(f"  - {issue}", file=sys.stderr)
         return EXIT_USAGE
-    except UsageError as err:
+    except (UsageError, BackendError) as err:
         print(f"arrc: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KnowledgeError as err:

@@ -338,7 +338,7 @@ def grasp_from_tag(spec: ObjectSpec, T_world_tag: np.ndarray) -> np.ndarray:
     """The grasp TCP pose (4x4, mm) in the world from an observed tag pose, using the object's hints.
 
     Assumes the object rests upright (the usual case on the table): only the tag's yaw is trusted, since a
-    top-down view determines tilt poorly (FIELD_NOTES §6); the height comes from the tag's z.
+    top-down view determines tilt poorly (docs/CELL.md §4); the height comes from the tag's z.
     """
     T_obj_tag = spec.tag_in_object()
     T_world_obj = np.asarray(T_world_tag, float) @ np.linalg.inv(T_obj_tag)

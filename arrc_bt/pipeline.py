@@ -1,9 +1,9 @@
 """The main path, top to bottom: instruction → plan → tree → ticks → record.
 
-:func:`run_task` is what ``arrc run`` does. It builds the cell (the PyBullet twin by default), retrieves
-knowledge and plans (or reads a reviewed plan file), compiles the plan into a guarded tree, ticks it at
-the control rate with the safety monitor watching every tick, and writes the run record, whatever happens:
-success, failure, an invalid plan, Ctrl-C.
+:func:`run_task` is what ``arrc run`` does. It builds the cell through :func:`arrc_bt.backends.make_cell`
+(the PyBullet twin by default), retrieves knowledge and plans (or reads a reviewed plan file), compiles the
+plan into a guarded tree, ticks it at the control rate with the safety monitor watching every tick, and
+writes the run record, whatever happens: success, failure, an invalid plan, Ctrl-C.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,14 +19,18 @@ from typing import Any
 import numpy as np
 
 from arrc_bt import kinematics as kin
+from arrc_bt.actions import REGISTRY, prepare
+from arrc_bt.backends import DEFAULT_BACKEND, get_backend, make_cell, sim_tools
 from arrc_bt.compiler import Compiler
 from arrc_bt.config import Config
 from arrc_bt.context import TaskContext
 from arrc_bt.executor import CellExecutor
 from arrc_bt.plan import Plan, Step, validate
+from arrc_bt.ports import Cell
 from arrc_bt.record import RunRecord, default_run_dir
 from arrc_bt.render import review_text
-from arrc_bt.runner import Runner, RunResult
+from arrc_bt.runner import Observer, Runner, RunResult
+from arrc_bt.success import TaskVerdict
 
 
 @dataclass
@@ -34,11 +38,12 @@ class RunOptions:
     """What ``arrc run`` was asked to do (see ``arrc run --help`` for each option)."""
 
     instruction: str = ""
+    backend: str = DEFAULT_BACKEND
     scene: str = "default"
     seed: int = 0
     planner: str = "offline"
     rag: bool = True
-    k: int = 8                        # entries retrieved (arrc_bt.planners.DEFAULT_K)
+    k: int | None = None              # entries retrieved; None: the configured default
     max_replans: int | None = None
     record_dir: Path | None = None
     gui: bool = False
@@ -70,7 +75,7 @@ class RunOutcome:
 class CellMonitor:
     """Adapts the safety monitor to the runner: polls the cell's ports once per tick."""
 
-    def __init__(self, monitor: Any, cell: Any):
+    def __init__(self, monitor: Any, cell: Cell):
         self.monitor, self.cell = monitor, cell
 
     def update(self, now: float) -> Any:
@@ -104,31 +109,36 @@ class Session:
 
     config: Config
     options: RunOptions
-    cell: Any
+    cell: Cell
     context: TaskContext
     executor: CellExecutor
     monitor: Any
     record: RunRecord
     timings: dict[str, float] = field(default_factory=dict)
+    tcp_trace: list[tuple[float, np.ndarray]] = field(default_factory=list)   # (t, TCP xyz mm), each tick
+    verdict: TaskVerdict | None = None
 
     @classmethod
     def open(cls, config: Config, options: RunOptions) -> Session:
         from arrc_bt.objects import load_objects
         from arrc_bt.perception import TagPerception
         from arrc_bt.safety import SafetyMode, SafetyMonitor
-        from arrc_bt.sim.cell import make_sim_cell
         from arrc_bt.world import WorldModel
 
         t = time.perf_counter()
-        mode = SafetyMode(caps_off=options.caps_off, backend="sim")
-        record = RunRecord(Path(options.record_dir) if options.record_dir else default_run_dir())
-        cell = make_sim_cell(config, scene=options.scene, seed=options.seed, gui=options.gui,
-                             renderer=options.renderer)
-        context = TaskContext.create(cell.clock, world=WorldModel.from_config(config))
-        context.events.subscribe(record.event)
-        monitor = SafetyMonitor(config, mode=mode)
-        executor = CellExecutor(cell, config, context, TagPerception.from_config(config),
-                                load_objects(config.objects_file), mode, monitor)
+        prepare(config)              # the config's own action modules, and every bound the actions need
+        cell = open_cell(config, options)
+        try:
+            mode = SafetyMode.for_cell(cell, caps_off=options.caps_off)
+            record = RunRecord(Path(options.record_dir) if options.record_dir else default_run_dir())
+            context = TaskContext.create(cell.clock, world=WorldModel.from_config(config))
+            context.events.subscribe(record.event)
+            monitor = SafetyMonitor(config, mode=mode)
+            executor = CellExecutor(cell, config, context, TagPerception.from_config(config),
+                                    load_objects(config.objects_file), mode, monitor, actions=REGISTRY)
+        except BaseException:
+            cell.close()
+            raise
         session = cls(config, options, cell, context, executor, monitor, record)
         session.timings["startup_s"] = time.perf_counter() - t
         return session
@@ -142,11 +152,17 @@ class Session:
         compiler = Compiler(self.config, self.executor, self.context, gate)
         return compiler.compile(plan, replanner, self.options.max_replans)
 
-    def runner(self, task: Any, say: Callable[[str], None] | None = None) -> Runner:
-        """A runner wired to the monitor, the trace, the snapshots file and (optionally) progress lines."""
+    def runner(self, task: Any, say: Callable[[str], None] | None = None,
+               observers: Sequence[Observer] = ()) -> Runner:
+        """A runner wired to the monitor, the trace, the snapshots file and progress lines (with ``say``).
+
+        ``observers`` watch each tick after those (e.g. a film of the run).
+        """
+        watch: list[Observer] = [_sampler(self.cell, self.config, self.record, self.period, self.tcp_trace)]
+        if say is not None:
+            watch.append(_progress(say))
         return Runner(task, self.cell.advance, self.period, monitor=CellMonitor(self.monitor, self.cell),
-                      sample=_sampler(self.cell, self.config, self.record, self.period),
-                      on_tick=_progress(say) if say else None, on_interrupt=self.executor.hold,
+                      observers=[*watch, *observers], on_interrupt=self.executor.hold,
                       on_snapshot=lambda snap: self.record.snapshot(snap.text))
 
     def max_ticks(self) -> int:
@@ -155,15 +171,26 @@ class Session:
 
     def finish(self, plan: Plan | None, status: str, reason: str, result: RunResult | None,
                wall0: float) -> dict[str, Any]:
-        return _finish(self.record, self.config, self.cell, self.context, self.monitor, plan, status, reason,
-                       result, self.timings, wall0, self.options)
+        summary = _finish(self.record, self.config, self.cell, self.context, self.monitor, plan, status, reason,
+                          result, self.timings, wall0, self.options, self.verdict)
+        return summary
 
     def close(self) -> None:
         self.cell.close()
 
 
+def open_cell(config: Config, options: RunOptions) -> Cell:
+    """The cell of ``options.backend``, given the run options that backend takes (sim: scene, seed, gui, renderer).
+
+    Raises:
+        arrc_bt.backends.BackendError: an unknown backend, or one that cannot load here.
+    """
+    row = get_backend(options.backend)
+    return make_cell(config, row.name, **{name: getattr(options, name) for name in row.run_options})
+
+
 def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = print) -> RunOutcome:
-    """Run one instruction (or plan file) on the simulated cell and write its record.
+    """Run one instruction (or plan file) on the chosen cell and write its record.
 
     Args:
         config: the loaded configuration.
@@ -171,7 +198,7 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
         say: where progress lines go (the CLI prints; tests collect).
 
     Returns:
-        The outcome; ``success`` is judged by the simulator's ground truth, not by the tree alone.
+        The outcome; in simulation ``success`` is judged by the simulator's ground truth, not by the tree alone.
 
     Raises:
         Exception: only for faults of our own (a bug, a broken install); the record is written first.
@@ -180,47 +207,12 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
     if options.caps_off:
         say("!!! SAFETY CAPS OFF: evaluation ablation, simulation only !!!")
     session = Session.open(config, options)
-    timings, record = session.timings, session.record
     plan: Plan | None = None
     result: RunResult | None = None
-    video: Any = None
     status, reason = "FAILURE", ""
     try:
-        t = time.perf_counter()
-        planning: Any = None
-        if options.plan_file is not None:
-            plan = validate(Path(options.plan_file).read_text(encoding="utf-8"), config)
-            record.plan(plan, note=f"from {options.plan_file}")
-            record.prompt(f"(no planner: the plan was read from {options.plan_file} and validated)\n")
-            say(f"plan: {options.plan_file} (validated, no planner)")
-        else:
-            planning = _planning(config, options, session.context, record, say)
-            timings["planner_setup_s"] = time.perf_counter() - t
-            try:
-                plan = planning.first_plan()
-            finally:
-                timings.update(planning.timings)
-
-        t = time.perf_counter()
-        task = session.compile(plan, None if planning is None else planning.replanner())
-        timings["compile_s"] = time.perf_counter() - t
-        say(review_text(task.root, plan).rstrip())
-
-        runner = session.runner(task, say)
-        if options.video is not None:
-            from arrc_bt.video import VideoRecorder
-
-            video = VideoRecorder(session.cell, options.video)
-            trace = runner.sample
-
-            def sample() -> None:
-                trace()
-                video.sample()
-
-            runner.sample = sample
-        t = time.perf_counter()
-        result = runner.run(max_ticks=session.max_ticks())
-        timings["execution_s"] = time.perf_counter() - t
+        plan, planning = _first_plan(session, say)
+        result = _execute(session, plan, planning, say)
         status, reason = result.status, result.reason
     except KeyboardInterrupt:
         session.executor.hold()
@@ -232,22 +224,64 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
         session.executor.hold()
         reason = f"invalid plan: {exc}" if isinstance(exc, PlanError) else f"{type(exc).__name__}: {exc}"
         if not isinstance(exc, (PlanError, PlannerError)):
-            record.event({"t": session.cell.clock.now(), "event": "error", "error": reason})
-            session.finish(plan, "ERROR", reason, result, wall0)
-            session.close()
+            _fail_hard(session, plan, result, wall0, reason)
             raise
+    try:
+        session.verdict = _judge(session, status)
+    except Exception as exc:          # a broken success hook (e.g. a user's action module): keep the record
+        _fail_hard(session, plan, result, wall0, f"judging the task failed: {type(exc).__name__}: {exc}")
+        raise
+    success, status, reason = _outcome(status, reason, session.verdict)
+    summary = session.finish(plan, status, reason, result, wall0)
+    session.close()
+    return RunOutcome(success=success, reason=reason, record_dir=session.record.folder, summary=summary,
+                      result=result)
+
+
+def _fail_hard(session: Session, plan: Plan | None, result: RunResult | None, wall0: float, reason: str) -> None:
+    """A fault of our own (a bug, a broken install): write the record as ERROR and release the cell."""
+    session.record.event({"t": session.cell.clock.now(), "event": "error", "error": reason})
+    session.finish(plan, "ERROR", reason, result, wall0)
+    session.close()
+
+
+def _first_plan(session: Session, say: Callable[[str], None]) -> tuple[Plan, Any]:
+    """The plan to run, read from ``--plan`` (validated, no planner) or planned; and the planning, if any."""
+    options, record, timings = session.options, session.record, session.timings
+    if options.plan_file is not None:
+        plan = validate(Path(options.plan_file).read_text(encoding="utf-8"), session.config)
+        record.plan(plan, note=f"from {options.plan_file}")
+        record.prompt(f"(no planner: the plan was read from {options.plan_file} and validated)\n")
+        say(f"plan: {options.plan_file} (validated, no planner)")
+        return plan, None
+    t = time.perf_counter()
+    planning = _planning(session.config, options, session.context, record, say)
+    timings["planner_setup_s"] = time.perf_counter() - t
+    try:
+        return planning.first_plan(), planning
+    finally:
+        timings.update(planning.timings)
+
+
+def _execute(session: Session, plan: Plan, planning: Any, say: Callable[[str], None]) -> RunResult:
+    """Compile, show the tree, and tick it to the end (filming it with ``--video``)."""
+    t = time.perf_counter()
+    task = session.compile(plan, None if planning is None else planning.replanner())
+    session.timings["compile_s"] = time.perf_counter() - t
+    say(review_text(task.root, plan).rstrip())
+    video = None
+    if session.options.video is not None:
+        video = sim_tools().video_recorder(session.cell, session.options.video)
+    try:
+        runner = session.runner(task, say, observers=[video] if video is not None else ())
+        t = time.perf_counter()
+        result = runner.run(max_ticks=session.max_ticks())
+        session.timings["execution_s"] = time.perf_counter() - t
+        return result
     finally:
         if video is not None:
             video.close()
-            say(f"video: {options.video} ({video.frames} frames)")
-    success, judged = _judge(session.cell, session.context, plan, status)
-    if status == "SUCCESS":
-        if not success:
-            status = "FAILURE"
-        reason = judged
-    summary = session.finish(plan, status, reason, result, wall0)
-    session.close()
-    return RunOutcome(success=success, reason=reason, record_dir=record.folder, summary=summary, result=result)
+            say(f"video: {session.options.video} ({video.frames} frames)")
 
 
 def _planning(config: Config, options: RunOptions, context: TaskContext, record: RunRecord,
@@ -257,15 +291,18 @@ def _planning(config: Config, options: RunOptions, context: TaskContext, record:
     return Planning.create(config, options, context, record, say)
 
 
-def _sampler(cell: Any, config: Config, record: RunRecord, period: float) -> Callable[[], None]:
+def _sampler(cell: Cell, config: Config, record: RunRecord, period: float,
+             tcp_trace: list[tuple[float, np.ndarray]]) -> Observer:
+    """Each tick: one trace.csv row, and the TCP sample the success judge reads (``hovering``)."""
     offset = tuple(config.gripper.tcp_offset_mm)
     last: list[np.ndarray] = []
 
-    def sample() -> None:
+    def sample(runner: Runner) -> None:
         q = np.asarray(cell.arm.joint_positions(), dtype=float)
         p = kin.fk(q, offset)[:3, 3]
         speed = float(np.linalg.norm(p - last[0]) / period) if last else 0.0
         last[:] = [p]
+        tcp_trace.append((cell.clock.now(), p))
         g = cell.gripper.state()
         record.trace([cell.clock.now(), *map(float, p), *map(float, np.degrees(q)), float(g.width_mm),
                       float(g.load), speed])
@@ -273,7 +310,7 @@ def _sampler(cell: Any, config: Config, record: RunRecord, period: float) -> Cal
     return sample
 
 
-def _progress(say: Callable[[str], None]) -> Callable[[Runner], None]:
+def _progress(say: Callable[[str], None]) -> Observer:
     state = {"node": None}
 
     def on_tick(runner: Runner) -> None:
@@ -286,47 +323,62 @@ def _progress(say: Callable[[str], None]) -> Callable[[Runner], None]:
     return on_tick
 
 
-def _judge(cell: Any, context: TaskContext, plan: Plan | None, status: str) -> tuple[bool, str]:
-    """Did the task succeed, by the simulator's ground truth (not by the tree's word)?"""
-    if plan is None or status != "SUCCESS":
-        return False, ""
-    gt = cell.ground_truth
-    final = context.data.get("plans", [plan])[-1]
-    place = [s for s in final.steps if s.action == "PLACE_ON"]
-    grasp = [s for s in final.steps if s.action == "DESCEND_TO_GRASP"]
-    if place and grasp:
-        obj, dest = grasp[-1].target, place[-1].target
-        if gt is not None and not gt.in_tray(obj):
-            return False, f"the tree finished but '{obj}' is not resting in the {dest} (ground truth)"
-        return True, f"'{obj}' rests in the {dest} (ground truth)" if gt is not None else ""
-    return True, ""
+def _judge(session: Session, status: str) -> TaskVerdict | None:
+    """Did the task do what it declared, by the world (ground truth in the twin), not by the tree's word?
+
+    The conditions are the final plan's declared ``success`` (from its task template) plus whatever its steps
+    establish that it did not declare: a declaration adds or tightens, never replaces, so a plan cannot grade
+    itself. A condition that needs ground truth on a backend without it is reported as not judged.
+    """
+    from arrc_bt import success
+
+    if not session.context.state.plans or status == "ERROR":
+        return None
+    cell, config = session.cell, session.config
+    declarations, source = success.for_plan(session.context.state.plans[-1], settings=config.success)
+    q = np.asarray(cell.arm.joint_positions(), dtype=float)
+    offset = tuple(config.gripper.tcp_offset_mm)
+    inputs = success.JudgeInputs(
+        truth=cell.ground_truth, objects=session.executor.objects, world=session.context.world,
+        tcp=kin.fk(q, offset), now=cell.clock.now(), tcp_trace=session.tcp_trace,
+        home_tcp=kin.fk(np.radians(config.robot.poses.home_joints_deg), offset), settings=config.success)
+    return success.judge(declarations, inputs, source)
 
 
-def _finish(record: RunRecord, config: Config, cell: Any, context: TaskContext, monitor: Any, plan: Plan | None,
+def _outcome(status: str, reason: str, verdict: TaskVerdict | None) -> tuple[bool, str, str]:
+    """``(success, status, reason)``: a finished tree succeeds only when its declared condition holds."""
+    if status != "SUCCESS":
+        return False, status, reason
+    if verdict is None:
+        return True, status, reason
+    if verdict.ok is False:
+        return False, "FAILURE", f"the tree finished but the task did not: {verdict.text()}"
+    return True, status, verdict.text()       # ok None: nothing could be judged here; the text says why
+
+
+def _finish(record: RunRecord, config: Config, cell: Cell, context: TaskContext, monitor: Any, plan: Plan | None,
             status: str, reason: str, result: RunResult | None, timings: dict[str, float], wall0: float,
-            options: RunOptions) -> dict[str, Any]:
+            options: RunOptions, verdict: TaskVerdict | None = None) -> dict[str, Any]:
+    from arrc_bt.knowledge import kb_dir
+
     now = cell.clock.now()
-    gt = cell.ground_truth
-    truth = {}
-    if gt is not None:
-        for label in gt.labels():
-            xyz, quat = gt.object_pose(label)
-            truth[label] = {"position_mm": [round(float(v), 2) for v in xyz],
-                            "quaternion_xyzw": [round(float(v), 5) for v in quat]}
-            with contextlib.suppress(KeyError, ValueError):
-                truth[label]["tag_position_mm"] = [round(float(v), 2) for v in gt.tag_world_pose(label)[:3, 3]]
+    state = context.state
     summary = {
         "instruction": options.instruction,
         "plan_file": str(options.plan_file) if options.plan_file else None,
+        "backend": cell.backend,
         "scene": options.scene,
         "seed": options.seed,
+        "config_dir": str(config.root),
+        "knowledge_dir": None if options.plan_file else str(kb_dir(options.knowledge)),
         "planner": "plan-file" if options.plan_file else options.planner,
         "rag": options.rag,
         "success": status == "SUCCESS",
         "status": status,
         "reason": reason,
+        "check": verdict.to_json() if verdict is not None else None,
         "plan_valid": plan is not None,
-        "plan_versions": len(context.data.get("plans", [])),
+        "plan_versions": len(state.plans),
         "replans": len(context.events.of_kind("replan")),
         "ticks": result.ticks if result else 0,
         "sim_time_s": round(now, 3),
@@ -335,11 +387,26 @@ def _finish(record: RunRecord, config: Config, cell: Any, context: TaskContext, 
         "safety": monitor.report(),
         "failures": [f.to_json() for f in context.failures],
         "world": context.world.summary(now) if context.world is not None else [],
-        "ground_truth": truth,
-        "planning": context.data.get("planning_stats", {}),
+        "ground_truth": _truth_json(cell),
+        "planning": state.planning.to_json(),
     }
     record.finish(summary)
     return summary
+
+
+def _truth_json(cell: Cell) -> dict[str, Any]:
+    """Where every object really is (simulation only; empty on hardware)."""
+    gt = cell.ground_truth
+    truth: dict[str, Any] = {}
+    if gt is None:
+        return truth
+    for label in gt.labels():
+        xyz, quat = gt.object_pose(label)
+        truth[label] = {"position_mm": [round(float(v), 2) for v in xyz],
+                        "quaternion_xyzw": [round(float(v), 5) for v in quat]}
+        with contextlib.suppress(KeyError, ValueError):
+            truth[label]["tag_position_mm"] = [round(float(v), 2) for v in gt.tag_world_pose(label)[:3, 3]]
+    return truth
 
 
 def _mm(v: float | None) -> str:

@@ -1,9 +1,9 @@
-"""The four ports the executor sees: Arm, Gripper, Camera and Clock.
+"""The ports the executor sees: Arm, Gripper, Camera and Clock, and the :class:`Cell` that bundles them.
 
 One compiled tree runs on the PyBullet twin or on the real cell because executor actions touch nothing
-else. The simulator (``arrc_bt.sim``) implements these protocols, and so will the hardware adapters (xArm
-SDK, Dynamixel, RealSense; not written yet); a :class:`Cell` bundles one implementation of each with the
-call that advances time.
+else. Every backend (the simulator in ``arrc_bt.sim``; the hardware adapters for the xArm SDK, Dynamixel and
+RealSense next) subclasses :class:`Cell` and is built by :func:`arrc_bt.backends.make_cell`; the core never
+imports a backend itself.
 
 Units: joint angles in radians, lengths in millimetres, gripper speed and force in the gripper SDK's units,
 time in seconds of the cell's :class:`Clock` (sim time in simulation).
@@ -11,8 +11,9 @@ time in seconds of the cell's :class:`Clock` (sim time in simulation).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -130,23 +131,115 @@ class Camera(Protocol):
     def capture(self) -> Frame: ...
 
 
-@dataclass
-class Cell:
-    """One implementation of each port plus the call that moves time forward by one control period.
+@runtime_checkable
+class GroundTruth(Protocol):
+    """The simulator's oracle: what really is where (mm, robot base frame). Absent on hardware.
 
-    ``advance(dt)`` steps physics in simulation and sleeps to the next period on hardware. ``ground_truth``
-    is the simulator's oracle (object poses, contacts) and is None on hardware. ``close`` releases devices.
+    Only evaluation reads it (the success judge, the run summary, tests); nothing on the execution path may,
+    or the twin would know more than the real cell can.
     """
 
-    arm: Arm
-    gripper: Gripper
-    camera: Camera
-    clock: Clock
-    advance: Callable[[float], None]
-    backend: str = "sim"
-    ground_truth: Any = None
-    close: Callable[[], None] = field(default=lambda: None)
+    def labels(self) -> list[str]:
+        """The scene's object labels."""
+        ...
+
+    def spec(self, label: str) -> Any:
+        """The object's :class:`arrc_bt.objects.ObjectSpec`."""
+        ...
+
+    def object_T(self, label: str) -> np.ndarray:
+        """4x4 pose (mm) of the object frame (footprint centre on its resting surface, z up)."""
+        ...
+
+    def object_pose(self, label: str) -> tuple[np.ndarray, np.ndarray]:
+        """(xyz_mm, quaternion x, y, z, w) of the object frame."""
+        ...
+
+    def tag_world_pose(self, label: str) -> np.ndarray:
+        """4x4 pose (mm) of the object's tag; raises ValueError when it has none."""
+        ...
+
+    def contacts(self, label: str) -> list[str]:
+        """What the object touched in the last physics step: labels, ``"table"``, ``"robot"``."""
+        ...
+
+    def held(self, label: str) -> bool:
+        """The robot touches the object and the table does not."""
+        ...
+
+    def lifted(self, label: str, min_mm: float = 20.0) -> bool:
+        """The object is at least ``min_mm`` above where it rested when the scene settled."""
+        ...
+
+
+class Cell(ABC):
+    """One implementation of each port plus the call that moves time forward by one control period.
+
+    Each backend subclasses it (``arrc_bt.sim.cell.SimCell``; the real cell next) and is built by
+    :func:`arrc_bt.backends.make_cell`, so nothing downstream knows which one it drives. A cell is a context
+    manager: ``with make_cell(config) as cell: ...`` releases its devices whatever happens.
+
+    Attributes:
+        arm, gripper, camera, clock: the ports.
+        backend: the backend's name in :data:`arrc_bt.backends.BACKENDS` (``"sim"``, ...).
+    """
+
+    backend: str = ""
+
+    def __init__(self, arm: Arm, gripper: Gripper, camera: Camera, clock: Clock):
+        self.arm, self.gripper, self.camera, self.clock = arm, gripper, camera, clock
+
+    @abstractmethod
+    def advance(self, dt: float) -> None:
+        """Move time forward by ``dt`` seconds: step physics in simulation, sleep to the next period on hardware."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the devices (or the physics client). Safe to call twice."""
+
+    @property
+    @abstractmethod
+    def is_hardware(self) -> bool:
+        """True when commands move a real arm (the safety mode refuses ``caps_off`` then)."""
+
+    @property
+    def ground_truth(self) -> GroundTruth | None:
+        """The simulator's oracle; None on hardware, where nobody knows the truth."""
+        return None
+
+    def __enter__(self) -> Cell:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class PortCell(Cell):
+    """A cell assembled from ports you already hold: scripted ports in tests and examples, an adapter being written.
+
+    Args:
+        arm, gripper, camera, clock: the ports.
+        advance: what moving time by ``dt`` means (e.g. ``ManualClock.advance``).
+        backend: the name reported in records and to the safety mode.
+        hardware: whether the ports drive a real device (default: any backend but ``"sim"``, which is the
+            safe assumption for the caps-off check).
+        close: releases the ports.
+    """
+
+    def __init__(self, arm: Any, gripper: Any, camera: Any, clock: Clock, advance: Callable[[float], None],
+                 backend: str = "ports", hardware: bool | None = None, close: Callable[[], None] | None = None):
+        super().__init__(arm, gripper, camera, clock)
+        self.backend = backend
+        self._advance, self._close = advance, close
+        self._hardware = backend != "sim" if hardware is None else hardware
+
+    def advance(self, dt: float) -> None:
+        self._advance(dt)
+
+    def close(self) -> None:
+        if self._close is not None:
+            self._close()
 
     @property
     def is_hardware(self) -> bool:
-        return self.backend != "sim"
+        return self._hardware

@@ -1,8 +1,9 @@
 """The tick loop: the only loop in ARRC-BT.
 
 Each control period the runner (1) lets the safety monitor judge the cell's measured state, (2) ticks the
-tree once, (3) keeps a text snapshot when any node's status changed, (4) samples the trace and (5)
-advances the cell's clock by one period (stepping physics in simulation, sleeping on hardware). It stops
+tree once, (3) keeps a text snapshot when any node's status changed, (4) calls its observers (the trace,
+progress lines, a film: whatever watches the run from outside, each a plain callable) and (5) advances the
+cell's clock by one period (stepping physics in simulation, sleeping on hardware). It stops
 when the root finishes, when a tick budget runs out, or on Ctrl-C, in which case it stops the tree (which
 cancels the running action) and calls ``on_interrupt`` so the arm holds still.
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 import py_trees
 from py_trees.common import Status
@@ -38,6 +39,10 @@ class RunResult:
     reason: str = ""
 
 
+#: What watches the run: called with the runner after every tick, in the order given.
+Observer: TypeAlias = Callable[["Runner"], None]
+
+
 class Monitor(Protocol):
     """What the runner needs from the safety monitor: a verdict on each tick (None when all is well)."""
 
@@ -53,8 +58,7 @@ class Runner:
         advance: moves the cell's clock forward by ``period_s`` (``Cell.advance``).
         period_s: the control period.
         monitor: the runtime safety monitor; its first violation is stored in the context.
-        sample: called after each tick to record the trace (time, TCP, joints, gripper).
-        on_tick: called after each tick with the runner (progress display).
+        observers: called after each tick with the runner, in order (the trace, progress lines, a film).
         on_interrupt: called on Ctrl-C after the tree is stopped (hold the arm).
         on_snapshot: called with each new snapshot as it is taken (the run record writes it at once).
     """
@@ -63,8 +67,7 @@ class Runner:
     advance: Callable[[float], None]
     period_s: float
     monitor: Monitor | None = None
-    sample: Callable[[], None] | None = None
-    on_tick: Callable[[Runner], None] | None = None
+    observers: list[Observer] = field(default_factory=list)
     on_interrupt: Callable[[], None] | None = None
     on_snapshot: Callable[[Snapshot], None] | None = None
     snapshots: list[Snapshot] = field(default_factory=list)
@@ -84,7 +87,7 @@ class Runner:
         return self.task.root.status
 
     def tick(self) -> Status:
-        """One control period: monitor, tick, snapshot, sample, advance."""
+        """One control period: monitor, tick, snapshot, observers, advance."""
         ctx = self.context
         now = ctx.clock.now()
         if self.monitor is not None and ctx.violation is None:
@@ -95,10 +98,8 @@ class Runner:
         self.task.tree.tick()
         self.tick_count += 1
         self._snapshot_if_changed(now)
-        if self.sample is not None:
-            self.sample()
-        if self.on_tick is not None:
-            self.on_tick(self)
+        for observe in self.observers:
+            observe(self)
         if self.status in (Status.RUNNING, Status.INVALID):
             self.advance(self.period_s)
         return self.status

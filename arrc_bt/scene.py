@@ -240,14 +240,7 @@ def load_scene_spec(path: str | Path, library: ObjectLibrary, config: Config) ->
         used.setdefault(name, key)
 
     def region_ok(key: str, region: Region | None) -> None:
-        if region is None:
-            return
-        t = library.table
-        for corner in ((region.x_mm[0], region.y_mm[0]), (region.x_mm[1], region.y_mm[1])):
-            if not t.contains_xy(corner):
-                problems.append((key, f"region corner {list(corner)} is off the table "
-                                      f"(centre {list(t.center_xy_mm)}, size {list(t.size_mm[:2])})"))
-                return
+        problems.extend(_region_problems(key, region, library))
 
     region_ok("region", spec.region)
     placed: list[tuple[str, PlacedObject]] = []
@@ -257,16 +250,7 @@ def load_scene_spec(path: str | Path, library: ObjectLibrary, config: Config) ->
             continue
         once(f"{key}.object", fx.object)
         p = PlacedObject(fx.object, library[fx.object], tuple(fx.xy_mm), fx.yaw_deg)
-        corner = _off_table(p, library)
-        if corner is not None:
-            problems.append((f"{key}.xy_mm", f"{fx.object!r} at {list(fx.xy_mm)} hangs off the table "
-                                             f"(corner at {np.round(corner, 1).tolist()} mm)"))
-        for other_key, q in placed:
-            g = clearance_mm(p, q)
-            if g < 0:
-                problems.append((f"{key}.xy_mm", f"{fx.object!r} overlaps {q.label!r} ({other_key}) by "
-                                                 f"{-g:.1f} mm"))
-        problems += _reach_problems(f"{key}", p, library, config)
+        problems += _placement_problems(key, p, placed, library, config)
         placed.append((key, p))
     for i, rp in enumerate(spec.random):
         key = f"random[{i}]"
@@ -281,6 +265,33 @@ def load_scene_spec(path: str | Path, library: ObjectLibrary, config: Config) ->
     if problems:
         raise ConfigError(path, problems)
     return spec
+
+
+def _region_problems(key: str, region: Region | None, library: ObjectLibrary) -> list[tuple[str, str]]:
+    """A region must lie on the table."""
+    if region is None:
+        return []
+    t = library.table
+    for corner in ((region.x_mm[0], region.y_mm[0]), (region.x_mm[1], region.y_mm[1])):
+        if not t.contains_xy(corner):
+            return [(key, f"region corner {list(corner)} is off the table "
+                          f"(centre {list(t.center_xy_mm)}, size {list(t.size_mm[:2])})")]
+    return []
+
+
+def _placement_problems(key: str, p: PlacedObject, placed: list[tuple[str, PlacedObject]], library: ObjectLibrary,
+                        config: Config) -> list[tuple[str, str]]:
+    """A fixed placement must stand on the table, clear of the placements before it, its grasp in reach."""
+    problems: list[tuple[str, str]] = []
+    corner = _off_table(p, library)
+    if corner is not None:
+        problems.append((f"{key}.xy_mm", f"{p.label!r} at {list(p.xy_mm)} hangs off the table "
+                                         f"(corner at {np.round(corner, 1).tolist()} mm)"))
+    for other_key, q in placed:
+        g = clearance_mm(p, q)
+        if g < 0:
+            problems.append((f"{key}.xy_mm", f"{p.label!r} overlaps {q.label!r} ({other_key}) by {-g:.1f} mm"))
+    return problems + _reach_problems(key, p, library, config)
 
 
 def _reach_problems(key: str, p: PlacedObject, library: ObjectLibrary, config: Config) -> list[tuple[str, str]]:

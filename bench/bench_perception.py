@@ -37,7 +37,7 @@ import numpy as np
 
 from arrc_bt import kinematics as kin
 from arrc_bt.config import load_config
-from arrc_bt.perception import PerceptionOptions, TagPerception, hand_eye_matrix, tag_specs_from_objects
+from arrc_bt.perception import TagPerception, hand_eye_matrix, tag_specs_from_objects
 from arrc_bt.tags import tag_corners_mm
 from arrc_bt.world import WorldModel
 
@@ -115,7 +115,7 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
         views = random_views(config, targets, n_poses, rng, q_home)
         perception = TagPerception.from_config(config, options=options)
         world = WorldModel.from_config(config)
-        robot = cell.sim.robot
+        robot = cell.handles.robot
         pos_err, yaw_err, conf_wrong, fallback = [], [], 0, 0
         n_visible = n_detected = 0
         t_frame, t_capture, t_cpu = [], [], []
@@ -130,8 +130,8 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
             t_cpu.append(c2 - c1)
             t_capture.append(t1 - t0)
             t_frame.append(t2 - t1)
-            T_cam = cell.sim.camera.pose()
-            _, _, seg = render(cell.sim.client, cell.sim.renderer, frame.intrinsics, T_cam)
+            T_cam = cell.handles.camera.pose()
+            _, _, seg = render(cell.handles.client, cell.handles.renderer, frame.intrinsics, T_cam)
             vis = {lab for lab in labels if visible(cell, lab, T_cam, frame.intrinsics, seg, specs[lab])}
             n_visible += len(vis)
             for o in obs:
@@ -159,15 +159,16 @@ def run_case(config, name, noise_kw, n_poses, scene, seed, renderer, options):
             "fused_max": max(fused) if fused else math.nan,
             "ms_med": 1e3 * np.median(t_frame), "ms_p95": 1e3 * np.percentile(t_frame, 95),
             "cpu_ms": 1e3 * np.median(t_cpu),
-            "capture_ms": 1e3 * np.median(t_capture), "renderer": cell.sim.renderer,
+            "capture_ms": 1e3 * np.median(t_capture), "renderer": cell.handles.renderer,
         }
     finally:
         cell.close()
 
 
 def bench_calibration(config, seeds, n_views):
-    from arrc_bt.calibration import METHODS, calibrate_hand_eye_sim, solve_hand_eye
+    from arrc_bt.calibration import METHODS, solve_hand_eye
     from arrc_bt.config import MountConfig
+    from arrc_bt.sim.calibration import calibrate_hand_eye_sim
     from arrc_bt.sim.camera import CameraNoise
 
     base = config.camera.hand_eye
@@ -226,7 +227,7 @@ def main() -> None:
     if args.calibration:
         bench_calibration(config, args.seeds, args.views)
         return
-    opts = PerceptionOptions()
+    opts = config.perception
     if args.quad_sigma is not None:
         opts = replace(opts, quad_sigma=args.quad_sigma)
     if args.quad_decimate is not None:

@@ -34,7 +34,7 @@ def bench(renderer: str, frames: int, scene: str) -> dict:
     cell = make_sim_cell(config, scene, renderer=renderer)
     build_s = time.perf_counter() - t0
     try:
-        robot = cell.sim.robot
+        robot = cell.handles.robot
         home = np.radians(config.robot.poses.home_joints_deg)
         t0 = time.perf_counter()
         cell.camera.capture()
@@ -45,8 +45,8 @@ def bench(renderer: str, frames: int, scene: str) -> dict:
             t0 = time.perf_counter()
             cell.camera.capture()
             times.append(time.perf_counter() - t0)
-        noisy = SimCamera(cell.sim.client, config.camera, lambda: robot.link_pose_mm(robot.flange_link), cell.clock,
-                          renderer=cell.sim.renderer, noise=CameraNoise.realistic())
+        noisy = SimCamera(cell.handles.client, config.camera, lambda: robot.link_pose_mm(robot.flange_link), cell.clock,
+                          renderer=cell.handles.renderer, noise=CameraNoise.realistic())
         noise_times = []
         for _ in range(max(3, frames // 3)):
             t0 = time.perf_counter()
@@ -54,7 +54,7 @@ def bench(renderer: str, frames: int, scene: str) -> dict:
             noise_times.append(time.perf_counter() - t0)
         times.sort()
         return {
-            "renderer": cell.sim.renderer,
+            "renderer": cell.handles.renderer,
             "frames": frames,
             "build_cell_s": round(build_s, 3),
             "first_frame_ms": round(first_s * 1000, 1),
@@ -71,7 +71,7 @@ def _tags_at(cell, q: np.ndarray) -> set[int]:
     """Teleport the arm to ``q`` and return the tag ids the detector reads in the eye-in-hand frame."""
     from arrc_bt.sim.show import visible_tags
 
-    cell.sim.robot.reset_joints(q)
+    cell.handles.robot.reset_joints(q)
     return set(visible_tags(cell.camera.capture().color))
 
 
@@ -87,13 +87,13 @@ def margins(renderer: str, seeds: int = 10) -> None:
     views = dict(config.robot.scan.arc.views())
     cell = make_sim_cell(config, "occluded_screwdriver", renderer=renderer)
     try:
-        gt, c = cell.ground_truth, cell.sim.client
+        gt, c = cell.ground_truth, cell.handles.client
         body = gt.body_id("screwdriver")
         tag_id = gt.spec("screwdriver").tag.id
         pos0, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
         T = gt.object_T("screwdriver")
         axis = np.array([T[0, 0], T[1, 0], 0.0])            # the handle points out of the shelf along +x
-        print(f"occluded_screwdriver ({cell.sim.renderer}): slide the screwdriver along its axis "
+        print(f"occluded_screwdriver ({cell.handles.renderer}): slide the screwdriver along its axis "
               f"(+ = out of the shelf); {len(sweep)} sweep poses every 45 mm")
         for d in range(-70, 71, 10):
             pb.resetBasePositionAndOrientation(body, np.array(pos0) + axis * d / 1000.0, orn, physicsClientId=c)

@@ -2,7 +2,8 @@
 # Idempotent set-up of ARRC-BT in ./.venv. Safe to run again: it only installs what is missing or changed.
 #
 #   scripts/setup.sh          the simulator and the offline planner (what `arrc run` needs)
-#   scripts/setup.sh --dev    plus the test tools and the hardware SDKs (which the tests exercise on emulators)
+#   scripts/setup.sh --dev    plus the test tools (pytest, ruff, and setuptools, with which tests/test_package.py
+#                             builds the wheel offline) and the hardware SDKs (which the tests exercise on emulators)
 #
 # torch is installed first, as its CPU build: sentence-transformers would otherwise pull a multi-GB CUDA build.
 set -euo pipefail

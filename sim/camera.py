@@ -5,7 +5,7 @@ Rendering is PyBullet's: the EGL plugin (Mesa software GL, ~3x faster: bench/ben
 TinyRenderer.
 Both are driven by the same pinhole intrinsics as the real camera (``config/camera.yaml``), so perception
 code cannot tell the twin's frames from the device's by their geometry. The OpenGL projection built from
-the intrinsics needs a per-renderer sub-pixel shift (measured, FIELD_NOTES §7: TinyRenderer du=0, dv=1;
+the intrinsics needs a per-renderer sub-pixel shift (measured, docs/CELL.md §5: TinyRenderer du=0, dv=1;
 EGL du=dv=0.5) so that a point projects to the pixel the OpenCV model predicts.
 
 Depth is metric z along the optical axis (like the D435's aligned depth), 0 where invalid (outside the

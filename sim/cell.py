@@ -1,21 +1,23 @@
 """The whole simulated cell: table, tagged objects, the UF850 with its gripper and eye-in-hand camera, as one
-:class:`arrc_bt.ports.Cell`.
+:class:`SimCell` (the ``sim`` backend of :func:`arrc_bt.backends.make_cell`).
 
-``make_sim_cell`` connects PyBullet (DIRECT, or GUI when asked and a display exists), builds the scene's
-layout (``sim/scene.py``), loads the robot (``sim/robot.py``) at the home joints, mounts the camera on the
-flange and lets the objects settle, so the first frame shows a scene at rest. Physics runs at a fixed
-240 Hz; ``Cell.advance(dt)`` steps it (the robot's controllers run before every step) and moves the sim
-clock. The robot base is the world origin, so world == robot base frame (mm in every API here).
+``make_sim_cell`` connects PyBullet (DIRECT, or GUI when asked and a display exists), lays out the scene
+(:func:`arrc_bt.scene.load_layout`), builds its bodies (``sim/objects.py``), loads the robot (``sim/robot.py``)
+at the home joints, mounts the camera on the flange and lets the objects settle, so the first frame shows a
+scene at rest. Physics runs at a fixed 240 Hz; ``SimCell.advance(dt)`` steps it (the robot's controllers run
+before every step) and moves the sim clock. The robot base is the world origin, so world == robot base frame
+(mm in every API here).
 
-``Cell.ground_truth`` (:class:`GroundTruth`) is the simulator's oracle for tests and evaluation; nothing on
-the execution path may read it.
+``SimCell.ground_truth`` (:class:`arrc_bt.sim.ground_truth.GroundTruth`) is the simulator's oracle for tests
+and evaluation; nothing on the execution path may read it. ``SimCell.handles`` (:class:`SimHandles`) gives
+tests, benchmarks and pictures the PyBullet client, the robot and the scene.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,8 +27,10 @@ from arrc_bt.config import Config
 from arrc_bt.ports import Cell
 from arrc_bt.scene import Layout, load_layout
 from arrc_bt.sim.camera import CameraNoise, SimCamera, load_renderer, quiet_stdout
-from arrc_bt.sim.objects import BuiltObject, MeshDir, build_object, build_table, quat_to_matrix
+from arrc_bt.sim.ground_truth import GroundTruth
+from arrc_bt.sim.objects import BuiltObject, MeshDir, build_object, build_table
 from arrc_bt.sim.ports import PhysicsStepper, SimClock
+from arrc_bt.sim.robot import SimRobot, load_robot
 
 log = logging.getLogger(__name__)
 
@@ -34,157 +38,12 @@ log = logging.getLogger(__name__)
 SETTLE_S = 0.5
 
 
-def _T(pos_m, quat) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = quat_to_matrix(quat)
-    T[:3, 3] = np.asarray(pos_m, float) * 1000.0
-    return T
-
-
-class GroundTruth:
-    """What really is where (mm, world = robot base frame). For tests and evaluation only.
-
-    Args:
-        client: PyBullet client.
-        objects: the spawned objects by label.
-        robot_body: the robot's body id (contacts with it are reported as ``"robot"``).
-        table_body: the table slab's body id (reported as ``"table"``).
-        layout: the resolved scene.
-    """
-
-    def __init__(self, client: int, objects: dict[str, BuiltObject], robot_body: int | None, table_body: int,
-                 layout: Layout):
-        self._c = client
-        self._objects = objects
-        self._robot = robot_body
-        self._table = table_body
-        self.layout = layout
-        self._names = {b.body_id: label for label, b in objects.items()}
-        if robot_body is not None:
-            self._names[robot_body] = "robot"
-        self._names[table_body] = "table"
-        self._rest_z: dict[str, float] = {}
-
-    def _built(self, label: str) -> BuiltObject:
-        try:
-            return self._objects[label]
-        except KeyError:
-            raise KeyError(f"no object {label!r} in this scene (objects: {', '.join(self._objects)})") from None
-
-    def mark_rest(self) -> None:
-        """Remember every object's current height as its resting height (``lifted`` measures from it)."""
-        self._rest_z = {label: float(self.object_pose(label)[0][2]) for label in self._objects}
-
-    def labels(self) -> list[str]:
-        return list(self._objects)
-
-    def spec(self, label: str):
-        return self._built(label).spec
-
-    def body_id(self, label: str) -> int:
-        return self._built(label).body_id
-
-    def object_T(self, label: str) -> np.ndarray:
-        """4x4 pose (mm) of the object frame (footprint centre on its resting surface, z up)."""
-        b = self._built(label)
-        pos, orn = pb.getBasePositionAndOrientation(b.body_id, physicsClientId=self._c)
-        T_body = _T(pos, orn)
-        T_obj_body = np.eye(4)
-        T_obj_body[:3, 3] = b.com_in_object
-        return T_body @ np.linalg.inv(T_obj_body)
-
-    def object_pose(self, label: str) -> tuple[np.ndarray, np.ndarray]:
-        """(xyz_mm, quaternion x, y, z, w) of the object frame."""
-        from arrc_bt.sim.objects import matrix_to_quat
-
-        T = self.object_T(label)
-        return T[:3, 3].copy(), np.asarray(matrix_to_quat(T[:3, :3]))
-
-    def tag_world_pose(self, label: str) -> np.ndarray:
-        """4x4 pose (mm) of the object's tag in the detector's convention (x right, y down, z into the tag).
-
-        Raises:
-            ValueError: the object has no tag.
-        """
-        b = self._built(label)
-        if b.tag_in_body is None:
-            raise ValueError(f"{label!r} has no tag")
-        pos, orn = pb.getBasePositionAndOrientation(b.body_id, physicsClientId=self._c)
-        return _T(pos, orn) @ b.tag_in_body
-
-    def tilt_deg(self, label: str) -> float:
-        """Angle between the object's z axis and the world's (0 = upright)."""
-        R = self.object_T(label)[:3, :3]
-        return math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
-
-    def contacts(self, label: str) -> list[str]:
-        """Names of what ``label`` touched in the last physics step: labels, ``"table"``, ``"robot"`` (sorted)."""
-        b = self._built(label)
-        pts = pb.getContactPoints(bodyA=b.body_id, physicsClientId=self._c)
-        return sorted({self._names.get(p[2], f"body{p[2]}") for p in pts})
-
-    def held(self, label: str) -> bool:
-        """True when the robot touches the object and the table does not."""
-        c = self.contacts(label)
-        return "robot" in c and "table" not in c
-
-    def lifted(self, label: str, min_mm: float = 20.0) -> bool:
-        """True when the object is at least ``min_mm`` above where it rested when the scene settled."""
-        z = float(self.object_pose(label)[0][2])
-        return z - self._rest_z.get(label, z) >= min_mm
-
-    def in_tray(self, label: str, tray: str | None = None) -> bool:
-        """True when ``label`` rests inside the container ``tray`` (default: the scene's only container).
-
-        Inside means: its centre of mass lies over the tray's inner floor, its lowest point is below the
-        walls' top, and the robot is not holding it.
-        """
-        if tray is None:
-            trays = [k for k, b in self._objects.items() if b.spec.container is not None]
-            if len(trays) != 1:
-                raise ValueError(f"name the tray: this scene has containers {trays}")
-            tray = trays[0]
-        t = self._built(tray)
-        box = t.spec.container
-        if box is None:
-            raise ValueError(f"{tray!r} is not a container")
-        if label == tray:
-            return False
-        b = self._built(label)
-        T_tray_world = np.linalg.inv(self.object_T(tray))
-        pos, _ = pb.getBasePositionAndOrientation(b.body_id, physicsClientId=self._c)
-        com = T_tray_world @ np.append(np.asarray(pos) * 1000.0, 1.0)
-        hx, hy = box.inner_size_mm[0] / 2, box.inner_size_mm[1] / 2
-        if not (abs(com[0]) <= hx and abs(com[1]) <= hy):
-            return False
-        lo, _hi = pb.getAABB(b.body_id, physicsClientId=self._c)
-        if lo[2] * 1000.0 > self.object_T(tray)[2, 3] + box.wall_height_mm:
-            return False
-        return "robot" not in self.contacts(label)
-
-    def summary(self) -> list[dict]:
-        """One line of facts per object: label, tag id, position (mm), tilt, in tray."""
-        trays = [k for k, b in self._objects.items() if b.spec.container is not None]
-        rows = []
-        for label, b in self._objects.items():
-            xyz, _ = self.object_pose(label)
-            rows.append({
-                "label": label,
-                "tag_id": b.spec.tag.id if b.spec.tag else None,
-                "role": b.spec.role,
-                "xyz_mm": [round(float(v), 1) + 0.0 for v in xyz],
-                "tilt_deg": round(self.tilt_deg(label), 1) + 0.0,
-                "in_tray": bool(len(trays) == 1 and self.in_tray(label)) if b.spec.container is None else None,
-            })
-        return rows
-
-
 @dataclass
 class SimHandles:
-    """Everything behind a sim :class:`Cell`, for tests, benchmarks and pictures (``cell.sim``)."""
+    """Everything behind a :class:`SimCell`, for tests, benchmarks and pictures (``cell.handles``)."""
 
     client: int
-    robot: object | None
+    robot: SimRobot | None
     camera: SimCamera
     stepper: PhysicsStepper
     layout: Layout
@@ -210,8 +69,48 @@ def _connect(gui: bool) -> tuple[int, bool]:
     return client, False
 
 
+class SimCell(Cell):
+    """The PyBullet twin as a :class:`arrc_bt.ports.Cell`.
+
+    Args:
+        handles: the PyBullet client, robot, camera, stepper and scene behind the ports.
+        ground_truth: the simulator's oracle.
+    """
+
+    backend = "sim"
+
+    def __init__(self, handles: SimHandles, ground_truth: GroundTruth):
+        robot = handles.robot
+        super().__init__(robot.arm if robot else None, robot.gripper if robot else None,  # type: ignore[arg-type]
+                         handles.camera, handles.stepper.clock)
+        self.handles = handles
+        self._truth = ground_truth
+        self._closed = False
+
+    @property
+    def ground_truth(self) -> GroundTruth:
+        return self._truth
+
+    @property
+    def is_hardware(self) -> bool:
+        return False
+
+    def advance(self, dt: float) -> None:
+        self.handles.stepper.advance(dt)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            with quiet_stdout():  # the EGL plugin says goodbye on stdout
+                pb.disconnect(physicsClientId=self.handles.client)
+        finally:
+            self.handles.meshes.cleanup()
+
+
 def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bool = False, renderer: str = "auto",
-                  camera_noise: CameraNoise | None = None, with_robot: bool = True) -> Cell:
+                  camera_noise: CameraNoise | None = None, with_robot: bool = True) -> SimCell:
     """Build the simulated cell for ``scene`` (``config/scenes/NAME.yaml``) drawn with ``seed``.
 
     Args:
@@ -225,7 +124,7 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
             scene pictures and tests that need no arm.
 
     Returns:
-        A :class:`Cell` whose ``sim`` attribute holds the :class:`SimHandles`.
+        A :class:`SimCell` at rest, the arm at the home joints.
 
     Raises:
         ConfigError: the scene or objects file is wrong.
@@ -236,65 +135,50 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
     try:
         rend = load_renderer(client, renderer, gui=gui_on)
         pb.setGravity(0, 0, -9.81, physicsClientId=client)
-        clock = SimClock()
-        stepper = PhysicsStepper(client, clock)
+        stepper = PhysicsStepper(client, SimClock())
         table = build_table(client, layout.library.table)
-        objects: dict[str, BuiltObject] = {}
-        for placed in layout.objects:
-            T = placed.T_world_object(layout.library.table.top_z_mm)
-            if placed.spec.role != "obstacle":
-                T[2, 3] += 0.5  # spawn a hair above the table so nothing starts interpenetrating
-            objects[placed.label] = build_object(client, placed.label, placed.spec, T, meshes)
-        robot = None
-        if with_robot:
-            from arrc_bt.sim.robot import load_robot
-
-            robot = load_robot(client, config)
-            robot.reset_joints(np.radians(config.robot.poses.home_joints_deg), config.gripper.stroke_mm[1])
-            stepper.before_step(robot.apply_controls)
-            def flange(r=robot) -> np.ndarray:
-                return r.link_pose_mm(r.flange_link)
-
-            joints = robot.arm.joint_positions
-        else:
-            from arrc_bt.kinematics import fk
-
-            q_home = np.radians(config.robot.poses.home_joints_deg)
-            T_home = fk(q_home)
-            def flange() -> np.ndarray:
-                return T_home
-
-            def joints() -> np.ndarray:
-                return q_home
-
-        camera = SimCamera(client, config.camera, flange, clock, joints=joints, renderer=rend, noise=camera_noise)
-        gt = GroundTruth(client, objects, robot.body_id if robot else None, table, layout)
+        objects = _build_objects(client, layout, meshes)
+        robot = _load_robot(client, config, stepper) if with_robot else None
+        flange, joints = _camera_mount(config, robot)
+        camera = SimCamera(client, config.camera, flange, stepper.clock, joints=joints, renderer=rend,
+                           noise=camera_noise)
+        truth = GroundTruth(client, objects, robot.body_id if robot else None, table, layout)
         stepper.step(round(SETTLE_S / stepper.dt))
-        gt.mark_rest()
+        truth.mark_rest()
     except BaseException:
         with quiet_stdout():
             pb.disconnect(physicsClientId=client)
         meshes.cleanup()
         raise
+    handles = SimHandles(client=client, robot=robot, camera=camera, stepper=stepper, layout=layout,
+                         objects=objects, table_body=table, renderer=rend, meshes=meshes)
+    return SimCell(handles, truth)
 
-    closed = False
 
-    def close() -> None:
-        nonlocal closed
-        if closed:
-            return
-        closed = True
-        try:
-            with quiet_stdout():  # the EGL plugin says goodbye on stdout
-                pb.disconnect(physicsClientId=client)
-        finally:
-            meshes.cleanup()
+def _build_objects(client: int, layout: Layout, meshes: MeshDir) -> dict[str, BuiltObject]:
+    objects: dict[str, BuiltObject] = {}
+    for placed in layout.objects:
+        T = placed.T_world_object(layout.library.table.top_z_mm)
+        if placed.spec.role != "obstacle":
+            T[2, 3] += 0.5  # spawn a hair above the table so nothing starts interpenetrating
+        objects[placed.label] = build_object(client, placed.label, placed.spec, T, meshes)
+    return objects
 
-    def advance(dt: float) -> None:
-        stepper.advance(dt)
 
-    cell = Cell(arm=robot.arm if robot else None, gripper=robot.gripper if robot else None, camera=camera,
-                clock=clock, advance=advance, backend="sim", ground_truth=gt, close=close)
-    cell.sim = SimHandles(client=client, robot=robot, camera=camera, stepper=stepper, layout=layout,  # type: ignore[attr-defined]
-                          objects=objects, table_body=table, renderer=rend, meshes=meshes)
-    return cell
+def _load_robot(client: int, config: Config, stepper: PhysicsStepper) -> SimRobot:
+    robot = load_robot(client, config)
+    robot.reset_joints(np.radians(config.robot.poses.home_joints_deg), config.gripper.stroke_mm[1])
+    stepper.before_step(robot.apply_controls)
+    return robot
+
+
+def _camera_mount(config: Config, robot: SimRobot | None) -> tuple[Callable[[], np.ndarray],
+                                                                   Callable[[], np.ndarray]]:
+    """Where the eye-in-hand camera hangs (the flange pose) and the joints it reports with each frame."""
+    if robot is not None:
+        return (lambda: robot.link_pose_mm(robot.flange_link)), robot.arm.joint_positions
+    from arrc_bt.kinematics import fk
+
+    q_home = np.radians(config.robot.poses.home_joints_deg)
+    T_home = fk(q_home)
+    return (lambda: T_home), (lambda: q_home)

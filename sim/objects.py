@@ -119,49 +119,20 @@ def build_object(client: int, label: str, spec: ObjectSpec, T_world_obj: np.ndar
     import pybullet as p
 
     com = spec.center_of_mass_mm()
-    parts = spec.all_parts()
-    shape_types, half, radii, lengths, pos, orn, colours = [], [], [], [], [], [], []
-    for part in parts:
-        T = part.transform()
-        shape_types.append(p.GEOM_BOX if part.shape == "box" else p.GEOM_CYLINDER)
-        he = part.half_extents_mm() / 1000.0
-        half.append(he.tolist())
-        radii.append(float(he[0]))
-        lengths.append(float(2 * he[2]))
-        pos.append(((T[:3, 3] - com) / 1000.0).tolist())
-        orn.append(matrix_to_quat(T[:3, :3]))
-        colours.append(list(part.colour or spec.colour))
+    shapes = _part_shapes(spec, com)
     col = p.createCollisionShapeArray(
-        shapeTypes=shape_types, halfExtents=half, radii=radii, lengths=lengths,
-        collisionFramePositions=pos, collisionFrameOrientations=orn, physicsClientId=client)
-    vis_types, vis_files = list(shape_types), [""] * len(parts)
-    vis_half, vis_radii, vis_len = list(half), list(radii), list(lengths)
-    vis_pos, vis_orn, vis_col = list(pos), list(orn), list(colours)
+        shapeTypes=shapes["types"], halfExtents=shapes["half"], radii=shapes["radii"], lengths=shapes["lengths"],
+        collisionFramePositions=shapes["pos"], collisionFrameOrientations=shapes["orn"], physicsClientId=client)
+    visual = {key: list(value) for key, value in shapes.items()}
+    visual["files"] = [""] * len(shapes["types"])
     tag_in_body = None
     if spec.tag is not None:
-        T_obj_tag = spec.tag_in_object()
-        T_body_tag = np.eye(4)
-        T_body_tag[:3, :3] = T_obj_tag[:3, :3]
-        T_body_tag[:3, 3] = T_obj_tag[:3, 3] - com
-        # The quad's +z is the visible side: it faces out of the surface, i.e. the tag frame's -z.
-        R_quad = T_body_tag[:3, :3] @ np.diag([1.0, -1.0, -1.0])
-        lift = TAG_LIFT_MM + (CYLINDER_CAP_BULGE_MM if spec.all_parts()[spec.tag.part].shape == "cylinder" else 0.0)
-        p_quad = T_body_tag[:3, 3] - T_body_tag[:3, 2] * lift
-        # Ground truth is the tag as drawn (what any camera sees), i.e. at the lifted quad.
-        T_body_tag[:3, 3] = p_quad
-        tag_in_body = T_body_tag
-        vis_types.append(p.GEOM_MESH)
-        vis_files.append(str(meshes.tag_quad(spec.tag.id, spec.tag.size_mm)))
-        vis_half.append([0.0, 0.0, 0.0])
-        vis_radii.append(0.0)
-        vis_len.append(0.0)
-        vis_pos.append((p_quad / 1000.0).tolist())
-        vis_orn.append(matrix_to_quat(R_quad))
-        vis_col.append([1.0, 1.0, 1.0, 1.0])
+        tag_in_body = _add_tag_quad(visual, spec, com, meshes)
     vis = p.createVisualShapeArray(
-        shapeTypes=vis_types, halfExtents=vis_half, radii=vis_radii, lengths=vis_len, fileNames=vis_files,
-        meshScales=[[1.0, 1.0, 1.0]] * len(vis_types), rgbaColors=vis_col,
-        visualFramePositions=vis_pos, visualFrameOrientations=vis_orn, physicsClientId=client)
+        shapeTypes=visual["types"], halfExtents=visual["half"], radii=visual["radii"], lengths=visual["lengths"],
+        fileNames=visual["files"], meshScales=[[1.0, 1.0, 1.0]] * len(visual["types"]),
+        rgbaColors=visual["colours"], visualFramePositions=visual["pos"], visualFrameOrientations=visual["orn"],
+        physicsClientId=client)
     T_world_body = np.asarray(T_world_obj, float) @ pose(com, (0.0, 0.0, 0.0))
     mass = 0.0 if spec.role == "obstacle" else spec.mass_kg
     body = p.createMultiBody(
@@ -171,6 +142,47 @@ def build_object(client: int, label: str, spec: ObjectSpec, T_world_obj: np.ndar
     p.changeDynamics(body, -1, lateralFriction=spec.friction, spinningFriction=SPINNING_FRICTION,
                      rollingFriction=ROLLING_FRICTION, restitution=0.0, physicsClientId=client)
     return BuiltObject(label=label, spec=spec, body_id=body, com_in_object=com, tag_in_body=tag_in_body)
+
+
+def _part_shapes(spec: ObjectSpec, com: np.ndarray) -> dict[str, list]:
+    """PyBullet shape-array arguments for the object's parts, placed relative to its centre of mass (m)."""
+    import pybullet as p
+
+    out: dict[str, list] = {key: [] for key in ("types", "half", "radii", "lengths", "pos", "orn", "colours")}
+    for part in spec.all_parts():
+        T = part.transform()
+        he = part.half_extents_mm() / 1000.0
+        out["types"].append(p.GEOM_BOX if part.shape == "box" else p.GEOM_CYLINDER)
+        out["half"].append(he.tolist())
+        out["radii"].append(float(he[0]))
+        out["lengths"].append(float(2 * he[2]))
+        out["pos"].append(((T[:3, 3] - com) / 1000.0).tolist())
+        out["orn"].append(matrix_to_quat(T[:3, :3]))
+        out["colours"].append(list(part.colour or spec.colour))
+    return out
+
+
+def _add_tag_quad(visual: dict[str, list], spec: ObjectSpec, com: np.ndarray, meshes: MeshDir) -> np.ndarray:
+    """Append the tag's textured quad to the visual shapes; returns the drawn tag's frame in the body frame."""
+    import pybullet as p
+
+    assert spec.tag is not None
+    T_obj_tag = spec.tag_in_object()
+    T_body_tag = np.eye(4)
+    T_body_tag[:3, :3] = T_obj_tag[:3, :3]
+    T_body_tag[:3, 3] = T_obj_tag[:3, 3] - com
+    # The quad's +z is the visible side: it faces out of the surface, i.e. the tag frame's -z.
+    R_quad = T_body_tag[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+    lift = TAG_LIFT_MM + (CYLINDER_CAP_BULGE_MM if spec.all_parts()[spec.tag.part].shape == "cylinder" else 0.0)
+    p_quad = T_body_tag[:3, 3] - T_body_tag[:3, 2] * lift
+    # Ground truth is the tag as drawn (what any camera sees), i.e. at the lifted quad.
+    T_body_tag[:3, 3] = p_quad
+    for key, value in (("types", p.GEOM_MESH), ("files", str(meshes.tag_quad(spec.tag.id, spec.tag.size_mm))),
+                       ("half", [0.0, 0.0, 0.0]), ("radii", 0.0), ("lengths", 0.0),
+                       ("pos", (p_quad / 1000.0).tolist()), ("orn", matrix_to_quat(R_quad)),
+                       ("colours", [1.0, 1.0, 1.0, 1.0])):
+        visual[key].append(value)
+    return T_body_tag
 
 
 def build_table(client: int, table: TableSpec) -> int:

@@ -6,7 +6,7 @@ The URDF is generated at load time from :data:`arrc_bt.kinematics.UF850_JOINTS` 
 numpy FK/IK use, so the twin and the kinematics cannot drift), written to a unique temporary file (PyBullet
 caches URDFs and meshes by file name) and deleted once loaded. Geometry is cylinders and boxes: a
 housing cylinder on every joint axis and tubes along the links (upper arm 390 mm, elbow offset 150 mm,
-forearm 426 mm, wrist 90 mm). Link masses are UFactory's (FIELD_NOTES §1); inertias are those of each
+forearm 426 mm, wrist 90 mm). Link masses are UFactory's (docs/CELL.md §1); inertias are those of each
 link's bounding box. The base is fixed at ``base_xyz_m``; self-collision is off (as in PyBullet's default).
 
 Frames and link indices (looked up by name, exposed on :class:`SimRobot`)
@@ -334,26 +334,13 @@ def load_robot(client: int, config: Config, base_xyz_m: Sequence[float] = (0.0, 
     finally:
         path.unlink(missing_ok=True)
         os.rmdir(tmpdir)
-    joints: dict[str, int] = {}
-    links: dict[str, int] = {}
-    for j in range(pb.getNumJoints(body, physicsClientId=client)):
-        info = pb.getJointInfo(body, j, physicsClientId=client)
-        joints[info[1].decode()] = j
-        links[info[12].decode()] = j
+    joints, links = _joint_and_link_indices(client, body)
     arm_joints = tuple(joints[j.name] for j in kin.UF850_JOINTS)
     fingers = (joints["finger_left_joint"], joints["finger_right_joint"])
     # Disable the default velocity motors PyBullet puts on every joint; our controllers drive them.
     for j in (*arm_joints, *fingers):
         pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=client)
-    for f in fingers:
-        pb.changeDynamics(body, f, lateralFriction=PAD_LATERAL_FRICTION, spinningFriction=PAD_SPINNING_FRICTION,
-                          rollingFriction=PAD_ROLLING_FRICTION, frictionAnchor=True,
-                          contactStiffness=PAD_CONTACT_STIFFNESS, contactDamping=PAD_CONTACT_DAMPING,
-                          physicsClientId=client)
-    # The jaws are mechanically coupled (rack and pinion): the two fingers move as mirror images.
-    gear = pb.createConstraint(body, fingers[0], body, fingers[1], pb.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0],
-                               physicsClientId=client)
-    pb.changeConstraint(gear, gearRatio=-1.0, maxForce=FINGER_COUPLING_MAX_FORCE_N, erp=0.2, physicsClientId=client)
+    _rig_fingers(client, body, fingers)
     home = np.radians(config.robot.poses.home_joints_deg)
     for j, v in zip(arm_joints, home):
         pb.resetJointState(body, j, float(v), 0.0, physicsClientId=client)
@@ -365,3 +352,26 @@ def load_robot(client: int, config: Config, base_xyz_m: Sequence[float] = (0.0, 
     return SimRobot(client=client, body_id=body, arm_joints=arm_joints, flange_link=links["link6"],
                     tcp_link=links["tcp"], finger_links=fingers, gripper_link=links["gripper_base"], arm=arm,
                     gripper=gripper, tcp_offset_mm=tuple(float(v) for v in g.tcp_offset_mm))
+
+
+def _joint_and_link_indices(client: int, body: int) -> tuple[dict[str, int], dict[str, int]]:
+    """Joint index by joint name and by child link name (a link's index is that of the joint above it)."""
+    joints: dict[str, int] = {}
+    links: dict[str, int] = {}
+    for j in range(pb.getNumJoints(body, physicsClientId=client)):
+        info = pb.getJointInfo(body, j, physicsClientId=client)
+        joints[info[1].decode()] = j
+        links[info[12].decode()] = j
+    return joints, links
+
+
+def _rig_fingers(client: int, body: int, fingers: tuple[int, int]) -> None:
+    """Rubber pads on both fingers, and the rack and pinion that makes the two move as mirror images."""
+    for f in fingers:
+        pb.changeDynamics(body, f, lateralFriction=PAD_LATERAL_FRICTION, spinningFriction=PAD_SPINNING_FRICTION,
+                          rollingFriction=PAD_ROLLING_FRICTION, frictionAnchor=True,
+                          contactStiffness=PAD_CONTACT_STIFFNESS, contactDamping=PAD_CONTACT_DAMPING,
+                          physicsClientId=client)
+    gear = pb.createConstraint(body, fingers[0], body, fingers[1], pb.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0],
+                               physicsClientId=client)
+    pb.changeConstraint(gear, gearRatio=-1.0, maxForce=FINGER_COUPLING_MAX_FORCE_N, erp=0.2, physicsClientId=client)

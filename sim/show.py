@@ -17,6 +17,7 @@ import numpy as np
 
 from arrc_bt.config import Config
 from arrc_bt.sim.camera import CameraNoise, SceneCamera
+from arrc_bt.sim.cell import SimCell, make_sim_cell
 
 
 def depth_image(depth_m: np.ndarray, lo_m: float | None = None, hi_m: float | None = None) -> np.ndarray:
@@ -50,10 +51,10 @@ def visible_tags(color: np.ndarray) -> list[int]:
     return sorted({d.tag_id for d in _detector().detect(grey)})
 
 
-def objects_text(cell, home_tags: list[int], arc_tags: dict[str, list[int]] | None = None) -> str:
+def objects_text(cell: SimCell, home_tags: list[int], arc_tags: dict[str, list[int]] | None = None) -> str:
     """The ``objects.txt`` table: one object per line, aligned columns, positions in the robot base frame."""
     gt = cell.ground_truth
-    layout = cell.sim.layout
+    layout = cell.handles.layout
     arcs = "; ".join(f"{view}: {ids or 'none'}" for view, ids in (arc_tags or {}).items())
     lines = [f"# scene {layout.name} seed {layout.seed}: {len(gt.labels())} objects; robot base frame, mm",
              f"# table top z = {layout.library.table.top_z_mm:g} mm; tags read from home: {home_tags or 'none'}",
@@ -90,13 +91,11 @@ def scene_show(config: Config, name: str, seed: int = 0, out_dir: str | Path = "
     """
     import imageio.v2 as imageio
 
-    from arrc_bt.sim.cell import make_sim_cell
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cell = make_sim_cell(config, scene=name, seed=seed, renderer=renderer, camera_noise=camera_noise)
     try:
-        sim = cell.sim
+        sim = cell.handles
         table = sim.layout.library.table
         cx, cy = table.center_xy_mm
         overview = SceneCamera(sim.client, sim.renderer, eye_mm=(cx + 850.0, cy - 900.0, table.top_z_mm + 800.0),

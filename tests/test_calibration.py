@@ -126,7 +126,7 @@ def test_write_hand_eye_keeps_comments_and_checks_the_result(tmp_path, config):
 @pytest.mark.sim
 def test_sim_calibration_recovers_the_true_mount_and_writes_only_when_asked(tmp_path, config):
     """The simulated camera sits 5 mm / 3 deg away from what camera.yaml says; calibration must find it."""
-    from arrc_bt.calibration import calibrate_hand_eye_sim
+    from arrc_bt.sim.calibration import calibrate_hand_eye_sim
 
     cfg_dir = tmp_path / "config"
     shutil.copytree(config.root, cfg_dir)

@@ -41,7 +41,7 @@ def place_arm(cell, xyz, yaw=0.0):
     res = kin.ik(kin.down_pose(xyz, yaw), Q_HOME, OFFSET)
     assert res.ok, res.reason
     cell.arm.clear_fault()
-    cell.sim.robot.reset_joints(res.q)
+    cell.handles.robot.reset_joints(res.q)
     cell.arm.stop()
     cell.advance(0.3)
     return cell.arm.joint_positions()

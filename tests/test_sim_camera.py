@@ -62,7 +62,7 @@ def test_frame_follows_the_camera_port(cell):
 
 
 def test_camera_hangs_on_the_flange_by_the_hand_eye_transform(cell):
-    robot = cell.sim.robot
+    robot = cell.handles.robot
     expected = robot.link_pose_mm(robot.flange_link) @ simcam.hand_eye_transform(CONFIG.camera)
     np.testing.assert_allclose(cell.camera.pose(), expected, atol=1e-6)
 
@@ -95,8 +95,8 @@ def test_tags_appear_where_the_intrinsics_project_them(which, request, detector)
         corner_err += [np.min(np.linalg.norm(proj - q, axis=1)) for q in det.corners - 0.5]
     assert len(centre_err) == 4
     # Centres average out the renderers' aliasing; single corners do not.
-    assert max(centre_err) < 0.4, f"{c.sim.renderer}: tag centres off by up to {max(centre_err):.2f} px"
-    assert max(corner_err) < 1.0, f"{c.sim.renderer}: tag corners off by up to {max(corner_err):.2f} px"
+    assert max(centre_err) < 0.4, f"{c.handles.renderer}: tag centres off by up to {max(centre_err):.2f} px"
+    assert max(corner_err) < 1.0, f"{c.handles.renderer}: tag corners off by up to {max(corner_err):.2f} px"
     assert np.median(corner_err) < 0.4
 
 
@@ -112,8 +112,8 @@ def test_depth_is_the_metric_distance_along_the_optical_axis(which, request):
         u, v = np.round(uv).astype(int)
         assert abs(frame.depth_m[v, u] * 1000.0 - z) < 2.0, label
     # Bare table: every table pixel's depth equals the ray's intersection with the table plane.
-    _, depth, seg = simcam.render(c.sim.client, c.sim.renderer, frame.intrinsics, T_cam, segmentation=True)
-    table = seg == c.sim.table_body
+    _, depth, seg = simcam.render(c.handles.client, c.handles.renderer, frame.intrinsics, T_cam, segmentation=True)
+    table = seg == c.handles.table_body
     vs, us = np.nonzero(table)
     pick = np.linspace(0, len(us) - 1, 400).astype(int)
     rays = np.linalg.inv(frame.intrinsics.matrix) @ np.vstack([us[pick], vs[pick], np.ones(len(pick))])
@@ -127,8 +127,9 @@ def test_depth_is_the_metric_distance_along_the_optical_axis(which, request):
 
 def test_depth_outside_the_configured_range_is_invalid(cell):
     short = dataclasses.replace(CONFIG.camera, depth=dataclasses.replace(CONFIG.camera.depth, max_m=0.30))
-    cam = simcam.SimCamera(cell.sim.client, short, lambda: cell.sim.robot.link_pose_mm(cell.sim.robot.flange_link),
-                           cell.clock, renderer=cell.sim.renderer)
+    robot = cell.handles.robot
+    cam = simcam.SimCamera(cell.handles.client, short, lambda: robot.link_pose_mm(robot.flange_link),
+                           cell.clock, renderer=cell.handles.renderer)
     frame = cam.capture()
     full = cell.camera.capture()
     far = full.depth_m > 0.30
@@ -142,9 +143,9 @@ def test_noise_blurs_perturbs_and_drops_depth_repeatably(cell, detector):
     noise = simcam.CameraNoise(depth_sigma_m=0.004, depth_dropout=0.05, blur_sigma_px=1.0, colour_sigma=4.0, seed=7)
 
     def noisy_camera():
-        return simcam.SimCamera(cell.sim.client, CONFIG.camera,
-                                lambda: cell.sim.robot.link_pose_mm(cell.sim.robot.flange_link), cell.clock,
-                                renderer=cell.sim.renderer, noise=noise)
+        return simcam.SimCamera(cell.handles.client, CONFIG.camera,
+                                lambda: cell.handles.robot.link_pose_mm(cell.handles.robot.flange_link), cell.clock,
+                                renderer=cell.handles.renderer, noise=noise)
 
     clean = cell.camera.capture()
     a, b = noisy_camera().capture(), noisy_camera().capture()
@@ -164,9 +165,9 @@ def test_noise_blurs_perturbs_and_drops_depth_repeatably(cell, detector):
 
 
 def test_edge_holes_follow_object_silhouettes(cell):
-    cam = simcam.SimCamera(cell.sim.client, CONFIG.camera,
-                           lambda: cell.sim.robot.link_pose_mm(cell.sim.robot.flange_link), cell.clock,
-                           renderer=cell.sim.renderer, noise=simcam.CameraNoise(edge_jump_m=0.01, edge_band_px=2))
+    cam = simcam.SimCamera(cell.handles.client, CONFIG.camera,
+                           lambda: cell.handles.robot.link_pose_mm(cell.handles.robot.flange_link), cell.clock,
+                           renderer=cell.handles.renderer, noise=simcam.CameraNoise(edge_jump_m=0.01, edge_band_px=2))
     clean, holed = cell.camera.capture(), cam.capture()
     lost = (clean.depth_m > 0) & (holed.depth_m == 0)
     assert 0.002 < lost.mean() < 0.08
@@ -181,8 +182,8 @@ def test_edge_holes_follow_object_silhouettes(cell):
 
 def test_renderer_choice_is_checked(cell):
     with pytest.raises(ValueError, match="renderer"):
-        simcam.load_renderer(cell.sim.client, "opengl")
-    assert simcam.load_renderer(cell.sim.client, "tiny") == "tiny"
+        simcam.load_renderer(cell.handles.client, "opengl")
+    assert simcam.load_renderer(cell.handles.client, "tiny") == "tiny"
 
 
 def test_projection_matrix_matches_the_pinhole_model():

@@ -26,7 +26,7 @@ DETECTOR = SafeDetector(families=tags.FAMILY, quad_decimate=1.0)
 
 def seen_tags(cell, q: np.ndarray | None = None) -> set[int]:
     if q is not None:
-        cell.sim.robot.reset_joints(q)
+        cell.handles.robot.reset_joints(q)
     c = cell.camera.capture().color
     grey = (0.299 * c[..., 0] + 0.587 * c[..., 1] + 0.114 * c[..., 2]).astype(np.uint8)
     return {d.tag_id for d in DETECTOR.detect(grey)}
@@ -70,13 +70,13 @@ def test_objects_file_declares_the_cell_objects():
 
 @pytest.mark.sim
 def test_objects_rest_where_the_scene_puts_them(default_cell):
-    gt, layout = default_cell.ground_truth, default_cell.sim.layout
+    gt, layout = default_cell.ground_truth, default_cell.handles.layout
     for placed in layout.objects:
         xyz, _ = gt.object_pose(placed.label)
         assert np.allclose(xyz[:2], placed.xy_mm, atol=1.0), placed.label
         assert xyz[2] == pytest.approx(layout.library.table.top_z_mm, abs=1.0)
         assert gt.tilt_deg(placed.label) < 1.0
-        lin, ang = pb.getBaseVelocity(gt.body_id(placed.label), physicsClientId=default_cell.sim.client)
+        lin, ang = pb.getBaseVelocity(gt.body_id(placed.label), physicsClientId=default_cell.handles.client)
         assert np.linalg.norm(lin) < 0.005 and np.linalg.norm(ang) < 0.05, f"{placed.label} still moving"
         assert "table" in gt.contacts(placed.label)
 
@@ -319,13 +319,13 @@ def test_the_occluded_screwdriver_lifts_100_mm_clear_of_the_shelf():
 def test_ground_truth_knows_in_tray_lifted_and_contacts():
     cell = make_sim_cell(CONFIG, "default", renderer="tiny", with_robot=False)
     try:
-        gt, c = cell.ground_truth, cell.sim.client
+        gt, c = cell.ground_truth, cell.handles.client
         body = gt.body_id("box")
         assert not gt.in_tray("box") and not gt.lifted("box", 20.0)
         _, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
         home = gt.object_pose("box")[0]
         pb.resetBasePositionAndOrientation(body, (home + np.array([0.0, 0.0, 150.0])) / 1000.0, orn, physicsClientId=c)
-        cell.sim.stepper.step(1)                       # contacts are those of the last physics step
+        cell.handles.stepper.step(1)                       # contacts are those of the last physics step
         assert gt.lifted("box", 100.0) and not gt.lifted("box", 200.0)
         assert "table" not in gt.contacts("box")
         tray = gt.object_pose("tray")[0]
@@ -454,7 +454,7 @@ def test_gui_without_a_display_runs_headless(monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     cell = make_sim_cell(CONFIG, "default", gui=True, renderer="tiny", with_robot=False)
     try:
-        assert cell.sim.renderer == "tiny"
+        assert cell.handles.renderer == "tiny"
         assert cell.camera.capture().color.std() > 10.0
     finally:
         cell.close()
