@@ -243,7 +243,11 @@ def _project_rotation(R: np.ndarray) -> np.ndarray:
     return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
 
 
-def consensus(samples: Sequence[CalibrationSample], X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+#: What :func:`consensus` returns: the mean tag pose, and each view's distance (mm) and angle (deg) from it.
+Fit = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def consensus(samples: Sequence[CalibrationSample], X: np.ndarray) -> Fit:
     """The mean tag pose in the base frame under mount ``X``, and each view's distance / angle from it."""
     Ts = [s.T_base_flange @ X @ s.T_cam_tag for s in samples]
     P = np.array([T[:3, 3] for T in Ts])
@@ -355,20 +359,26 @@ def solve_hand_eye(samples: Sequence[CalibrationSample], method: str = DEFAULT_M
     _check_views(samples)
     ref = None if reference is None else hand_eye_matrix(reference)
     methods: dict[str, dict[str, Any]] = {}
+    solved: dict[str, tuple[np.ndarray, Fit]] = {}
     for name in (METHODS if compare else [method]):
         try:
-            methods[name] = _method_entry(samples, _cv_solve(samples, name), ref)
+            X = _cv_solve(samples, name)
         except cv2.error as exc:  # a degenerate configuration for that method
             methods[name] = {"error": str(exc).strip().splitlines()[-1]}
-    X = _cv_solve(samples, method)
+            continue
+        solved[name] = X, consensus(samples, X)
+        methods[name] = _method_entry(*solved[name], ref)
+    # the chosen method's answer from above; solving it again raises its error when it failed there
+    X, fit = solved[method] if method in solved else (_cv_solve(samples, method), None)
     label = method
     if refine_corners:
         if printed_mm is None:
             raise ValueError("refine_corners needs the tag's printed width (printed_mm)")
         X = refine(samples, X, printed_mm)
         label = f"{method}+refine"
-        methods[label] = _method_entry(samples, X, ref)
-    T_bt, res_mm, res_deg = consensus(samples, X)
+        fit = consensus(samples, X)
+        methods[label] = _method_entry(X, fit, ref)
+    T_bt, res_mm, res_deg = fit if fit is not None else consensus(samples, X)
     xyz, rpy = kin.xyz_rpy(X)
     err = mount_error(X, ref) if ref is not None else (None, None)
     return HandEyeResult(X, tuple(float(v) for v in xyz), tuple(float(v) for v in rpy), label, res_mm, res_deg,
@@ -385,9 +395,12 @@ def _check_views(samples: Sequence[CalibrationSample]) -> None:
                          "hand-eye needs rotations of 10+ deg about different axes")
 
 
-def _method_entry(samples: Sequence[CalibrationSample], X: np.ndarray, ref: np.ndarray | None) -> dict[str, Any]:
-    """One solver's answer for the report: the mount, its residual and, with a reference, its error."""
-    _, res, _ = consensus(samples, X)
+def _method_entry(X: np.ndarray, fit: Fit, ref: np.ndarray | None) -> dict[str, Any]:
+    """One solver's answer for the report: the mount, its residual and, with a reference, its error.
+
+    ``fit`` is :func:`consensus` under ``X``, passed in because the caller needs it too.
+    """
+    _, res, _ = fit
     xyz, rpy = kin.xyz_rpy(X)
     entry: dict[str, Any] = {"xyz_mm": xyz.tolist(), "rpy_deg": rpy.tolist(),
                              "residual_mm_median": float(np.median(res))}

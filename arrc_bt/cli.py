@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from arrc_bt.actions import prepare
-from arrc_bt.backends import BACKENDS, DEFAULT_BACKEND, BackendError, check_rate, get_backend
+from arrc_bt.backends import BACKENDS, DEFAULT_BACKEND, BackendError, check_rate, get_backend, make_cell, sim_tools
 from arrc_bt.config import Config, ConfigError, load_config
 from arrc_bt.knowledge import KnowledgeError
 from arrc_bt.plan import PlanError, plan_schema, validate
@@ -45,6 +45,11 @@ class PlanFileError(Exception):
     def __init__(self, path: str, err: PlanError):
         self.path, self.err = path, err
         super().__init__(f"{path}: {err}")
+
+
+def _check_scene(cfg: Config, name: str) -> None:
+    if name not in cfg.scene_names():
+        raise UsageError(f"unknown scene {name!r} (scenes: {', '.join(cfg.scene_names())})")
 
 
 # ------------------------------------------------------------------------------------------- sub-commands
@@ -89,7 +94,7 @@ def review_tree(plan, cfg: Config):
     """Compile a plan for reading only: its actions refuse to run."""
     from arrc_bt.compiler import compile_plan
     from arrc_bt.context import TaskContext
-    from arrc_bt.executor import review_only_factory
+    from arrc_bt.lifecycle import review_only_factory
     from arrc_bt.ports import ManualClock
 
     context = TaskContext.create(ManualClock())
@@ -127,16 +132,14 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
 def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
     """Everything about ``arrc run``'s options that can be wrong, said before anything is built."""
     row = get_backend(args.backend)
-    if "scene" in row.run_options and args.scene not in cfg.scene_names():
-        raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    if "scene" in row.run_options:
+        _check_scene(cfg, args.scene)
     problem = check_rate(row.name, args.rate or cfg.robot.control.rate_hz)
     if problem:
         raise UsageError(problem)
     if args.max_ticks is not None and args.max_ticks < 1:
         raise UsageError(f"--max-ticks {args.max_ticks}: give at least 1")
     if args.video:
-        from arrc_bt.backends import sim_tools
-
         if row.name != "sim":
             raise UsageError(f"--video films the simulated cell; the {row.name!r} backend has no scene camera")
         suffixes = sim_tools().video_suffixes
@@ -166,12 +169,10 @@ def cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
 
 def _a_look_from_home(cfg: Config, scene: str) -> list[dict]:
     """The world summary after one frame from home in a simulated scene: what a planner would know."""
-    from arrc_bt.backends import make_cell
     from arrc_bt.perception import TagPerception
     from arrc_bt.world import WorldModel
 
-    if scene not in cfg.scene_names():
-        raise UsageError(f"unknown scene {scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    _check_scene(cfg, scene)
     with make_cell(cfg, "sim", scene=scene) as cell:
         world = WorldModel.from_config(cfg)
         world.update(TagPerception.from_config(cfg).observe(cell.camera.capture()))
@@ -185,20 +186,14 @@ def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
-    from arrc_bt.backends import sim_tools
-
-    if args.name not in cfg.scene_names():
-        raise UsageError(f"unknown scene {args.name!r} (scenes: {', '.join(cfg.scene_names())})")
+    _check_scene(cfg, args.name)
     for path in sim_tools().scene_show(cfg, args.name, args.seed, args.out, renderer=args.renderer):
         print(path)
     return EXIT_OK
 
 
 def cmd_calibrate(args: argparse.Namespace, cfg: Config) -> int:
-    from arrc_bt.backends import sim_tools
-
-    if args.scene not in cfg.scene_names():
-        raise UsageError(f"unknown scene {args.scene!r} (scenes: {', '.join(cfg.scene_names())})")
+    _check_scene(cfg, args.scene)
     result = sim_tools().calibrate_hand_eye(cfg, n_poses=args.poses, seed=args.seed, write=args.write,
                                             scene=args.scene)
     print(f"hand-eye ({result.method}, {len(result.samples)} views): xyz_mm "

@@ -20,12 +20,12 @@ control flow.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import py_trees
 
-from arrc_bt.actions import REGISTRY, ActionDef
+from arrc_bt.actions import REGISTRY
 from arrc_bt.behaviours.action import ActionLeaf
 from arrc_bt.behaviours.guards import Retry, SafetyGate, Timeout
 from arrc_bt.behaviours.replan import Replan, Replanner
@@ -39,23 +39,27 @@ from arrc_bt.plan import Plan, Step
 
 @dataclass
 class CompiledTask:
-    """A compiled tree and what it was built from; ``plans`` grows when the Replan node swaps plans."""
+    """A compiled tree and the run's context it ticks on."""
 
     tree: py_trees.trees.BehaviourTree
     context: TaskContext
-    plans: list[Plan] = field(default_factory=list)
 
     @property
     def root(self) -> py_trees.behaviour.Behaviour:
         return self.tree.root
 
+    @property
+    def plans(self) -> list[Plan]:
+        """Every plan version compiled, in order (grows when the Replan node swaps plans)."""
+        return self.context.state.plans
 
-def step_name(step: Step, kind: str | None = None, actions: Mapping[str, ActionDef] = REGISTRY) -> str:
+
+def step_name(step: Step, kind: str | None = None) -> str:
     """The leaf's display name: the 1-based step number, the action and its parameters.
 
     A variant kind (SCAN_ARC for a SCAN_AREA step) shows its label instead of the step's parameters.
     """
-    label = actions[kind].label if kind is not None and kind != step.action and kind in actions else ""
+    label = REGISTRY[kind].label if kind is not None and kind != step.action and kind in REGISTRY else ""
     if label:
         return f"[{step.number}] {kind} ({label}{', target=' + step.target if step.target else ''})"
     return f"[{step.number}] {step.describe()}"
@@ -69,31 +73,30 @@ class Compiler:
         factory: makes executor actions.
         context: the run's shared context.
         gate: step pre-conditions (the safety gate); default none.
-        actions: the action registry (variants and display labels of each kind).
     """
 
-    def __init__(self, config: Config, factory: ActionFactory, context: TaskContext, gate: Gate | None = None,
-                 actions: Mapping[str, ActionDef] = REGISTRY):
+    def __init__(self, config: Config, factory: ActionFactory, context: TaskContext, gate: Gate | None = None):
         self.config = config
         self.factory = factory
         self.context = context
         self.gate = gate or OpenGate()
-        self.actions = actions
 
     def guarded(self, step: Step, kind: str) -> py_trees.behaviour.Behaviour:
         """SafetyGate → Retry → Timeout → leaf for one action kind of a step."""
-        leaf = ActionLeaf(step_name(step, kind, self.actions), self.factory(kind, step), self.context, step)
+        leaf = ActionLeaf(step_name(step, kind), self.factory(kind, step), self.context, step)
         node: py_trees.behaviour.Behaviour = Timeout(leaf, self.context, step.timeout_sec, step)
         if step.retries > 0:
             node = Retry(node, self.context, step.retries, step)
         return SafetyGate(node, self.context, self.gate, step)
 
     def compile_step(self, step: Step) -> py_trees.behaviour.Behaviour:
-        """One step behind its guards; an action that declares variants becomes a fallback of them."""
-        variants = self.actions[step.action].variants
-        kinds = variants(step) if variants is not None else ()
+        """One step behind its guards; an action that declares variants becomes a fallback of them, named by
+        the action's label when it has one."""
+        defn = REGISTRY[step.action]
+        kinds = defn.variants(step) if defn.variants is not None else ()
         if kinds:
-            return fallback(step, kinds, lambda kind: self.guarded(step, kind))
+            name = defn.label.format(target=step.target or "any object") if defn.label else None
+            return fallback(step, kinds, lambda kind: self.guarded(step, kind), name)
         return self.guarded(step, step.action)
 
     def compile_steps(self, plan: Plan) -> py_trees.behaviour.Behaviour:
@@ -115,8 +118,7 @@ class Compiler:
                         name=f"Plan timeout {plan_timeout_s or defaults.plan_timeout_s:g} s")
         retreat = emergency_retreat(self.factory, self.context, defaults.retreat_timeout_s)
         root = py_trees.composites.Selector(name="ARRC task", memory=True, children=[timed, retreat])
-        return CompiledTask(tree=py_trees.trees.BehaviourTree(root), context=self.context,
-                            plans=self.context.state.plans)
+        return CompiledTask(tree=py_trees.trees.BehaviourTree(root), context=self.context)
 
 
 def compile_plan(plan: Plan, config: Config, factory: ActionFactory, context: TaskContext,

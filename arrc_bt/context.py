@@ -21,9 +21,6 @@ if TYPE_CHECKING:
     from arrc_bt.safety import Violation
     from arrc_bt.world import WorldModel
 
-__all__ = ["Failure", "FailureKind", "TaskContext"]
-
-
 @dataclass
 class TaskContext:
     clock: Clock

@@ -6,8 +6,8 @@ scripts their building blocks: safety-gated motions streamed one setpoint a tick
 (:meth:`~CellExecutor.move`), looks that fuse perception into the world model (:meth:`~CellExecutor.observe`),
 the typed task state they share (``context.state``) and the object library's geometry.
 
-The action lifecycle (:class:`Action`, :class:`ScriptAction`, :class:`ActionFailed`, the factory and gate
-protocols) lives in :mod:`arrc_bt.lifecycle` and is re-exported here.
+The action lifecycle (:class:`~arrc_bt.lifecycle.Action`, :class:`~arrc_bt.lifecycle.ScriptAction`,
+:class:`~arrc_bt.lifecycle.ActionFailed`, the factory and gate protocols) lives in :mod:`arrc_bt.lifecycle`.
 """
 
 from __future__ import annotations
@@ -22,20 +22,7 @@ from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
 from arrc_bt.context import TaskContext
 from arrc_bt.failures import FailureKind
-from arrc_bt.lifecycle import (
-    EMERGENCY_RETREAT,
-    SCAN_ARC,
-    SCAN_HORIZONTAL,
-    Action,
-    ActionFactory,
-    ActionFailed,
-    Gate,
-    OpenGate,
-    Progress,
-    Script,
-    ScriptAction,
-    review_only_factory,
-)
+from arrc_bt.lifecycle import Action, ActionFailed, Script, ScriptAction
 from arrc_bt.ports import Cell
 from arrc_bt.state import TaskState
 
@@ -47,17 +34,16 @@ if TYPE_CHECKING:
     from arrc_bt.safety import GraspMonitor, SafetyMode, SafetyMonitor, ToolEnvelope
     from arrc_bt.world import ObjectEstimate, WorldModel
 
-__all__ = ["EMERGENCY_RETREAT", "SCAN_ARC", "SCAN_HORIZONTAL", "Action", "ActionFactory", "ActionFailed",
-           "CellExecutor", "Gate", "OpenGate", "Progress", "Script", "ScriptAction", "review_only_factory"]
+__all__ = ["CellExecutor"]
 
 
 class CellExecutor:
     """Makes the actions of a plan for one cell, and holds what they share.
 
-    It is both the compiler's :class:`ActionFactory` (``executor(kind, step)``) and its :class:`Gate`
-    (``precheck``). Motions go through the safety gate (:func:`arrc_bt.safety.gate_linear` /
-    :func:`~arrc_bt.safety.gate_joint`), which plans them with the caps; frames go through perception
-    into the world model.
+    It is both the compiler's :class:`~arrc_bt.lifecycle.ActionFactory` (``executor(kind, step)``) and its
+    :class:`~arrc_bt.lifecycle.Gate` (``precheck``). Motions go through the safety gate
+    (:func:`arrc_bt.safety.gate_linear` / :func:`~arrc_bt.safety.gate_joint`), which plans them with the caps;
+    frames go through perception into the world model.
 
     Args:
         cell: the ports.
@@ -79,7 +65,7 @@ class CellExecutor:
         self.cell, self.config, self.context = cell, config, context
         self.perception, self.objects, self.actions = perception, objects, actions
         self.monitor = monitor
-        self.mode = mode or SafetyMode(backend=cell.backend)
+        self.mode = mode or SafetyMode.for_cell(cell)
         self.offset = tuple(config.gripper.tcp_offset_mm)
         self.settings = config.robot.executor
         self.period = config.robot.control.period_s
@@ -91,9 +77,12 @@ class CellExecutor:
 
     def __call__(self, kind: str, step: Step | None) -> Action:
         defn = self.actions.get(kind)
-        if defn is None or defn.script is None:
-            raise KeyError(f"no registered action {kind!r} with a script (known: {', '.join(self.actions)})")
+        if defn is None:
+            raise KeyError(f"no registered action {kind!r} (known: {', '.join(self.actions)})")
         script = defn.script
+        if script is None:           # only an action with variants may have none: the compiler runs those
+            raise KeyError(f"action {kind!r} has no script of its own: compile its step, which runs its variants "
+                           "(a fallback of their kinds) instead of asking the factory for it")
         return ScriptAction(kind, lambda: script(self, step), self.hold)
 
     def precheck(self, step: Step) -> str | None:

@@ -171,8 +171,40 @@ class Session:
 
     def finish(self, plan: Plan | None, status: str, reason: str, result: RunResult | None,
                wall0: float) -> dict[str, Any]:
-        summary = _finish(self.record, self.config, self.cell, self.context, self.monitor, plan, status, reason,
-                          result, self.timings, wall0, self.options, self.verdict)
+        """Write the run's summary (``summary.json``) and close the record; returns the summary."""
+        from arrc_bt.knowledge import kb_dir
+
+        cell, config, context, options = self.cell, self.config, self.context, self.options
+        now = cell.clock.now()
+        state = context.state
+        summary = {
+            "instruction": options.instruction,
+            "plan_file": str(options.plan_file) if options.plan_file else None,
+            "backend": cell.backend,
+            "scene": options.scene,
+            "seed": options.seed,
+            "config_dir": str(config.root),
+            "knowledge_dir": None if options.plan_file else str(kb_dir(options.knowledge)),
+            "planner": "plan-file" if options.plan_file else options.planner,
+            "rag": options.rag,
+            "success": status == "SUCCESS",
+            "status": status,
+            "reason": reason,
+            "check": self.verdict.to_json() if self.verdict is not None else None,
+            "plan_valid": plan is not None,
+            "plan_versions": len(state.plans),
+            "replans": len(context.events.of_kind("replan")),
+            "ticks": result.ticks if result else 0,
+            "sim_time_s": round(now, 3),
+            "wall_time_s": round(time.perf_counter() - wall0, 3),
+            "timings_s": {k: round(v, 3) for k, v in self.timings.items()},
+            "safety": self.monitor.report(),
+            "failures": [f.to_json() for f in context.failures],
+            "world": context.world.summary(now) if context.world is not None else [],
+            "ground_truth": _truth_json(cell),
+            "planning": state.planning.to_json(),
+        }
+        self.record.finish(summary)
         return summary
 
     def close(self) -> None:
@@ -247,6 +279,8 @@ def _fail_hard(session: Session, plan: Plan | None, result: RunResult | None, wa
 
 def _first_plan(session: Session, say: Callable[[str], None]) -> tuple[Plan, Any]:
     """The plan to run, read from ``--plan`` (validated, no planner) or planned; and the planning, if any."""
+    from arrc_bt.planning import Planning
+
     options, record, timings = session.options, session.record, session.timings
     if options.plan_file is not None:
         plan = validate(Path(options.plan_file).read_text(encoding="utf-8"), session.config)
@@ -255,7 +289,7 @@ def _first_plan(session: Session, say: Callable[[str], None]) -> tuple[Plan, Any
         say(f"plan: {options.plan_file} (validated, no planner)")
         return plan, None
     t = time.perf_counter()
-    planning = _planning(session.config, options, session.context, record, say)
+    planning = Planning.create(session.config, options, session.context, record, say)
     timings["planner_setup_s"] = time.perf_counter() - t
     try:
         return planning.first_plan(), planning
@@ -282,13 +316,6 @@ def _execute(session: Session, plan: Plan, planning: Any, say: Callable[[str], N
         if video is not None:
             video.close()
             say(f"video: {session.options.video} ({video.frames} frames)")
-
-
-def _planning(config: Config, options: RunOptions, context: TaskContext, record: RunRecord,
-              say: Callable[[str], None]) -> Any:
-    from arrc_bt.planning import Planning
-
-    return Planning.create(config, options, context, record, say)
 
 
 def _sampler(cell: Cell, config: Config, record: RunRecord, period: float,
@@ -336,12 +363,11 @@ def _judge(session: Session, status: str) -> TaskVerdict | None:
         return None
     cell, config = session.cell, session.config
     declarations, source = success.for_plan(session.context.state.plans[-1], settings=config.success)
-    q = np.asarray(cell.arm.joint_positions(), dtype=float)
-    offset = tuple(config.gripper.tcp_offset_mm)
+    executor = session.executor
     inputs = success.JudgeInputs(
-        truth=cell.ground_truth, objects=session.executor.objects, world=session.context.world,
-        tcp=kin.fk(q, offset), now=cell.clock.now(), tcp_trace=session.tcp_trace,
-        home_tcp=kin.fk(np.radians(config.robot.poses.home_joints_deg), offset), settings=config.success)
+        truth=cell.ground_truth, objects=executor.objects, world=session.context.world,
+        tcp=executor.tcp(), now=cell.clock.now(), tcp_trace=session.tcp_trace,
+        home_tcp=kin.fk(np.radians(config.robot.poses.home_joints_deg), executor.offset), settings=config.success)
     return success.judge(declarations, inputs, source)
 
 
@@ -354,44 +380,6 @@ def _outcome(status: str, reason: str, verdict: TaskVerdict | None) -> tuple[boo
     if verdict.ok is False:
         return False, "FAILURE", f"the tree finished but the task did not: {verdict.text()}"
     return True, status, verdict.text()       # ok None: nothing could be judged here; the text says why
-
-
-def _finish(record: RunRecord, config: Config, cell: Cell, context: TaskContext, monitor: Any, plan: Plan | None,
-            status: str, reason: str, result: RunResult | None, timings: dict[str, float], wall0: float,
-            options: RunOptions, verdict: TaskVerdict | None = None) -> dict[str, Any]:
-    from arrc_bt.knowledge import kb_dir
-
-    now = cell.clock.now()
-    state = context.state
-    summary = {
-        "instruction": options.instruction,
-        "plan_file": str(options.plan_file) if options.plan_file else None,
-        "backend": cell.backend,
-        "scene": options.scene,
-        "seed": options.seed,
-        "config_dir": str(config.root),
-        "knowledge_dir": None if options.plan_file else str(kb_dir(options.knowledge)),
-        "planner": "plan-file" if options.plan_file else options.planner,
-        "rag": options.rag,
-        "success": status == "SUCCESS",
-        "status": status,
-        "reason": reason,
-        "check": verdict.to_json() if verdict is not None else None,
-        "plan_valid": plan is not None,
-        "plan_versions": len(state.plans),
-        "replans": len(context.events.of_kind("replan")),
-        "ticks": result.ticks if result else 0,
-        "sim_time_s": round(now, 3),
-        "wall_time_s": round(time.perf_counter() - wall0, 3),
-        "timings_s": {k: round(v, 3) for k, v in timings.items()},
-        "safety": monitor.report(),
-        "failures": [f.to_json() for f in context.failures],
-        "world": context.world.summary(now) if context.world is not None else [],
-        "ground_truth": _truth_json(cell),
-        "planning": state.planning.to_json(),
-    }
-    record.finish(summary)
-    return summary
 
 
 def _truth_json(cell: Cell) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import jsonschema
@@ -30,6 +30,7 @@ import jsonschema
 from arrc_bt.actions import REGISTRY
 from arrc_bt.actions.registry import ActionDef, Param, format_value
 from arrc_bt.config import Config
+from arrc_bt.success import declaration_schema
 
 __all__ = ["ACTIONS", "LABEL_PATTERN", "ActionDef", "Param", "Plan", "PlanError", "PlanIssue", "Step",
            "parse_json", "plan_schema", "validate"]
@@ -77,13 +78,6 @@ def _param_schema(p: Param, cfg: Config) -> dict[str, Any]:
     raise ValueError(f"unknown parameter kind {p.kind}")
 
 
-def _success_item_schema(cfg: Config) -> dict[str, Any]:
-    """One item of the plan's optional ``success`` list, with the ranges of ``config/success.yaml``."""
-    from arrc_bt import success
-
-    return success.declaration_schema(cfg.success)
-
-
 def plan_schema(cfg: Config, for_llm: bool = False) -> dict[str, Any]:
     """The JSON Schema (Draft 2020-12) of a plan, with every bound taken from ``cfg``.
 
@@ -114,7 +108,7 @@ def plan_schema(cfg: Config, for_llm: bool = False) -> dict[str, Any]:
         "properties": {
             "goal": {"type": "string", "minLength": 1, "maxLength": 500},
             "reasoning": {"type": "string", "maxLength": 4000},
-            "success": {"type": "array", "items": _success_item_schema(cfg),
+            "success": {"type": "array", "items": declaration_schema(cfg.success),
                         "description": "conditions judged besides those the steps establish (optional; they add "
                                        "to or tighten them, never replace them)"},
             "steps": {
@@ -376,7 +370,7 @@ def _step(index: int, raw: Mapping[str, Any], cfg: Config) -> Step:
             d = p.default_value(cfg)
             params[name] = tuple(d) if isinstance(d, list) else d
     step = Step(index=index, action=spec.name, params=params)
-    return Step(index=index, action=spec.name, params=params, risks=tuple(spec.risks(step, cfg)))
+    return replace(step, risks=tuple(spec.risks(step, cfg)))
 
 
 def _non_finite(node: Any, path: str) -> Any:

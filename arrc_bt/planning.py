@@ -30,7 +30,7 @@ class Planning:
                  k: int | None = None, use_rag: bool = True, flags: dict[str, Any] | None = None,
                  record: Any = None, say: Callable[[str], None] = print, knowledge: Any = None):
         self.config, self.instruction, self.planner, self.retriever = config, instruction, planner, retriever
-        self.k = config.planning.retrieval.k if k is None else k
+        self.k = k
         self.context, self.use_rag, self.flags = context, use_rag, flags or {}
         self.record, self.say, self.knowledge = record, say, knowledge
         self.results: list[Any] = []
@@ -41,11 +41,10 @@ class Planning:
     @classmethod
     def create(cls, config: Config, options: Any, context: TaskContext, record: Any = None,
                say: Callable[[str], None] = print) -> Planning:
-        from arrc_bt.actions import prepare
+        """The planning of a run from its options; the session has already prepared the actions for ``config``."""
         from arrc_bt.knowledge import Retriever
         from arrc_bt.planners import make_planner
 
-        prepare(config)
         retriever = Retriever(config, knowledge=options.knowledge, store=options.kb_store,
                               chroma_url=options.chroma_url) if options.rag else None
         given = (("llm_url", options.llm_url), ("model", options.model), ("timeout_s", options.timeout_s),
@@ -63,13 +62,13 @@ class Planning:
         from arrc_bt.planners.base import PlanRequest
 
         return PlanRequest(instruction=self.instruction, config=self.config, hits=hits, world=self.world(),
-                           use_rag=self.use_rag, knowledge=self.knowledge, flags=self.flags)
+                           use_rag=self.use_rag, knowledge=self.knowledge, flags=self.flags,
+                           held=self.context.state.held_label)
 
     def retrieve(self) -> tuple:
         if not self.use_rag or self.retriever is None:
             return ()
-        return tuple(self.retriever.retrieve_for_planning(self.instruction, self.world(), k=self.k,
-                                                          templates=self.config.planning.retrieval.templates))
+        return tuple(self.retriever.retrieve_for_planning(self.instruction, self.world(), k=self.k))
 
     def first_plan(self) -> Plan:
         """Retrieve, plan and record the first plan (raises the planner's error when there is none)."""

@@ -163,14 +163,6 @@ class GroundTruth(Protocol):
         """What the object touched in the last physics step: labels, ``"table"``, ``"robot"``."""
         ...
 
-    def held(self, label: str) -> bool:
-        """The robot touches the object and the table does not."""
-        ...
-
-    def lifted(self, label: str, min_mm: float = 20.0) -> bool:
-        """The object is at least ``min_mm`` above where it rested when the scene settled."""
-        ...
-
 
 class Cell(ABC):
     """One implementation of each port plus the call that moves time forward by one control period.
@@ -181,7 +173,10 @@ class Cell(ABC):
 
     Attributes:
         arm, gripper, camera, clock: the ports.
-        backend: the backend's name in :data:`arrc_bt.backends.BACKENDS` (``"sim"``, ...).
+        backend: a name for records, messages and the safety mode: a backend built by
+            :func:`arrc_bt.backends.make_cell` reports its row's name in :data:`arrc_bt.backends.BACKENDS`
+            (``"sim"``, ...); a :class:`PortCell` reports whatever it was given (``"scripted"``, ``"ports"``).
+            Whether the cell moves a real arm is :attr:`is_hardware`, not this name.
     """
 
     backend: str = ""
@@ -221,8 +216,10 @@ class PortCell(Cell):
         arm, gripper, camera, clock: the ports.
         advance: what moving time by ``dt`` means (e.g. ``ManualClock.advance``).
         backend: the name reported in records and to the safety mode.
-        hardware: whether the ports drive a real device (default: any backend but ``"sim"``, which is the
-            safe assumption for the caps-off check).
+        hardware: whether the ports drive a real device. The default guesses from the name (anything but
+            ``"sim"`` is hardware) because ports handed in from outside may well be an adapter on a real arm,
+            and a wrong "hardware" only refuses the caps-off ablation while a wrong "simulated" would allow it
+            on a real arm; scripted or simulated ports say ``hardware=False``.
         close: releases the ports.
     """
 

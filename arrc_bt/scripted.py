@@ -1,7 +1,8 @@
 """Scripted ports: an in-memory cell whose arm, gripper and camera do exactly what they are told.
 
 The executor's real action scripts run on it without a simulator or a device, tick by tick, in
-microseconds: for examples, for dry runs of a plan, and for the registry-wide test that runs every action.
+microseconds: for the example that ticks a plan without a simulator (``examples/02``) and for the tests of
+the action scripts (the registry-wide test runs every action on it).
 The arm reaches each setpoint at once (a perfect servo); the gripper closes on an object whose grasp point
 is under the TCP (within ``grasp_radius_mm``), and the held object then moves with the TCP; the camera
 returns empty frames and :class:`ScriptedPerception` reports every tag of the scene exactly where it is.

@@ -13,8 +13,8 @@ import py_trees
 from py_trees.common import Status
 
 from arrc_bt.context import TaskContext
-from arrc_bt.executor import Gate
 from arrc_bt.failures import NOT_RETRIED, FailureKind
+from arrc_bt.lifecycle import Gate
 from arrc_bt.plan import Step
 
 

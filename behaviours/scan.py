@@ -16,23 +16,20 @@ import py_trees
 from arrc_bt.plan import Step
 
 
-def fallback(step: Step, kinds: Sequence[str],
-             guarded: Callable[[str], py_trees.behaviour.Behaviour]) -> py_trees.behaviour.Behaviour:
+def fallback(step: Step, kinds: Sequence[str], guarded: Callable[[str], py_trees.behaviour.Behaviour],
+             name: str | None = None) -> py_trees.behaviour.Behaviour:
     """Build the subtree for a step with variants.
 
     Args:
-        step: the step (its target names the selector).
+        step: the step (its action and target name the selector when ``name`` is not given).
         kinds: the variant kinds, in the order they are tried.
         guarded: builds the guarded leaf for one variant kind.
+        name: the selector's name (the action's label, e.g. ``Scan for tray: horizontal, then arc``).
 
     Returns:
         ``Selector[kinds...]`` for several variants; the single guarded variant otherwise.
     """
     if len(kinds) == 1:
         return guarded(kinds[0])
-    target = step.target or "any object"
-    if step.action == "SCAN_AREA":
-        name = f"Scan for {target}: horizontal, then arc"
-    else:
-        name = f"{step.action} for {target}: " + ", then ".join(kinds)
+    name = name or f"{step.action} for {step.target or 'any object'}: " + ", then ".join(kinds)
     return py_trees.composites.Selector(name=name, memory=True, children=[guarded(k) for k in kinds])

@@ -19,7 +19,7 @@ from arrc_bt.behaviours.action import ActionLeaf
 from arrc_bt.compiler import compile_plan
 from arrc_bt.config import load_config
 from arrc_bt.context import TaskContext
-from arrc_bt.executor import Action, Progress
+from arrc_bt.lifecycle import Action, Progress
 from arrc_bt.plan import validate
 from arrc_bt.ports import ManualClock
 

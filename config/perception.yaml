@@ -1,5 +1,5 @@
 # Perception (AprilTag + depth -> base-frame observations) and the world model that fuses them.
-# Every key is required: the values a run uses are the ones written here (arrc_bt/config.py documents each).
+# Every key is required: the values a run uses are the ones written here (arrc_bt/config/perception.py documents each).
 perception:
   # Detector. Full resolution: a 45 mm tag at 60 cm spans only ~25 px of black ring and decimation costs both
   # detections and corner accuracy; 640x480 still detects in ~10 ms.

@@ -15,7 +15,7 @@ from pathlib import Path
 from arrc_bt.compiler import compile_plan
 from arrc_bt.config import load_config
 from arrc_bt.context import TaskContext
-from arrc_bt.executor import review_only_factory
+from arrc_bt.lifecycle import review_only_factory
 from arrc_bt.plan import PlanError, validate
 from arrc_bt.ports import ManualClock
 from arrc_bt.render import review_text

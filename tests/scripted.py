@@ -1,7 +1,7 @@
-"""Scripted actions and ports for tests.
+"""Scripted actions for tree tests: each kind follows a script of outcomes, tick by tick.
 
-Scripted actions (tree tests): each kind follows a script of outcomes, tick by tick. The scripted ports (an
-in-memory cell that runs the executor's real action scripts without a simulator) are ``arrc_bt.scripted``.
+The scripted ports (an in-memory cell that runs the executor's real action scripts without a simulator) are
+:mod:`arrc_bt.scripted`.
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 
 from arrc_bt.lifecycle import Action, Progress
 from arrc_bt.plan import Step
-from arrc_bt.scripted import ScriptedPerception, scripted_cell
 
 
 class ScriptedAction(Action):
@@ -80,6 +79,3 @@ class _Replaying(Action):
     def on_cancel(self, now: float) -> None:
         if self.inner is not None:
             self.inner.on_cancel(now)
-
-
-__all__ = ["ScriptedAction", "ScriptedFactory", "ScriptedPerception", "scripted_cell"]

@@ -2,8 +2,8 @@
 toy action added from a file outside the package (validated, compiled, rendered, executed).
 
 The sweep covers whatever is registered, so a new action is tested here without a new test: its parameters
-are drawn from its own declaration (labels name the scene's objects, numbers take their default or the low
-end of their configured range) and it runs after the first of a few standard preludes it succeeds after.
+are drawn from its own declaration (labels name the scene's objects, numbers take their default or a value
+10 % up their configured range) and it runs after the first of a few standard preludes it succeeds after.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ from arrc_bt.plan import ACTIONS, PlanError, Step, plan_schema, validate
 from arrc_bt.prompt import actions_text, constraints_text
 from arrc_bt.render import review_text
 from arrc_bt.runner import Runner
+from arrc_bt.scripted import ScriptedPerception, scripted_cell
 from arrc_bt.world import WorldModel
-from scripted import ScriptedPerception, scripted_cell
 
 CFG = load_config()
 TARGET, DEST = "screwdriver", "tray"
@@ -111,6 +111,28 @@ def tcp_of(cell: Any, cfg: Any = CFG) -> np.ndarray:
     return kin.fk(np.asarray(cell.arm.joint_positions(), dtype=float), cfg.gripper.tcp_offset_mm)
 
 
+def scripted_executor(cfg: Any = CFG) -> tuple[CellExecutor, Any]:
+    """The real executor on a fresh scripted cell; (executor, cell)."""
+    from arrc_bt.safety import SafetyMode
+
+    cell, scene = scripted_cell(cfg)
+    context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
+    return CellExecutor(cell, cfg, context, ScriptedPerception(scene), load_objects(cfg.objects_file),
+                        SafetyMode.for_cell(cell), actions=REGISTRY), cell
+
+
+def drive(ex: CellExecutor, kind: str, step: Step | None, max_s: float = 120.0) -> tuple[Progress, Any]:
+    """Run one action through the executor as a leaf would, to its end (or ``max_s``); (last progress, action)."""
+    action = ex(kind, step)
+    action.start(ex.now())
+    for _ in range(int(max_s / ex.period)):
+        progress = action.step(ex.now())
+        if progress != Progress.RUNNING:
+            break
+        ex.cell.advance(ex.period)
+    return progress, action
+
+
 _BUG = re.compile(r"^[A-Z]\w*(Error|Exception): ")
 
 
@@ -151,35 +173,18 @@ def scripted_prelude(name: str) -> str:
 
 @pytest.mark.parametrize("name", list(ACTIONS))
 def test_every_plan_action_succeeds_on_scripted_ports(name):
-    prelude = scripted_prelude(name)
-    assert prelude in PRELUDES
+    scripted_prelude(name)                  # asserts that one prelude leads to success, and no script crashed
 
 
 @pytest.mark.parametrize("kind", [n for n, d in REGISTRY.items() if not d.in_plan])
 def test_every_compiler_kind_runs_on_scripted_ports(kind):
     """The scan variants and the emergency retreat, driven directly through the executor as the compiler would."""
-    from arrc_bt.safety import SafetyMode
-
-    cell, scene = scripted_cell(CFG)
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(CFG))
-    ex = CellExecutor(cell, CFG, context, ScriptedPerception(scene), load_objects(CFG.objects_file),
-                      SafetyMode.for_cell(cell), actions=REGISTRY)
-    step = None
-    if REGISTRY[kind].params:
-        scan = validate({"goal": "g", "steps": [{"action": "SCAN_AREA", "params": {"target": TARGET}}]}, CFG)
-        step = scan.steps[0]
+    ex, cell = scripted_executor()
+    step = _step("SCAN_AREA", target=TARGET) if REGISTRY[kind].params else None
     if kind == "EMERGENCY_RETREAT":          # from somewhere low, so the retreat has to move
-        from arrc_bt import kinematics as kin
-
         low = kin.down_pose((400.0, 0.0, 120.0), 0.0)
         cell.arm.q = kin.ik(low, cell.arm.q, ex.offset).q
-    action = ex(kind, step)
-    action.start(cell.clock.now())
-    for _ in range(int(120 / ex.period)):
-        progress = action.step(cell.clock.now())
-        if progress != Progress.RUNNING:
-            break
-        cell.advance(ex.period)
+    progress, action = drive(ex, kind, step)
     assert progress == Progress.SUCCESS, action.reason
     if kind == "EMERGENCY_RETREAT":
         assert ex.tcp()[2, 3] >= CFG.robot.poses.safe_height_mm - 1.0
@@ -272,6 +277,23 @@ def test_a_duplicate_name_is_refused_naming_both_places():
 def test_an_action_without_a_script_is_refused():
     with pytest.raises(RegistryError, match=r"action 'TOY' \(toy.py\): has no script"):
         Registry().add(_toy(script=None), "toy.py")
+
+
+def test_an_action_with_variants_needs_no_script_and_the_executor_will_not_run_it_whole():
+    assert REGISTRY["SCAN_AREA"].script is None and REGISTRY["SCAN_AREA"].variants is not None
+    ex, _ = scripted_executor()
+    with pytest.raises(KeyError, match=r"'SCAN_AREA' has no script of its own: compile its step"):
+        ex("SCAN_AREA", _step("SCAN_AREA", target=TARGET))
+
+
+def test_problems_in_several_config_files_are_raised_for_the_first_file_only():
+    reg = Registry()
+    reg.add(_toy(params=common(near=Param("number", "how far", "mm", "plan_bounds.nudge_mm"),
+                               squeeze=Param("number", "how hard", "mm", "gripper.nudge_mm"))), "toy.py")
+    with pytest.raises(ConfigError) as err:
+        reg.check(CFG)
+    assert err.value.file.endswith("robot.yaml")
+    assert [key for key, _ in err.value.problems] == ["plan_bounds.nudge_mm"]
 
 
 def test_a_parameter_without_doc_or_unit_or_bound_is_refused():
@@ -493,33 +515,13 @@ def test_generic_skeletons_naming_an_unknown_action_are_a_config_error(tmp_path)
 # ------------------------------------------------------------------------------------ scripts refuse cleanly
 
 
-def scripted_executor(cfg: Any = CFG) -> tuple[CellExecutor, Any]:
-    from arrc_bt.safety import SafetyMode
-
-    cell, scene = scripted_cell(cfg)
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
-    return CellExecutor(cell, cfg, context, ScriptedPerception(scene), load_objects(cfg.objects_file),
-                        SafetyMode.for_cell(cell), actions=REGISTRY), cell
-
-
-def drive(ex: CellExecutor, kind: str, step: Step | None, max_s: float = 120.0) -> Any:
-    """Run one action through the executor as a leaf would, to its end; the action."""
-    action = ex(kind, step)
-    action.start(ex.now())
-    for _ in range(int(max_s / ex.period)):
-        if action.step(ex.now()) != Progress.RUNNING:
-            break
-        ex.cell.advance(ex.period)
-    return action
-
-
 def test_open_gripper_refuses_a_command_outside_the_gripper_limits():
     ex, cell = scripted_executor()
     width = cell.gripper.state().width_mm
-    action = drive(ex, "OPEN_GRIPPER", Step(0, "OPEN_GRIPPER", {"width_mm": 200.0, "speed_sdk": 200.0}))
+    _, action = drive(ex, "OPEN_GRIPPER", Step(0, "OPEN_GRIPPER", {"width_mm": 200.0, "speed_sdk": 200.0}))
     assert action.failure_kind is FailureKind.REFUSED and "outside the stroke" in action.reason
     assert cell.gripper.state().width_mm == width
-    action = drive(ex, "OPEN_GRIPPER", Step(0, "OPEN_GRIPPER", {"width_mm": 80.0, "speed_sdk": 900.0}))
+    _, action = drive(ex, "OPEN_GRIPPER", Step(0, "OPEN_GRIPPER", {"width_mm": 80.0, "speed_sdk": 900.0}))
     assert action.failure_kind is FailureKind.REFUSED and "gripper_max_speed" in action.reason
 
 
@@ -529,7 +531,8 @@ def test_place_pose_fails_with_a_reason_instead_of_an_assertion():
     with pytest.raises(ActionFailed, match=r"'tray' has not been observed") as err:
         place_pose(ex, step, None)
     assert err.value.kind is FailureKind.NOT_FOUND
-    assert drive(ex, "SCAN_AREA", _step("SCAN_AREA", target=DEST)).reason == ""
+    progress, action = drive(ex, "SCAN_HORIZONTAL", _step("SCAN_AREA", target=DEST))
+    assert progress == Progress.SUCCESS and action.reason == ""
     with pytest.raises(ActionFailed, match=r"nothing is held") as err:
         place_pose(ex, step, ex.world.estimate(DEST, ex.now()))
     assert err.value.kind is FailureKind.REFUSED
@@ -547,13 +550,10 @@ def toy(tmp_path):
     """The toy module registered, a config copy with its bound; unregistered afterwards."""
     module = tmp_path / "nudge_z.py"
     module.write_text(textwrap.dedent(TOY_MODULE))
-    cfg_dir = tmp_path / "config"
-    shutil.copytree(CFG.root, cfg_dir)
-    robot = cfg_dir / "robot.yaml"
-    robot.write_text(robot.read_text().replace("plan_bounds:\n", "plan_bounds:\n  nudge_mm: [-40.0, 40.0]\n", 1))
+    cfg = edited_config(tmp_path, lambda d: d["plan_bounds"].update(nudge_mm=[-40.0, 40.0]))
     added = REGISTRY.register_module(module)
     try:
-        yield load_config(cfg_dir), added
+        yield cfg, added
     finally:
         REGISTRY.remove("NUDGE_Z")
 
@@ -594,7 +594,6 @@ def test_a_toy_action_compiles_renders_and_runs_on_scripted_ports(toy):
 
 @pytest.mark.sim
 def test_a_toy_action_runs_in_the_twin(toy):
-    from arrc_bt import kinematics as kin
     from arrc_bt.backends import make_cell
     from arrc_bt.perception import TagPerception
 
@@ -609,7 +608,7 @@ def test_a_toy_action_runs_in_the_twin(toy):
 
 def test_failure_kinds_are_the_enum():
     cell, scene = scripted_cell(CFG)
-    status, context, _ = run_plan(cell, ScriptedPerception(scene, hidden=("cup",)),
+    status, context, _ = run_plan(cell, ScriptedPerception(scene, hidden=("bottle",)),
                                   [{"action": "APPROACH_OBJECT", "params": {"target": "bottle", "retries": 0}}])
     assert status == "FAILURE"
     assert context.failures[0].kind is FailureKind.NOT_FOUND

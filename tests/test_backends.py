@@ -28,10 +28,8 @@ def toy_backend(tmp_path, monkeypatch):
 
         def make_toy_cell(config, speed=1.0):
             clock = ManualClock()
-            cell = PortCell(None, None, None, clock, lambda dt: clock.advance(dt * speed), backend="toy",
+            return PortCell(None, None, None, clock, lambda dt: clock.advance(dt * speed), backend="toy",
                             hardware=False)
-            cell.speed = speed
-            return cell
 
         def make_not_a_cell(config):
             return object()

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, load_config
+from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, PerceptionOptions, WorldOptions, load_config
 
 
 @pytest.fixture
@@ -147,6 +147,13 @@ def test_shipped_tunables_load_from_their_files():
     assert (gm.width_deadband_mm, gm.slip_load_fraction) == (0.2, 0.5)
     assert (cfg.planning.retrieval.k, cfg.planning.retrieval.templates) == (8, 3)
     assert cfg.planning.offline.generic["scan"] == ("SCAN_AREA", "GO_HOME")
+
+
+def test_the_perception_and_world_code_defaults_are_the_shipped_values():
+    """Library callers building options without a config get what a run loads: a change to one side fails here."""
+    cfg = load_config()
+    assert PerceptionOptions() == cfg.perception
+    assert WorldOptions() == cfg.world
 
 
 def test_perception_yaml_must_set_every_key(cfg_dir: Path):

@@ -17,6 +17,8 @@ import pytest
 import yaml
 from kb_fixtures import cfg, indexed, kb_copy, kb_store, retriever  # noqa: F401
 
+from arrc_bt.config import ConfigError
+from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge import (
     DEFAULT_KB_DIR,
     KINDS,
@@ -169,6 +171,16 @@ def test_a_bad_success_declaration_fails_with_file_and_key(cfg, tmp_path, succes
     assert file == str(bad) and reason in why
 
 
+def test_a_recovery_for_a_failure_kind_that_does_not_exist_fails_at_load(cfg, tmp_path):
+    """It would load and never match a failure: say so with the file and the kinds there are."""
+    bad = _write(tmp_path, "rec.md", "---\nid: recovery-collision\nkind: safety\ntitle: t\nobjects: []\ntags: [x]\n"
+                 "recovery: {failure: collision, attempts: 1}\n---\n" + BODY)
+    with pytest.raises(KnowledgeError) as err:
+        load_entries(cfg, tmp_path)
+    (file, why), = err.value.problems
+    assert file == str(bad) and "recovery.failure: 'collision' is not a failure kind" in why and "not_found" in why
+
+
 def test_hits_and_entries_share_one_list_of_content_fields():
     """A field added to an entry's content reaches the hits without a second list to keep in step."""
     content = {f.name for f in fields(EntryContent)}
@@ -201,6 +213,16 @@ def test_lexicon_mentions_prefer_the_longest_name():
     lex = load_lexicon(DEFAULT_KB_DIR)
     ms = find_mentions("Put the water bottles into the TRAY, not the box.", lex.names())
     assert [(m.label, m.name) for m in ms] == [("bottle", "water bottle"), ("tray", "tray"), ("box", "box")]
+
+
+def test_a_failure_class_that_is_no_failure_kind_is_named_at_load(tmp_path):
+    text = (DEFAULT_KB_DIR / "lexicon.yaml").read_text(encoding="utf-8")
+    assert "\n  slip: [" in text
+    (tmp_path / "lexicon.yaml").write_text(text.replace("\n  slip: [", "\n  slipped: ["), encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"lexicon.yaml: failure_classes.slipped: not a failure kind "
+                                          r"\(known: failed, refused, timeout"):
+        load_lexicon(tmp_path)
+    assert set(load_lexicon(DEFAULT_KB_DIR).failure_classes) <= {k.value for k in FailureKind}
 
 
 # ------------------------------------------------------------------------------ index + query (model)

@@ -576,11 +576,11 @@ def test_offline_it_means_the_only_movable_object_when_nothing_else_fits(cfg):
 
 
 def test_replan_context_takes_failure_kinds_and_names_unknown_ones():
-    assert ReplanContext("r", kind="slip").kind is FailureKind.SLIP
+    assert ReplanContext("r", kind=FailureKind.parse("slip")).kind is FailureKind.SLIP
     assert ReplanContext("r").to_json()["kind"] is None
     assert ReplanContext("r", kind=FailureKind.TIMEOUT).to_json()["kind"] == "timeout"
     with pytest.raises(ValueError, match=r"unknown failure kind 'slipped' \(known: failed, refused"):
-        ReplanContext("r", kind="slipped")
+        ReplanContext("r", kind=FailureKind.parse("slipped"))
 
 
 def test_offline_failure_class_is_a_failure_kind_and_never_recovers_a_violation(cfg):
@@ -634,15 +634,15 @@ def test_offline_timeout_recovery_without_an_entry_uses_the_configured_factor(cf
 def test_plan_instruction_retrieves_the_configured_number_of_entries(cfg):
     seen = {}
 
-    class Counting:
-        def retrieve_for_planning(self, instruction, world, k, templates):
-            seen.update(k=k, templates=templates)
+    class Counting(Retriever):                  # the real budget resolution; only the store query is replaced
+        def retrieve(self, instruction, scene_summary=None, k=5, kind=None, objects=None):
+            seen["templates" if kind == "template" else "k"] = k
             return _entry_hits(cfg, ["template-pick"])
 
-    plan_instruction("pick up the bottle", cfg, retriever=Counting(), world=WORLD)
+    plan_instruction("pick up the bottle", cfg, retriever=Counting(cfg), world=WORLD)
     r = cfg.planning.retrieval
     assert seen == {"k": r.k, "templates": r.templates}
-    plan_instruction("pick up the bottle", cfg, retriever=Counting(), world=WORLD, k=3)
+    plan_instruction("pick up the bottle", cfg, retriever=Counting(cfg), world=WORLD, k=3)
     assert seen["k"] == 3
 
 
@@ -664,6 +664,31 @@ def test_offline_copies_the_templates_success_declaration_with_its_roles_filled(
                               {"placed": {"object": "can", "on": "tray"}}]
     generic, _ = OfflinePlanner().draft(_request(cfg, "put the bottle on the tray", use_rag=False))
     assert "success" not in generic                                # derived from the steps instead
+
+
+def test_offline_fills_the_held_role_from_the_request_and_drops_it_when_nothing_is_held(cfg):
+    hits = _entry_hits(cfg, ["template-place-on"])
+    assert [dict(c) for c in hits[0].success] == [{"placed": {"object": "$held", "on": "$destination"}}]
+    held = PlanRequest("put it in the tray", cfg, tuple(hits), WORLD, held="bottle")
+    doc, _ = OfflinePlanner().draft(held)
+    assert "template: template-place-on" in doc["reasoning"]
+    assert doc["success"] == [{"placed": {"object": "bottle", "on": "tray"}}]
+    empty, _ = OfflinePlanner().draft(PlanRequest("put it in the tray", cfg, tuple(hits), WORLD))
+    assert "template: template-place-on" in empty["reasoning"]
+    assert "success" not in empty                                  # nothing held: the condition is dropped
+
+
+def test_planning_asks_with_what_the_gripper_holds(cfg):
+    from arrc_bt.context import TaskContext
+    from arrc_bt.planning import Planning
+    from arrc_bt.ports import ManualClock
+    from arrc_bt.state import Held
+
+    context = TaskContext.create(ManualClock())
+    planning = Planning(cfg, "put it in the tray", OfflinePlanner(), None, context, use_rag=False)
+    assert planning.request().held is None
+    context.state.held = Held("bottle", 30.0)
+    assert planning.request().held == "bottle"
 
 
 def test_offline_replan_keeps_the_failed_plans_success_declaration(cfg):

@@ -344,6 +344,16 @@ def test_caps_off_is_refused_on_hardware():
     assert SafetyMode.for_cell(hw).caps_off is False
 
 
+def test_caps_off_follows_the_cells_hardware_flag_not_its_name():
+    scripted = PortCell(arm=None, gripper=None, camera=None, clock=ManualClock(), advance=lambda dt: None,
+                        backend="scripted", hardware=False)
+    with pytest.warns(UserWarning, match="SAFETY CAPS OFF"):
+        assert SafetyMode.for_cell(scripted, caps_off=True).hardware is False
+    with pytest.raises(SafetyModeError, match="refused on backend 'sim'"):
+        SafetyMode(caps_off=True, backend="sim", hardware=True)
+    assert SafetyMode(backend="xarm").hardware is True and SafetyMode().hardware is False
+
+
 def test_caps_off_is_loud_loosens_rate_caps_and_keeps_the_fence(caplog):
     with caplog.at_level(logging.WARNING), pytest.warns(UserWarning, match="SAFETY CAPS OFF"):
         mode = SafetyMode(caps_off=True, backend="sim")

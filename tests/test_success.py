@@ -16,7 +16,7 @@ from arrc_bt import kinematics as kin
 from arrc_bt import success as S
 from arrc_bt.config import SuccessSettings, load_config, load_dataclass
 from arrc_bt.objects import load_objects
-from arrc_bt.plan import validate
+from arrc_bt.plan import LABEL_PATTERN, validate
 
 CONFIG = load_config()
 LIB = load_objects(CONFIG.objects_file)
@@ -154,6 +154,13 @@ def on_box(dz: float = 0.0, dx: float = 0.0, contacts=("box",), tilt: float = 0.
         T = T @ kin.pose(LIB["screwdriver"].center_of_mass_mm(), (tilt, 0.0, 0.0)) @ kin.pose(
             -LIB["screwdriver"].center_of_mass_mm(), (0.0, 0.0, 0.0))
     return scene(T, list(contacts))
+
+
+def test_thresholds_hold_the_raw_measurement_and_only_the_record_is_rounded():
+    v = verdict(ON_BOX, on_box(dz=4.96))
+    assert v.ok is True and v.measured["lowest_above_top_mm"] == 5.0
+    over = verdict(ON_BOX, on_box(dz=5.04))                      # 5.0 once rounded, but above the 5 mm allowed
+    assert over.ok is False and over.measured["lowest_above_top_mm"] == 5.0
 
 
 def test_resting_on_top_of_the_box():
@@ -355,7 +362,7 @@ def test_schema_accepts_good_items_and_rejects_bad_ones():
 
 
 def test_declaration_errors_name_item_condition_argument_and_problem():
-    pattern = S._label_pattern()
+    pattern = LABEL_PATTERN
     cases = {
         "not a list": ({"placed": {}}, "success: must be a list of conditions, got dict"),
         "two keys": ([{"a": {}, "b": {}}], "success[0]: a condition is a one-key mapping"),

@@ -33,7 +33,7 @@ def emergency_retreat(ex: CellExecutor, step: Step | None) -> Script:
             raise ActionFailed(f"cannot retreat: the arm fault does not clear: {fault}", FailureKind.FAILED)
         yield
     try:
-        if violation is not None and hasattr(violation, "gripper_anomaly"):
+        if violation is not None:
             response = emergency_response(violation, ex.q(), ex.config, ex.offset, ex.mode)
             if response.open_gripper:
                 ex.cell.gripper.emergency_open()
@@ -49,4 +49,4 @@ def emergency_retreat(ex: CellExecutor, step: Step | None) -> Script:
 
 
 ACTION = ActionDef(EMERGENCY_RETREAT, "Stop and rise to the safe height (compiler kind: the plan's last resort).",
-                   {}, emergency_retreat, in_plan=False, label="retreat to safe height")
+                   {}, emergency_retreat, in_plan=False)

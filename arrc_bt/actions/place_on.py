@@ -29,12 +29,10 @@ if TYPE_CHECKING:
 def place_on(ex: CellExecutor, step: Step) -> Script:
     """Carry above the target, look, lower onto the best-fitting placement."""
     held, dest = ex.held, step.target
-    if not held:
+    if held is None:                                 # before anything else: an empty hand is a refusal
         raise ActionFailed("nothing is held", FailureKind.REFUSED)
     est = ex.world.estimate(dest, ex.now())
-    if est is None:
-        raise ActionFailed(f"'{dest}' has not been observed", FailureKind.NOT_FOUND)
-    place = place_pose(ex, step, est)
+    place = place_pose(ex, step, est)               # refuses an unobserved destination
     above = place.copy()
     above[2, 3] = place[2, 3] + step.params["hover_mm"]
     yield from ex.travel_above(above, step.params["speed_mm_s"], f"carry {held} above {dest}")
@@ -59,9 +57,9 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
     """
     if est is None:
         raise ActionFailed(f"'{step.target}' has not been observed", FailureKind.NOT_FOUND)
-    if ex.held is None or ex.state.held is None:
+    if ex.state.held is None:
         raise ActionFailed("nothing is held", FailureKind.REFUSED)
-    dest, held_spec = ex.spec(step.target), ex.spec(ex.held)
+    dest, held_spec = ex.spec(step.target), ex.spec(ex.state.held.label)
     surface = dest.container.floor_mm if dest.container is not None else dest.height_mm()
     T_dest = ex.object_pose(step.target, est)
     d = ex.settings

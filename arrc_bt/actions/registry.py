@@ -6,12 +6,13 @@ cell executor, its risk check and the success condition it establishes. Everythi
 the registry: the plan's JSON Schema and validator, the prompt's action list and plan-bound lines, the
 ``arrc actions`` listing. So a new action is one module plus its bound in ``config/robot.yaml``.
 
-The registry checks what can be checked when an action is added (a duplicate name, a parameter without
-doc or unit, a missing script, a hook without a docstring) and, when it first meets a configuration, that
-every bound and default key resolves there and that no upper bound exceeds the limit it sits under
-(naming the action, the parameter and the key). Which limit that is follows from the parameter's unit
-(:data:`UNIT_LIMITS`) unless it names one, so a new speed parameter is held to the speed cap without
-anyone remembering to say so; the review flags (:meth:`ActionDef.risks`) follow from the same limit.
+The registry checks what can be checked when an action is added (a duplicate name, a parameter without doc
+or unit, a missing script where there are no variants to run instead, a hook without a docstring) and, when
+it first meets a configuration, that every bound and default key resolves there and that no upper bound
+exceeds the limit it sits under (naming the action, the parameter and the key). Which limit that is follows
+from the parameter's unit (:data:`UNIT_LIMITS`) unless it names one, so a new speed parameter is held to the
+speed cap without anyone remembering to say so; the review flags (:meth:`ActionDef.risks`) follow from the
+same limit.
 
 Example:
     >>> from arrc_bt.actions import REGISTRY
@@ -27,12 +28,12 @@ import inspect
 import math
 import sys
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from arrc_bt.config import Config, ConfigError
+from arrc_bt.config import Config, ConfigError, RobotConfig
 
 if TYPE_CHECKING:
     from arrc_bt.plan import Step
@@ -42,7 +43,7 @@ KINDS = ("number", "integer", "label", "enum", "xyz", "rpy")
 #: Parameters every plan step has, whatever its action (added by :func:`common`).
 COMMON = ("timeout_sec", "retries")
 
-Script = Callable[[Any, Any], Any]                  # (CellExecutor, Step) -> generator, one yield per tick
+ScriptFn = Callable[[Any, Any], Any]                # (CellExecutor, Step) -> generator, one yield per tick
 Risks = Callable[["Step", Config], list[str]]
 SuccessHook = Callable[["Step", "str | None"], "dict[str, Any] | None"]
 HoldsHook = Callable[["Step", "str | None"], "str | None"]
@@ -64,7 +65,8 @@ REVIEW_FRACTION = {"speed": "speed_fraction", "force": "force_fraction"}
 
 # ------------------------------------------------------------------------------------------ config keys
 
-_ROBOT_SECTIONS = ("limits", "control", "defaults", "executor", "plan_bounds", "review", "poses", "scan")
+#: The sections of robot.yaml a key may start with (``action_modules`` is a list of files, not a section).
+_ROBOT_SECTIONS = tuple(f.name for f in fields(RobotConfig) if f.name != "action_modules")
 
 
 def resolve(cfg: Config, key: str) -> Any:
@@ -154,17 +156,6 @@ class Param:
         return [tuple(resolve(cfg, k)) for k in keys]  # type: ignore[misc]
 
     @property
-    def source(self) -> str:
-        """The config key quoted when a value is too high: for a speed or a force, the limit itself."""
-        if self.bound_key is None:
-            return ""
-        if isinstance(self.bound_key, str):
-            return self.bound_key
-        if self.kind in ("xyz", "rpy"):
-            return ", ".join(dict.fromkeys(self.bound_key))
-        return self.bound_key[1]
-
-    @property
     def limit_key(self) -> str | None:
         """The limit a scalar's upper bound must not exceed: the declared one, else the one its unit implies."""
         if self.kind not in ("number", "integer"):
@@ -188,10 +179,13 @@ class Param:
 
     @property
     def bound_text(self) -> str:
-        """Both ends' keys, as ``arrc actions`` lists them (``plan_bounds.min_speed_mm_s .. limits...``)."""
-        if self.kind in ("number", "integer") and isinstance(self.bound_key, tuple):
-            return " .. ".join(self.bound_key)
-        return self.source
+        """The config key(s) of the bound, as ``arrc actions`` and plan errors quote them: one key, a scalar's
+        two ends (``plan_bounds.min_speed_mm_s .. limits.max_tcp_speed_mm_s``), or each distinct axis key."""
+        if self.bound_key is None or isinstance(self.bound_key, str):
+            return self.bound_key or ""
+        if self.kind in ("xyz", "rpy"):
+            return ", ".join(dict.fromkeys(self.bound_key))
+        return " .. ".join(self.bound_key)
 
     def default_value(self, cfg: Config) -> Any:
         """The default in ``cfg`` (None when the parameter has none)."""
@@ -235,8 +229,10 @@ class ActionDef:
         name: the action's name in plans (upper case).
         doc: what it does, one sentence.
         params: its parameters (:func:`common` adds ``timeout_sec`` and ``retries``).
-        script: ``script(executor, step)``, a generator run one control tick per ``yield``.
-        moves_arm: whether it moves the arm (``arrc actions``; the review of a plan).
+        script: ``script(executor, step)``, a generator run one control tick per ``yield``; None only for an
+            action with ``variants`` (the compiler runs those instead).
+        moves_arm: whether it moves the arm: ``arrc actions`` marks the actions that do not, and the derived
+            success declaration drops an earlier TCP condition after a step that does.
         risk: ``risk(step, config) -> [reasons]``: why a person may want to confirm the step, besides the
             checks every action gets (any parameter over its review fraction of the speed or force limit
             it sits under).
@@ -247,7 +243,8 @@ class ActionDef:
             cannot name.
         variants: ``variants(step) -> kinds``: when non-empty, the compiler builds a fallback of these kinds
             (each guarded on its own) instead of one leaf for the step.
-        label: the text a compiled leaf of this kind shows in place of its parameters (variants).
+        label: for a variant kind, the text its compiled leaf shows in place of the step's parameters; for an
+            action with variants, the name of their fallback node (``{target}`` is the step's target).
 
     Every hook (``risk``, ``success``, ``holds``, ``variants``) has a one-line docstring: ``arrc actions``
     prints it as what the action checks and establishes.
@@ -256,7 +253,7 @@ class ActionDef:
     name: str
     doc: str
     params: Mapping[str, Param] = field(default_factory=dict)
-    script: Script | None = None
+    script: ScriptFn | None = None
     moves_arm: bool = True
     risk: Risks = no_risks
     success: SuccessHook = establishes_nothing
@@ -309,8 +306,11 @@ def _definition_problems(defn: ActionDef) -> list[str]:
         problems.append(f"name {defn.name!r} must be UPPER_CASE letters, digits and underscores")
     if not defn.doc.strip():
         problems.append("has no doc")
-    if defn.script is None or not callable(defn.script):
-        problems.append("has no script (ActionDef(script=...): a generator function (executor, step))")
+    if defn.script is None and defn.variants is None:
+        problems.append("has no script (ActionDef(script=...): a generator function (executor, step)) and no "
+                        "variants to run instead")
+    elif defn.script is not None and not callable(defn.script):
+        problems.append(f"its script {defn.script!r} is not callable (a generator function (executor, step))")
     for hook in ("risk", "success", "holds", "variants"):
         fn = getattr(defn, hook)
         if fn is not None and not hook_doc(fn):
@@ -419,7 +419,8 @@ class Registry(Mapping[str, ActionDef]):
         each default lies in its bound, and no upper bound exceeds its limit (declared, or implied by the unit).
 
         Raises:
-            ConfigError: naming the config file and key, the action and the parameter, for every problem.
+            ConfigError: naming the config file and key, the action and the parameter, for every problem in
+                the first file that has any.
         """
         if self._checked.get(id(cfg)) is cfg:
             return
@@ -431,7 +432,7 @@ class Registry(Mapping[str, ActionDef]):
                         (key, f"{reason} (action {defn.name}, parameter {name})"))
         if problems:
             file, found = next(iter(problems.items()))
-            raise ConfigError(file, [p for ps in problems.values() for p in ps] if len(problems) > 1 else found)
+            raise ConfigError(file, found)
         self._checked[id(cfg)] = cfg
 
 
@@ -490,7 +491,7 @@ def param_line(name: str, p: Param, cfg: Config) -> str:
         bits.append(f"range {format_value(lo)}..{format_value(hi)} ({p.bound_text})")
     elif p.kind in ("xyz", "rpy"):
         axes = "; ".join(f"{format_value(lo)}..{format_value(hi)}" for lo, hi in p.axis_bounds(cfg))
-        bits.append(f"range {axes} ({p.source})")
+        bits.append(f"range {axes} ({p.bound_text})")
     elif p.kind == "enum":
         bits.append("one of " + "|".join(p.choices))
     if p.required:

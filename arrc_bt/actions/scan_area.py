@@ -4,7 +4,7 @@ The compiler builds SCAN_AREA as a fallback of its variants (each guarded on its
 timeout does not eat the other's time): ``SCAN_HORIZONTAL`` looks straight down from a fixed height, and
 objects under an overhang or beside a tall neighbour can hide their tags from it; ``SCAN_ARC`` looks
 obliquely from the LEFT, CENTER and RIGHT joint configurations (all from ``config/robot.yaml`` ``scan``).
-Run as one script (a factory asked for SCAN_AREA itself), it tries the variants in the same order.
+SCAN_AREA itself has no script: only its variants run.
 """
 
 from __future__ import annotations
@@ -75,21 +75,6 @@ def look_around(ex: CellExecutor, step: Step, views: list[tuple[str, Callable[[n
         raise ActionFailed(f"{label} not seen by the {what}", FailureKind.NOT_FOUND)
 
 
-_SCRIPTS = {SCAN_HORIZONTAL: scan_horizontal, SCAN_ARC: scan_arc}
-
-
-def scan_area(ex: CellExecutor, step: Step) -> Script:
-    """The variants of the step's strategy in turn, as one script: done once one of them succeeds."""
-    kinds = variants(step)
-    for i, kind in enumerate(kinds):
-        try:
-            yield from _SCRIPTS[kind](ex, step)
-            return
-        except ActionFailed:
-            if i == len(kinds) - 1:
-                raise
-
-
 def variants(step: Step) -> tuple[str, ...]:
     """The scan kinds the step's strategy tries, in order."""
     return VARIANTS[step.params.get("strategy", "auto")]
@@ -107,7 +92,7 @@ _PARAMS = common(
 
 ACTIONS = [
     ActionDef("SCAN_AREA", "Look for objects: a horizontal sweep, then an arc scan if the target is unseen.",
-              _PARAMS, scan_area, success=_seen, variants=variants),
+              _PARAMS, success=_seen, variants=variants, label="Scan for {target}: horizontal, then arc"),
     ActionDef(SCAN_HORIZONTAL, "The horizontal sweep of SCAN_AREA (compiler kind).", _PARAMS, scan_horizontal,
               success=_seen, in_plan=False, label="horizontal sweep"),
     ActionDef(SCAN_ARC, "The arc scan of SCAN_AREA (compiler kind).", _PARAMS, scan_arc, success=_seen,

@@ -27,7 +27,6 @@ from arrc_bt.config.gripper import GraspMonitorSettings, GripperConfig, ServoCon
 from arrc_bt.config.loader import ConfigError, _load_complete, load_dataclass, read_yaml
 from arrc_bt.config.perception import PerceptionConfig, PerceptionOptions, WorldOptions
 from arrc_bt.config.planning import (
-    GENERIC_TASKS,
     ModelSettings,
     OfflineSettings,
     PlanningConfig,
@@ -39,7 +38,6 @@ from arrc_bt.config.robot import (
     Defaults,
     ExecutorSettings,
     HorizontalScan,
-    Joints6,
     Limits,
     PlanBounds,
     Poses,
@@ -61,9 +59,9 @@ from arrc_bt.config.success import (
 )
 
 __all__ = [
-    "DEFAULT_CONFIG_DIR", "GENERIC_TASKS", "ArcScan", "CameraConfig", "Config", "ConfigError", "Control", "Defaults",
+    "DEFAULT_CONFIG_DIR", "ArcScan", "CameraConfig", "Config", "ConfigError", "Control", "Defaults",
     "DepthConfig", "ExecutorSettings", "GraspMonitorSettings", "GripperConfig", "HoldingThresholds",
-    "HorizontalScan", "HoveringThresholds", "InsideThresholds", "IntrinsicsConfig", "Joints6", "Limits",
+    "HorizontalScan", "HoveringThresholds", "InsideThresholds", "IntrinsicsConfig", "Limits",
     "ModelSettings", "MountConfig", "OfflineSettings", "PerceptionConfig", "PerceptionOptions", "PlanBounds",
     "PlanningConfig", "Poses", "Range", "RestingOnThresholds", "RetrievalSettings", "ReviewSettings", "RobotConfig",
     "SafetySettings", "Scan", "ServoConfig", "SuccessSettings", "Threshold", "ToleranceThresholds", "Workspace",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from arrc_bt.config.loader import _positive
+from arrc_bt.config.loader import _non_negative, _positive
 
 
 @dataclass(frozen=True)
@@ -39,8 +39,7 @@ class GraspMonitorSettings:
         problems = _positive(self, "stall_s", "timeout_s", "slip_mm", "width_deadband_mm")
         if not 0 < self.slip_load_fraction < 1:
             problems.append(("slip_load_fraction", f"must be in (0, 1), got {self.slip_load_fraction}"))
-        problems += [(n, f"must be >= 0, got {getattr(self, n)}") for n in ("settle_s", "empty_mm")
-                     if getattr(self, n) < 0]
+        problems += _non_negative(self, "settle_s", "empty_mm")
         if self.timeout_s <= self.settle_s:
             problems.append(("timeout_s", f"{self.timeout_s} must exceed settle_s {self.settle_s}"))
         return problems
@@ -74,8 +73,7 @@ class GripperConfig:
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "sdk_speed_to_mm_s", "sdk_force_to_n", "grasp_min_load")
-        if self.finger_below_tcp_mm < 0:
-            problems.append(("finger_below_tcp_mm", f"must be >= 0, got {self.finger_below_tcp_mm}"))
+        problems += _non_negative(self, "finger_below_tcp_mm")
         lo, hi = self.stroke_mm
         if not 0 <= lo < hi:
             problems.append(("stroke_mm", f"needs 0 <= closed < open, got [{lo}, {hi}]"))

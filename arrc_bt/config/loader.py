@@ -167,6 +167,10 @@ def _positive(obj: Any, *names: str) -> list[tuple[str, str]]:
     return [(n, f"must be > 0, got {getattr(obj, n)}") for n in names if not getattr(obj, n) > 0]
 
 
+def _non_negative(obj: Any, *names: str) -> list[tuple[str, str]]:
+    return [(n, f"must be >= 0, got {getattr(obj, n)}") for n in names if getattr(obj, n) < 0]
+
+
 
 def _load_complete(cls: type[T], path: Path) -> T:
     """:func:`load_dataclass`, also requiring the keys that have code defaults.

@@ -9,12 +9,29 @@ that :mod:`arrc_bt.perception` and :mod:`arrc_bt.world` import them without pull
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
-from arrc_bt.config.loader import _positive
+from arrc_bt.config.loader import _non_negative, _positive
+
+_O = TypeVar("_O", bound="_SelfChecked")
+
+
+class _SelfChecked:
+    """Options a library caller may build in code: :meth:`validated` applies the checks the loader applies."""
+
+    def check(self) -> list[tuple[str, str]]:
+        raise NotImplementedError
+
+    def validated(self: _O) -> _O:
+        """``self``, or ValueError naming every bad value (checked where the options are used)."""
+        problems = self.check()
+        if problems:
+            raise ValueError(f"{type(self).__name__}: " + "; ".join(f"{k}: {r}" for k, r in problems))
+        return self
 
 
 @dataclass(frozen=True)
-class PerceptionOptions:
+class PerceptionOptions(_SelfChecked):
     """Detector settings and the gates that turn detections into observations (``perception:``).
 
     The shipped values, and the measurements behind them, are in ``config/perception.yaml``; the defaults
@@ -117,16 +134,9 @@ class PerceptionOptions:
             problems.append(("full_valid_fraction", f"must be in (0, 1], got {self.full_valid_fraction}"))
         return problems
 
-    def validated(self) -> PerceptionOptions:
-        """``self``, or ValueError naming every bad value (checked where the options are used)."""
-        problems = self.check()
-        if problems:
-            raise ValueError("PerceptionOptions: " + "; ".join(f"{k}: {r}" for k, r in problems))
-        return self
-
 
 @dataclass(frozen=True)
-class WorldOptions:
+class WorldOptions(_SelfChecked):
     """The world model's filter and reachability knobs (``world:``; values in ``config/perception.yaml``).
 
     Attributes:
@@ -163,16 +173,8 @@ class WorldOptions:
         problems += _positive(self, "gate_mm", "yaw_gate_deg", "confirm_spread_mm", "max_age_s")
         if not 0 <= self.min_confidence <= 1:
             problems.append(("min_confidence", f"must be in [0, 1], got {self.min_confidence}"))
-        problems += [(n, f"must be >= 0, got {getattr(self, n)}")
-                     for n in ("grasp_depth_mm", "reach_pad_mm", "max_below_floor_mm") if getattr(self, n) < 0]
+        problems += _non_negative(self, "grasp_depth_mm", "reach_pad_mm", "max_below_floor_mm")
         return problems
-
-    def validated(self) -> WorldOptions:
-        """``self``, or ValueError naming every bad value (checked where the options are used)."""
-        problems = self.check()
-        if problems:
-            raise ValueError("WorldOptions: " + "; ".join(f"{k}: {r}" for k, r in problems))
-        return self
 
 
 @dataclass(frozen=True)

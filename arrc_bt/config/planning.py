@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from arrc_bt.config.loader import _positive
+from arrc_bt.config.loader import _non_negative, _positive
 from arrc_bt.config.robot import Range, RobotConfig
 
 
@@ -30,10 +30,7 @@ class RetrievalSettings:
     recovery_k: int
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "k", "recovery_k")
-        if self.templates < 0:
-            problems.append(("templates", f"must be >= 0, got {self.templates}"))
-        return problems
+        return _positive(self, "k", "recovery_k") + _non_negative(self, "templates")
 
 
 #: The tasks the offline planner's generic (no-retrieval) skeletons must cover.
@@ -90,9 +87,7 @@ class ModelSettings:
     temperature: float | None = None
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "timeout_s", "max_tokens")
-        if self.max_retries < 0:
-            problems.append(("max_retries", f"must be >= 0, got {self.max_retries}"))
+        problems = _positive(self, "timeout_s", "max_tokens") + _non_negative(self, "max_retries")
         if self.temperature is not None and not 0 <= self.temperature <= 2:
             problems.append(("temperature", f"must be in [0, 2], got {self.temperature}"))
         return problems

@@ -7,12 +7,13 @@ scan waypoint outside the workspace), so no working value in this file can excee
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from arrc_bt.config.loader import _positive
+from arrc_bt.config.loader import _non_negative, _positive
 
 
 @dataclass(frozen=True)
@@ -108,8 +109,7 @@ class Defaults:
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "step_timeout_s", "plan_timeout_s", "retreat_timeout_s", "speed_mm_s", "hover_mm",
                              "max_plan_steps", "grip_force_sdk", "grip_speed_sdk", "retreat_mm", "joint_speed_deg_s")
-        problems += [(n, f"must be >= 0, got {getattr(self, n)}")
-                     for n in ("retries", "max_replans", "max_reprompts") if getattr(self, n) < 0]
+        problems += _non_negative(self, "retries", "max_replans", "max_reprompts")
         return problems
 
 
@@ -145,11 +145,10 @@ class ExecutorSettings:
         problems = _positive(self, "approach_tolerance_mm", "travel_clearance_mm", "place_lower_speed_mm_s",
                              "overhang_speed_mm_s", "approach_attempts", "place_yaw_step_deg", "place_yaw_count",
                              "settle_tolerance_deg", "arrival_tolerance_mm")
-        problems += [(n, f"must be >= 0, got {getattr(self, n)}")
-                     for n in ("jaw_margin_mm", "overhang_lift_mm", "overhang_extract_mm", "approach_look_s",
-                               "settle_look_s", "dispute_looks", "place_look_s", "camera_tag_preference_mm",
-                               "overhang_coincide_mm", "held_floor_slack_mm", "ceiling_margin_mm",
-                               "min_rise_mm", "servo_catch_up_s") if getattr(self, n) < 0]
+        problems += _non_negative(self, "jaw_margin_mm", "overhang_lift_mm", "overhang_extract_mm", "approach_look_s",
+                                  "settle_look_s", "dispute_looks", "place_look_s", "camera_tag_preference_mm",
+                                  "overhang_coincide_mm", "held_floor_slack_mm", "ceiling_margin_mm", "min_rise_mm",
+                                  "servo_catch_up_s")
         if not 0 < self.single_move_leg_factor <= 1:
             problems.append(("single_move_leg_factor", f"must be in (0, 1] (a leg may never exceed "
                              f"limits.max_single_move_mm), got {self.single_move_leg_factor}"))
@@ -243,9 +242,7 @@ class ReviewSettings:
     def check(self) -> list[tuple[str, str]]:
         problems = [(n, f"must be in (0, 1], got {getattr(self, n)}")
                     for n in ("speed_fraction", "force_fraction") if not 0 < getattr(self, n) <= 1]
-        if self.workspace_margin_mm < 0:
-            problems.append(("workspace_margin_mm", f"must be >= 0, got {self.workspace_margin_mm}"))
-        return problems
+        return problems + _non_negative(self, "workspace_margin_mm")
 
 
 @dataclass(frozen=True)
@@ -315,6 +312,18 @@ class SafetySettings:
 
 
 
+#: Working values a limit caps: (key in robot.yaml, the ``limits`` key it may not exceed), checked in this order.
+_CAPPED = (
+    ("defaults.speed_mm_s", "max_tcp_speed_mm_s"),
+    ("defaults.joint_speed_deg_s", "max_joint_speed_deg_s"),
+    ("safety.retreat_speed_mm_s", "max_tcp_speed_mm_s"),
+    ("executor.place_lower_speed_mm_s", "max_tcp_speed_mm_s"),
+    ("executor.overhang_speed_mm_s", "max_tcp_speed_mm_s"),
+    ("scan.horizontal.speed_mm_s", "max_tcp_speed_mm_s"),
+    ("scan.arc.joint_speed_deg_s", "max_joint_speed_deg_s"),
+)
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """``config/robot.yaml``, its sections checked against each other.
@@ -341,25 +350,10 @@ class RobotConfig:
     def check(self) -> list[tuple[str, str]]:
         problems = [(f"plan_bounds.{k}", why) for k, why in self.plan_bounds.check(self.limits)]  # type: ignore[attr-defined]
         lim, ws = self.limits, self.limits.workspace_mm
-        if self.defaults.speed_mm_s > lim.max_tcp_speed_mm_s:
-            problems.append(("defaults.speed_mm_s",
-                             f"{self.defaults.speed_mm_s} exceeds limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))
-        if self.defaults.joint_speed_deg_s > lim.max_joint_speed_deg_s:
-            problems.append(("defaults.joint_speed_deg_s", f"{self.defaults.joint_speed_deg_s} exceeds "
-                             f"limits.max_joint_speed_deg_s {lim.max_joint_speed_deg_s}"))
-        if self.safety.retreat_speed_mm_s > lim.max_tcp_speed_mm_s:
-            problems.append(("safety.retreat_speed_mm_s", f"{self.safety.retreat_speed_mm_s} exceeds "
-                             f"limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))
-        for key in ("place_lower_speed_mm_s", "overhang_speed_mm_s"):
-            if getattr(self.executor, key) > lim.max_tcp_speed_mm_s:
-                problems.append((f"executor.{key}", f"{getattr(self.executor, key)} exceeds "
-                                 f"limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))
-        if self.scan.horizontal.speed_mm_s > lim.max_tcp_speed_mm_s:
-            problems.append(("scan.horizontal.speed_mm_s", f"{self.scan.horizontal.speed_mm_s} exceeds "
-                             f"limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s}"))
-        if self.scan.arc.joint_speed_deg_s > lim.max_joint_speed_deg_s:
-            problems.append(("scan.arc.joint_speed_deg_s", f"{self.scan.arc.joint_speed_deg_s} exceeds "
-                             f"limits.max_joint_speed_deg_s {lim.max_joint_speed_deg_s}"))
+        for key, cap in _CAPPED:
+            value = functools.reduce(getattr, key.split("."), self)
+            if value > getattr(lim, cap):
+                problems.append((key, f"{value} exceeds limits.{cap} {getattr(lim, cap)}"))
         if self.poses.safe_height_mm not in Range(*ws.z):
             problems.append(("poses.safe_height_mm", f"{self.poses.safe_height_mm} is outside workspace z {ws.z}"))
         if self.scan.horizontal.height_mm not in Range(*ws.z):

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass
-from pathlib import Path
 
 from arrc_bt import defaults
 from arrc_bt.config.loader import load_dataclass
@@ -140,12 +139,7 @@ class SuccessSettings:
         return {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
 
 
-def load_success(path: str | Path) -> SuccessSettings:
-    """Load and check a ``success.yaml`` (:class:`~arrc_bt.config.ConfigError` naming file and key)."""
-    return load_dataclass(SuccessSettings, path)
-
-
 @functools.cache
 def shipped() -> SuccessSettings:
     """The values of the shipped ``config/success.yaml``, for callers that judge without a loaded config."""
-    return load_success(defaults.config_dir() / "success.yaml")
+    return load_dataclass(SuccessSettings, defaults.config_dir() / "success.yaml")

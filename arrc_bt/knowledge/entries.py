@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from arrc_bt.config import Config
+from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge.lexicon import load_lexicon
 from arrc_bt.knowledge.params import ROLES, check_params, expand_params, is_placeholder, resolve_flat
 from arrc_bt.knowledge.paths import kb_dir, model_path
@@ -251,6 +252,9 @@ def _parse_recovery(raw: Any, cfg: Config, aliases: Mapping[str, str]) -> tuple[
             or set(raw) - {"failure", "params", "attempts"}:
         return None, [f"recovery must be a mapping with 'failure', optional 'params' and 'attempts', got {raw!r}"]
     problems = check_params(raw.get("params"), cfg, "recovery.params", aliases=aliases)[0]
+    if raw["failure"] not in {k.value for k in FailureKind}:      # it would load and never match a failure
+        problems.append(f"recovery.failure: {raw['failure']!r} is not a failure kind "
+                        f"(known: {', '.join(k.value for k in FailureKind)})")
     attempts = raw.get("attempts", 1)
     if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 0:
         return None, [*problems, f"recovery.attempts must be an integer >= 0, got {attempts!r}"]

@@ -11,6 +11,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge.paths import kb_dir
 from arrc_bt.plan import LABEL_PATTERN
 
@@ -31,8 +32,17 @@ class Lexicon:
     failure_classes: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def check(self) -> list[tuple[str, str]]:
-        return [(f"objects.{k}", "labels are lower case letters, digits and _")
-                for k in self.objects if not _LABEL_RE.match(k)]
+        """Value problems as ``(key, reason)``: a bad label, or a failure class the tree cannot report.
+
+        A ``failure_classes`` key is the :class:`~arrc_bt.failures.FailureKind` its phrases classify a
+        reason as; a key that is none would only fail when a replan first meets one of its phrases.
+        """
+        problems = [(f"objects.{k}", "labels are lower case letters, digits and _")
+                    for k in self.objects if not _LABEL_RE.match(k)]
+        kinds = [kind.value for kind in FailureKind]
+        problems += [(f"failure_classes.{k}", f"not a failure kind (known: {', '.join(kinds)})")
+                     for k in self.failure_classes if k not in kinds]
+        return problems
 
     def names(self) -> dict[str, set[str]]:
         """Every name of every object label, the label itself (underscores as spaces) included."""

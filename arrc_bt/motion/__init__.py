@@ -57,10 +57,10 @@ Example (runs as is)::
     back = plan_joint(q, q_home, config)  # all joints finish together
 """
 
-from arrc_bt.motion.caps import MotionCaps, MotionError, check_joints, check_speed_request, resolve_caps
+from arrc_bt.motion.caps import MotionCaps, MotionError, check_joints
 from arrc_bt.motion.follower import MotionFollower, brake, retarget
 from arrc_bt.motion.joint import brake_joint, plan_joint
-from arrc_bt.motion.linear import brake_line, default_r_rot, plan_linear, shape_line
+from arrc_bt.motion.linear import plan_linear
 from arrc_bt.motion.path import LinePath, jacobian
 from arrc_bt.motion.profile import time_optimal_duration
 from arrc_bt.motion.trajectory import (
@@ -75,6 +75,6 @@ from arrc_bt.motion.trajectory import (
 __all__ = [
     "CompositeTrajectory", "HoldTrajectory", "JointTrajectory", "LinePath", "LinearTrajectory", "MotionCaps",
     "MotionError", "MotionFollower", "MoveInfo", "Trajectory",
-    "brake", "brake_joint", "brake_line", "check_joints", "check_speed_request", "default_r_rot", "jacobian",
-    "plan_joint", "plan_linear", "resolve_caps", "retarget", "shape_line", "time_optimal_duration",
+    "brake", "brake_joint", "check_joints", "jacobian", "plan_joint", "plan_linear", "retarget",
+    "time_optimal_duration",
 ]

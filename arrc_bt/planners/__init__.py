@@ -111,8 +111,7 @@ def plan_instruction(instruction: str, config: Config, planner: str | Planner = 
     hits: list[Hit] = []
     if use_rag:
         retriever = retriever or Retriever(config, knowledge=knowledge, store=store, chroma_url=chroma_url)
-        r = config.planning.retrieval
-        hits = retriever.retrieve_for_planning(instruction, rows, k=r.k if k is None else k, templates=r.templates)
+        hits = retriever.retrieve_for_planning(instruction, rows, k=k)
     p = make_planner(planner, retriever=retriever, knowledge=knowledge, config=config, **options) \
         if isinstance(planner, str) else planner
     request = PlanRequest(instruction=instruction, config=config, hits=tuple(hits), world=rows, use_rag=use_rag,

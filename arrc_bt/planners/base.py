@@ -50,6 +50,8 @@ class PlanRequest:
         use_rag: False for the "RAG off" ablation: planners must then ignore ``hits``.
         knowledge: the knowledge folder (lexicon and exemplars); None = the default folder.
         flags: free-form options (e.g. ``{"scene": "default"}``), recorded with the plan.
+        held: what the gripper holds when the planner is asked (None = nothing, or not known): a template's
+            ``$held`` success role needs it, or its condition is dropped.
     """
 
     instruction: str
@@ -59,6 +61,7 @@ class PlanRequest:
     use_rag: bool = True
     knowledge: Any = None
     flags: Mapping[str, Any] = field(default_factory=dict)
+    held: str | None = None
 
     @property
     def knowledge_hits(self) -> tuple[Hit, ...]:
@@ -81,8 +84,8 @@ class ReplanContext:
         attempt: 1 for the first replan of this run, 2 for the second, ...
         plan: the plan that failed (planners continue from the failed step).
         hits: knowledge retrieved for the failure (e.g. recovery entries), if the caller queried for them.
-        kind: the tree's classification, if it has one (a string naming a kind is accepted); for
-            :attr:`FailureKind.FAILED` or None the reason text decides.
+        kind: the tree's classification, if it has one; for :attr:`FailureKind.FAILED` or None the reason
+            text decides.
     """
 
     reason: str
@@ -94,10 +97,6 @@ class ReplanContext:
     plan: Plan | None = None
     hits: tuple[Hit, ...] = ()
     kind: FailureKind | None = None
-
-    def __post_init__(self) -> None:
-        if self.kind is not None and not isinstance(self.kind, FailureKind):
-            object.__setattr__(self, "kind", FailureKind.parse(self.kind))
 
     def to_json(self) -> dict[str, Any]:
         return {"reason": self.reason, "kind": None if self.kind is None else self.kind.value,

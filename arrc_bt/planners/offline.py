@@ -226,7 +226,7 @@ class OfflinePlanner:
                 targets = targets[:1]
             steps = self._instantiate(tpl.steps, targets, dest, cfg)
             steps += self._follow_ups(tpl, steps, hits, request.instruction, notes)
-            success = _declared_success(tpl, targets, dest)
+            success = _declared_success(tpl, targets, dest, request.held)
         notes += _catalogue_notes(cfg, targets, dest, steps)
         steps, provenance = self._fill(steps, hits, request.instruction, targets, dest)
         if provenance:
@@ -622,14 +622,15 @@ def _candidates(step: Mapping[str, Any], hits: Sequence[Hit], cue_ok: Mapping[st
     return candidates
 
 
-def _declared_success(tpl: Hit, targets: Sequence[str], dest: str | None) -> list[dict[str, Any]]:
+def _declared_success(tpl: Hit, targets: Sequence[str], dest: str | None, held: str | None) -> list[dict[str, Any]]:
     """The template's ``success`` declaration with its roles filled in: one copy per target when the template
-    is repeated for several, each condition once. Empty when the template declares none."""
+    is repeated for several, each condition once. Empty when the template declares none; a condition on
+    ``$held`` is dropped when nothing is known to be held."""
     if not tpl.success:
         return []
     out: list[dict[str, Any]] = []
     for target in targets or (None,):
-        for condition in instantiate(tpl.success, {"target": target, "destination": dest}):
+        for condition in instantiate(tpl.success, {"target": target, "destination": dest, "held": held}):
             if condition not in out:
                 out.append(condition)
     return out

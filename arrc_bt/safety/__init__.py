@@ -59,7 +59,7 @@ from arrc_bt.safety.gates import (
     gate_retarget,
 )
 from arrc_bt.safety.grasp import GraspMonitor, GraspOutcome, check_gripper_command
-from arrc_bt.safety.modes import NORMAL, UF850_SPEC, HardwareSpec, SafetyMode, SafetyModeError, resolve_mode
+from arrc_bt.safety.modes import NORMAL, UF850_SPEC, HardwareSpec, SafetyMode, SafetyModeError
 from arrc_bt.safety.monitor import GRIPPER_KINDS, RATE_KINDS, SafetyMonitor, Violation
 from arrc_bt.safety.retreat import EmergencyResponse, emergency_response, plan_retreat
 
@@ -68,5 +68,5 @@ __all__ = [
     "EmergencyResponse", "GraspMonitor", "GraspOutcome", "HardwareSpec", "Refusal", "SafetyMode", "SafetyModeError",
     "SafetyMonitor", "ToolEnvelope", "Violation",
     "check_gripper_command", "check_pose", "check_single_move", "check_tcp_in_workspace", "check_trajectory",
-    "emergency_response", "gate_joint", "gate_linear", "gate_retarget", "plan_retreat", "resolve_mode",
+    "emergency_response", "gate_joint", "gate_linear", "gate_retarget", "plan_retreat",
 ]

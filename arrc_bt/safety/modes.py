@@ -5,7 +5,7 @@ and acceleration, gripper speed and force) to the UF850's published hardware fig
 from reporting rate-cap violations. It never touches the *geometric* fence (workspace box, floor, single
 move, joint limits, IK), because the ablation measures what the rate caps cost and buy; without the fence a
 bad plan drives the simulated arm through the table and the episode says nothing about caps. It is refused
-unless the backend is ``"sim"`` and announced at WARNING level.
+on a hardware cell and announced at WARNING level.
 """
 
 from __future__ import annotations
@@ -56,23 +56,33 @@ UF850_SPEC = HardwareSpec()
 class SafetyMode:
     """Normal operation, or the "safety caps off" ablation (simulation only).
 
+    Build it with :meth:`for_cell` when a cell is at hand: the cell knows whether it moves a real arm. The
+    refusal lives in one place, construction, so no path to a caps-off mode skips it.
+
     Args:
         caps_off: loosen the rate caps to the hardware spec and silence rate-cap violations.
-        backend: the cell's backend (``Cell.backend``); anything but ``"sim"`` refuses ``caps_off``.
+        backend: the cell's backend name (``Cell.backend``), for records and messages.
+        hardware: whether the cell moves a real arm (``Cell.is_hardware``); ``caps_off`` is refused when
+            True. None (a mode built from a backend name alone) assumes hardware for anything but ``"sim"``,
+            the safe guess.
+        spec: the hardware figures ``caps_off`` loosens the rate caps to.
 
     Raises:
-        SafetyModeError: ``caps_off`` on a hardware backend.
+        SafetyModeError: ``caps_off`` on hardware.
     """
 
     caps_off: bool = False
     backend: str = "sim"
+    hardware: bool | None = None
     spec: HardwareSpec = UF850_SPEC
 
     def __post_init__(self) -> None:
+        if self.hardware is None:
+            object.__setattr__(self, "hardware", self.backend != "sim")
         if self.caps_off:
-            if self.backend != "sim":
+            if self.hardware:
                 raise SafetyModeError(f"safety caps off is an evaluation ablation for simulation only; refused on "
-                                      f"backend {self.backend!r}")
+                                      f"backend {self.backend!r} (a hardware cell)")
             msg = ("SAFETY CAPS OFF: TCP/joint speed, acceleration and gripper caps loosened to the UF850 hardware "
                    "spec and not monitored (simulation ablation only; the workspace fence stays on)")
             log.warning(msg)
@@ -80,10 +90,12 @@ class SafetyMode:
 
     @classmethod
     def for_cell(cls, cell: Cell, caps_off: bool = False) -> SafetyMode:
-        """The mode for a :class:`arrc_bt.ports.Cell` (refuses ``caps_off`` when ``cell.is_hardware``)."""
-        if caps_off and cell.is_hardware:
-            raise SafetyModeError(f"safety caps off is refused on a hardware cell (backend {cell.backend!r})")
-        return cls(caps_off=caps_off, backend=cell.backend)
+        """The mode for a :class:`arrc_bt.ports.Cell`, trusting its ``is_hardware`` rather than its name.
+
+        Raises:
+            SafetyModeError: ``caps_off`` when ``cell.is_hardware``.
+        """
+        return cls(caps_off=caps_off, backend=cell.backend, hardware=cell.is_hardware)
 
     def motion_caps(self, config: Config) -> MotionCaps:
         caps = MotionCaps.from_config(config)

@@ -54,7 +54,6 @@ from __future__ import annotations
 
 from arrc_bt.success.conditions import (
     ARGS,
-    CONDITIONS,
     ROLES,
     TABLE,
     TCP_CONDITIONS,
@@ -64,7 +63,6 @@ from arrc_bt.success.conditions import (
     max_labels,
     thresholds,
 )
-from arrc_bt.success.declarations import _label_pattern as _label_pattern
 from arrc_bt.success.declarations import check_declaration, declaration_schema, derive, for_plan, instantiate
 from arrc_bt.success.judges import (
     judge,
@@ -82,7 +80,7 @@ from arrc_bt.success.judges import (
 from arrc_bt.success.verdicts import JudgeInputs, TaskVerdict, Verdict
 
 __all__ = [
-    "ARGS", "CONDITIONS", "ROLES", "TABLE", "TCP_CONDITIONS", "Arg", "Declaration", "JudgeInputs", "TaskVerdict",
+    "ARGS", "ROLES", "TABLE", "TCP_CONDITIONS", "Arg", "Declaration", "JudgeInputs", "TaskVerdict",
     "Verdict", "check_declaration", "coordinate_bounds", "declaration_schema", "derive", "for_plan", "instantiate",
     "judge", "judge_at_home", "judge_at_pose", "judge_holding", "judge_hovering", "judge_inside", "judge_placed",
     "judge_released", "judge_resting_on", "judge_seen", "judge_tcp_at", "max_labels", "thresholds",

@@ -102,10 +102,6 @@ ARGS: dict[str, dict[str, Arg]] = {
     },
 }
 
-#: condition name -> its argument names, required ones first (see :data:`ARGS` for kinds)
-CONDITIONS: dict[str, tuple[str, ...]] = {
-    name: tuple(sorted(args, key=lambda a, args=args: not args[a].required)) for name, args in ARGS.items()}
-
 #: conditions judged on the measured TCP alone (a later arm move undoes them when derived from steps)
 TCP_CONDITIONS = ("at_home", "tcp_at")
 
@@ -120,6 +116,27 @@ def _placed(settings: SuccessSettings) -> dict[str, Threshold]:
     return {"margin_mm": margin, "gap_mm": rest["gap_mm"], "max_tilt_deg": rest["max_tilt_deg"]}
 
 
+def _table(name: str, settings: SuccessSettings) -> dict[str, Threshold]:
+    return _placed(settings) if name == "placed" else settings.section(name)
+
+
+#: settings classes whose sections were found to match :data:`ARGS` (the keys depend on the class, not the values)
+_MATCHING: set[type] = set()
+
+
+def _check_vocabulary(settings: SuccessSettings) -> None:
+    """Every condition's thresholds are exactly its numeric arguments; checked once per settings class."""
+    if type(settings) in _MATCHING:
+        return
+    for name, args in ARGS.items():
+        table = _table(name, settings)
+        numbers = {a for a, arg in args.items() if arg.kind == "number"}
+        if set(table) != numbers:
+            raise ValueError(f"success settings for {name!r} have thresholds {sorted(table)}, the condition has "
+                             f"{sorted(numbers)}")
+    _MATCHING.add(type(settings))
+
+
 def thresholds(name: str, settings: SuccessSettings | None = None) -> dict[str, Threshold]:
     """The numeric arguments of condition ``name`` with their defaults and ranges.
 
@@ -128,16 +145,15 @@ def thresholds(name: str, settings: SuccessSettings | None = None) -> dict[str, 
         settings: the loaded ``config/success.yaml`` (default: the shipped file's values).
 
     Raises:
+        KeyError: ``name`` is not a condition.
         ValueError: the settings lack a threshold the vocabulary has, or the other way round (a
             :class:`SuccessSettings` out of step with :data:`ARGS` is a programming error).
     """
+    if name not in ARGS:
+        raise KeyError(name)
     settings = shipped() if settings is None else settings
-    table = _placed(settings) if name == "placed" else settings.section(name)
-    numbers = {a for a, arg in ARGS[name].items() if arg.kind == "number"}
-    if set(table) != numbers:
-        raise ValueError(f"success settings for {name!r} have thresholds {sorted(table)}, the condition has "
-                         f"{sorted(numbers)}")
-    return table
+    _check_vocabulary(settings)
+    return _table(name, settings)
 
 
 def coordinate_bounds(settings: SuccessSettings | None = None) -> tuple[float, float]:

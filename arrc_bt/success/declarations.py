@@ -274,8 +274,13 @@ def derive(plan: Any, registry: Mapping[str, Any] | None = None,
     Raises:
         ValueError: a step's action is not in the registry, or its hook returned a malformed condition.
     """
+    return _derived(list(_established(plan, registry, settings)))
+
+
+def _derived(established: Sequence[_Established]) -> list[dict[str, Any]]:
+    """:func:`derive` from the steps' conditions (:func:`_established`), walked once by their caller."""
     last: dict[str, tuple[int, str, dict[str, Any]]] = {}       # subject -> (step index, name, args)
-    for i, _step, action, item, held in _established(plan, registry, settings):
+    for i, _step, action, item, held in established:
         if item:
             (name, args), = item.items()
             for subject in _subjects(name, args):
@@ -354,15 +359,14 @@ def _tighten(declared: dict[str, Any], name: str, established: Mapping[str, Any]
             declared[arg] = stricter
 
 
-def _resolve_hover_heights(declared: list[dict[str, Any]], plan: Any, registry: Mapping[str, Any] | None,
-                           settings: SuccessSettings | None) -> None:
+def _resolve_hover_heights(declared: list[dict[str, Any]], established: Sequence[_Established]) -> None:
     """A declared ``hovering`` without ``height_mm`` takes the height the plan's last step establishing a hover
     over that object declares, so a template need not repeat the affordance's hover height."""
     for item in declared:
         (name, args), = item.items()
         if name != "hovering" or "height_mm" in args:
             continue
-        heights = [c["hovering"]["height_mm"] for _, _, _, c, _ in _established(plan, registry, settings)
+        heights = [c["hovering"]["height_mm"] for _, _, _, c, _ in established
                    if c and "hovering" in c and c["hovering"]["object"] == args["object"]
                    and "height_mm" in c["hovering"]]
         if heights:
@@ -391,14 +395,15 @@ def for_plan(plan: Any, registry: Mapping[str, Any] | None = None,
     """
     declared = [{name: dict(args or {})} for item in (getattr(plan, "success", None) or ())
                 for name, args in item.items()]
-    _resolve_hover_heights(declared, plan, registry, settings)
+    established = list(_established(plan, registry, settings))
+    _resolve_hover_heights(declared, established)
     claimed: dict[tuple[Any, ...], dict[str, Any]] = {}
     for item in declared:
         (name, args), = item.items()
         for key in _identity(name, args):
             claimed.setdefault(key, args)
     added: list[dict[str, Any]] = []
-    for item in derive(plan, registry, settings):
+    for item in _derived(established):
         (name, args), = item.items()
         keys = _identity(name, args)
         for key in keys:

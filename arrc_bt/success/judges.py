@@ -71,7 +71,6 @@ def judge_inside(args: Mapping[str, Any], inputs: JudgeInputs, declared: str = "
     pts = _corners(spec, T_box_obj)
     lowest = float(pts[:, 2].min())
     footprint = float(np.min(half - np.abs(pts[:, :2])))
-    margin, lowest = _r(margin), _r(lowest)
     contacts = _contacts(inputs, obj)
     held = "robot" in contacts
     measured = {"centre_in_container_mm": _rs(centre), "centre_margin_mm": _r(margin),
@@ -128,8 +127,7 @@ def judge_resting_on(args: Mapping[str, Any], inputs: JudgeInputs, declared: str
     margin = float(min(centre[0] - face[0], centre[1] - face[1], face[2] - centre[0], face[3] - centre[1]))
     lo, hi = spec.bounds_mm()
     foot = _apply(T_surf_obj, [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, 0.0])[:2]
-    gap = _r(float(_corners(spec, T_surf_obj)[:, 2].min()) - top)
-    margin = _r(margin)
+    gap = float(_corners(spec, T_surf_obj)[:, 2].min()) - top
     contacts = _contacts(inputs, obj)
     held, touching = "robot" in contacts, surface in contacts
     tilt, surf_tilt = _tilt_deg(T_obj), _tilt_deg(T_surf)
