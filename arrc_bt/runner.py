@@ -4,12 +4,14 @@ Each control period the runner (1) lets the safety monitor judge the cell's meas
 tree once, (3) keeps a text snapshot when any node's status changed, (4) calls its observers (the trace,
 progress lines, a film: whatever watches the run from outside, each a plain callable) and (5) advances the
 cell's clock by one period (stepping physics in simulation, sleeping on hardware). It stops
-when the root finishes, when a tick budget runs out, or on Ctrl-C, in which case it stops the tree (which
-cancels the running action) and calls ``on_interrupt`` so the arm holds still.
+when the root finishes, when a tick budget runs out, or when it is asked to stop: on Ctrl-C, or through its
+:class:`StopRequest` from another thread or a signal handler (a Stop button, SIGTERM). Either way it stops the
+tree (which cancels the running action) and calls ``on_interrupt`` so the arm holds still.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +41,26 @@ class RunResult:
     reason: str = ""
 
 
+class StopRequest:
+    """A request to stop a run, safe to make from any thread or a signal handler.
+
+    The runner checks it before every tick, so a stop takes effect within one control period; the first reason
+    given is the one recorded.
+    """
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self.reason = ""
+
+    def request(self, reason: str) -> None:
+        if not self._event.is_set():
+            self.reason = reason
+            self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+
 #: What watches the run: called with the runner after every tick, in the order given.
 Observer: TypeAlias = Callable[["Runner"], None]
 
@@ -61,6 +83,7 @@ class Runner:
         observers: called after each tick with the runner, in order (the trace, progress lines, a film).
         on_interrupt: called on Ctrl-C after the tree is stopped (hold the arm).
         on_snapshot: called with each new snapshot as it is taken (the run record writes it at once).
+        stop: checked before every tick; once requested, the run ends as INTERRUPTED with its reason.
     """
 
     task: CompiledTask
@@ -70,9 +93,12 @@ class Runner:
     observers: list[Observer] = field(default_factory=list)
     on_interrupt: Callable[[], None] | None = None
     on_snapshot: Callable[[Snapshot], None] | None = None
+    stop: StopRequest = field(default_factory=StopRequest)
     snapshots: list[Snapshot] = field(default_factory=list)
     tick_count: int = 0
-    _last: dict[Any, Status] = field(default_factory=dict)
+    _last: list[Status] = field(default_factory=list)
+    _nodes: list[py_trees.behaviour.Behaviour] | None = None
+    _ids: set[Any] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self._visitor = py_trees.visitors.SnapshotVisitor()
@@ -95,7 +121,7 @@ class Runner:
             if violation is not None:
                 ctx.violation = violation
                 ctx.events.emit("violation", **_as_fields(violation))
-        self.task.tree.tick()
+        _tick_tree(self.task.tree)
         self.tick_count += 1
         self._snapshot_if_changed(now)
         for observe in self.observers:
@@ -105,8 +131,14 @@ class Runner:
         return self.status
 
     def _snapshot_if_changed(self, now: float) -> None:
-        current = {node.id: node.status for node in self.task.root.iterate()}
-        if current != self._last:
+        # The flat node list is rebuilt only when a node it lacks was ticked (a replanned subtree): then the
+        # tree has changed anyway. Otherwise comparing its statuses is one cheap pass.
+        rebuilt = self._nodes is None or any(i not in self._ids for i in self._visitor.visited)
+        if rebuilt:
+            self._nodes = _nodes(self.task.root)
+            self._ids = {node.id for node in self._nodes}
+        current = [node.status for node in self._nodes]
+        if rebuilt or current != self._last:
             snap = Snapshot(self.tick_count, now, snapshot_text(self.task.root, self.tick_count, now,
                                                                 self._visitor.visited))
             self.snapshots.append(snap)
@@ -115,25 +147,32 @@ class Runner:
                 self.on_snapshot(snap)
 
     def run(self, max_ticks: int | None = None) -> RunResult:
-        """Tick until the task finishes (or ``max_ticks``); Ctrl-C stops the arm and returns INTERRUPTED."""
+        """Tick until the task finishes (or ``max_ticks``); Ctrl-C or a stop request stops the arm and returns
+        INTERRUPTED."""
         wall0, t0 = time.perf_counter(), self.context.clock.now()
         status, reason = "TICK_LIMIT", f"stopped after {max_ticks} ticks"
         try:
             while max_ticks is None or self.tick_count < max_ticks:
+                if self.stop.is_set():
+                    status, reason = "INTERRUPTED", self._interrupt(self.stop.reason)
+                    break
                 s = self.tick()
                 if s in (Status.SUCCESS, Status.FAILURE):
                     status = s.value
                     reason = "" if s == Status.SUCCESS else self.failure_reason()
                     break
         except KeyboardInterrupt:
-            self.task.root.stop(Status.INVALID)        # cancels the running action
-            if self.on_interrupt is not None:
-                self.on_interrupt()
-            status, reason = "INTERRUPTED", "interrupted by the operator (Ctrl-C): arm stopped"
-            self.context.events.emit("interrupted")
-            self._snapshot_if_changed(self.context.clock.now())
+            status, reason = "INTERRUPTED", self._interrupt("interrupted by the operator (Ctrl-C)")
         return RunResult(status=status, ticks=self.tick_count, sim_time_s=self.context.clock.now() - t0,
                          wall_time_s=time.perf_counter() - wall0, reason=reason)
+
+    def _interrupt(self, why: str) -> str:
+        self.task.root.stop(Status.INVALID)        # cancels the running action
+        if self.on_interrupt is not None:
+            self.on_interrupt()
+        self.context.events.emit("interrupted", reason=why)
+        self._snapshot_if_changed(self.context.clock.now())
+        return f"{why}: arm stopped"
 
     def failure_reason(self) -> str:
         """The first failure that caused the plan to be abandoned, in a person's words."""
@@ -149,3 +188,37 @@ def _as_fields(violation: Any) -> dict[str, Any]:
     if callable(to_json):
         return dict(to_json())
     return {"message": str(violation)}
+
+
+def _tick_tree(tree: py_trees.trees.BehaviourTree) -> None:
+    """``BehaviourTree.tick`` without its walk of the whole tree for "full" visitors when there are none.
+
+    That walk (py_trees' nested ``iterate`` generators, deeper for every guard) cost more than ticking the
+    running branch itself; the runner's own visitor only needs the nodes ticked.
+    """
+    if any(v.full for v in tree.visitors):
+        tree.tick()
+        return
+    for handler in tree.pre_tick_handlers:
+        handler(tree)
+    for visitor in tree.visitors:
+        visitor.initialise()
+    visitors = tree.visitors
+    for node in tree.root.tick():
+        for visitor in visitors:
+            node.visit(visitor)
+    for visitor in visitors:
+        visitor.finalise()
+    for handler in tree.post_tick_handlers:
+        handler(tree)
+    tree.count += 1
+
+
+def _nodes(root: py_trees.behaviour.Behaviour) -> list[py_trees.behaviour.Behaviour]:
+    """Every node, depth first: one flat walk, not py_trees' nested generators."""
+    out, stack = [], [root]
+    while stack:
+        node = stack.pop()
+        out.append(node)
+        stack.extend(reversed(node.children))
+    return out
