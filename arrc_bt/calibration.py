@@ -66,6 +66,8 @@ METHODS: dict[str, int] = {
 #: algebra, then translation by linear least squares) was as accurate as any on the simulated views and,
 #: unlike DANIILIDIS's dual quaternions, never diverged with noisy target poses.
 DEFAULT_METHOD = "park"
+#: Views the hand-eye solvers need: at least three motion pairs, whose rotation axes must not all be parallel.
+MIN_POSES = 4
 
 
 # ---------------------------------------------------------------------------------------- data types
@@ -570,10 +572,10 @@ def calibrate_hand_eye(cell: Cell, config: Config, tag: TagSpec, n_poses: int = 
     target = (kin.fk(q) @ H_nom @ T_cam_tag)[:3, 3]
     configs = view_poses(target, H_nom, n_poses, seed, q, config.gripper.tcp_offset_mm,
                          config.robot.limits.workspace_mm)
-    if len(configs) < min(n_poses, 4):
+    if len(configs) < min(n_poses, MIN_POSES):
         raise RuntimeError(f"only {len(configs)} reachable views of the tag at {np.round(target)} mm")
     samples, skipped = collect_samples(cell, configs, estimator, config, source, speed)
-    if len(samples) < 4:
+    if len(samples) < MIN_POSES:
         raise RuntimeError(f"the tag was measured in only {len(samples)} of {len(configs)} views: "
                            + "; ".join(skipped))
     result = solve_hand_eye(samples, method, refine_corners, tag.printed_mm, reference)

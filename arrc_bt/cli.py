@@ -9,6 +9,7 @@ through :mod:`arrc_bt.backends`, so every command but the twin's runs where PyBu
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
@@ -18,17 +19,57 @@ from typing import Any
 
 import numpy as np
 
+from arrc_bt import strict, terminal
 from arrc_bt.actions import prepare
 from arrc_bt.backends import BACKENDS, DEFAULT_BACKEND, BackendError, check_rate, get_backend, make_cell, sim_tools
-from arrc_bt.config import Config, ConfigError, load_config
+from arrc_bt.config import Config, ConfigError, Control, load_config
 from arrc_bt.knowledge import KnowledgeError
 from arrc_bt.plan import PlanError, plan_schema, validate
+from arrc_bt.record import RecordError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+#: Packages that bring sub-commands of their own; each module has ``add_parser(sub)``.
+COMMAND_MODULES = ("arrc_bt.hardware.commands", "arrc_bt.eval.commands", "arrc_bt.serve.commands")
+
+
+#: ``arrc_bt.calibration.MIN_POSES``, repeated so that building the parser does not load OpenCV (a test keeps them
+#: equal).
+MIN_HAND_EYE_POSES = 4
+#: The largest seed a scene accepts (numpy seeds are 32-bit).
+MAX_SEED = 2**32 - 1
 
 
 class UsageError(Exception):
     """A mistake in what the user asked for; printed without a traceback, exit 2."""
+
+
+def count_arg(minimum: int, maximum: int | None = None) -> Any:
+    """An argparse type: an integer in ``[minimum, maximum]``, refused (exit 2) with the bound it broke."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {terminal.one_line(text, 40)!r}") \
+                from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f"at least {minimum}" if maximum is None else f"from {minimum} to {maximum}"
+            raise argparse.ArgumentTypeError(f"{value}: give {bound}")
+        return value
+
+    parse.__name__ = "count"
+    return parse
+
+
+def positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {terminal.one_line(text, 40)!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text}: give a finite number of seconds > 0")
+    return value
 
 
 def _read_plan(path: str, cfg: Config):
@@ -36,9 +77,41 @@ def _read_plan(path: str, cfg: Config):
     if not p.is_file():
         raise UsageError(f"{path}: no such plan file")
     try:
-        return validate(p.read_text(encoding="utf-8"), cfg)
+        text = strict.read_text(p, strict.MAX_PLAN_BYTES, "plan file")   # size and encoding before parsing
+    except strict.StrictError as err:
+        raise UsageError(str(err)) from None
+    try:
+        return validate(text, cfg)
     except PlanError as err:
         raise PlanFileError(path, err) from None
+
+
+def _check_instruction(text: str | None) -> None:
+    """An instruction must say something, and be a sentence or a paragraph, not a document."""
+    if text is None:
+        return
+    if not text.strip():
+        raise UsageError("the instruction is empty: say what to do, e.g. \"pick up the screwdriver and place it "
+                         "on the tray\"")
+    if len(text) > strict.MAX_INSTRUCTION_CHARS:
+        raise UsageError(f"the instruction is {len(text)} characters long, more than the "
+                         f"{strict.MAX_INSTRUCTION_CHARS} an instruction may have: {terminal.one_line(text, 60)}")
+
+
+def _check_out_file(option: str, path: str) -> None:
+    """A file we are to write: its folder must exist, and it must not be a folder itself."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{option} {path}: is a folder; give a file name")
+    if not p.parent.is_dir():
+        raise UsageError(f"{option} {path}: the folder {p.parent} does not exist")
+
+
+def _check_out_dir(option: str, path: str) -> None:
+    """A folder we are to write into (created if missing): it must not be a file."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{option} {path}: is a file, not a folder")
 
 
 class PlanFileError(Exception):
@@ -60,7 +133,7 @@ def cmd_validate(args: argparse.Namespace, cfg: Config) -> int:
     if args.json:
         print(json.dumps(plan.to_json(), indent=2))
     else:
-        print(f"{args.plan}: valid plan, {len(plan.steps)} steps: {plan.goal}")
+        print(f"{args.plan}: valid plan, {len(plan.steps)} steps: {terminal.one_line(plan.goal)}")
         for s in plan.steps:
             flag = f"  ! {'; '.join(s.risks)}" if s.risks else ""
             print(f"  [{s.number}] {s.describe()}{flag}")
@@ -71,22 +144,36 @@ def cmd_render(args: argparse.Namespace, cfg: Config) -> int:
     from arrc_bt import render
 
     target = Path(args.target)
+    if args.tick is not None and args.tick < 0:
+        raise UsageError(f"--tick {args.tick}: ticks count from 0")
     if target.is_dir():
-        from arrc_bt.record import snapshot_at
-
-        try:
-            print(snapshot_at(target, args.tick), end="")
-        except (OSError, ValueError) as exc:
-            raise UsageError(str(exc)) from None
-        return EXIT_OK
+        return _render_record(target, args.tick)
     if args.tick is not None:
         raise UsageError("--tick replays a run record: give a run folder, not a plan file")
+    if args.dot:
+        _check_out_file("--dot", args.dot)
     plan = _read_plan(args.target, cfg)
     task = review_tree(plan, cfg)
     print(render.review_text(task.root, plan, ascii_only=args.ascii), end="")
     if args.dot:
         Path(args.dot).write_text(render.dot_text(task.root), encoding="utf-8")
         print(f"dot written to {args.dot}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _render_record(folder: Path, tick: int | None) -> int:
+    """A record's snapshot at ``tick``, with a note when the record is incomplete or the tick past its end."""
+    from arrc_bt.record import record_notes, snapshot_at
+
+    try:
+        text = snapshot_at(folder, tick)
+    except (OSError, ValueError) as exc:
+        for note in record_notes(folder):
+            print(f"arrc: note: {note}", file=sys.stderr)
+        raise UsageError(str(exc)) from None
+    print(text, end="")
+    for note in record_notes(folder, tick):
+        print(f"arrc: note: {note}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -109,9 +196,11 @@ def cmd_schema(args: argparse.Namespace, cfg: Config) -> int:
 
 def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     from arrc_bt.pipeline import RunOptions, run_task, summary_text
+    from arrc_bt.signals import SignalStop, stop_on_signals
 
-    if not args.instruction and not args.plan:
+    if args.instruction is None and not args.plan:
         raise UsageError("give an instruction, or --plan FILE to run a reviewed plan")
+    _check_instruction(args.instruction)
     _check_run_arguments(args, cfg)
     if args.plan:
         _read_plan(args.plan, cfg)              # a bad plan file is a usage error: report it before any set-up
@@ -123,8 +212,12 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
         record_dir=Path(args.record) if args.record else None, gui=args.gui, confirm=args.confirm,
         rate_hz=args.rate, plan_file=Path(args.plan) if args.plan else None,
         video=Path(args.video) if args.video else None, caps_off=args.safety_caps_off, renderer=args.renderer,
-        chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model, max_ticks=args.max_ticks)
-    outcome = run_task(cfg, options, say=lambda line: print(line, flush=True))
+        chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model, max_ticks=args.max_ticks,
+        robot_ip=args.robot_ip, gripper_port=args.gripper_port, camera=args.camera, emulate=args.emulate,
+        clear_errors=args.clear_errors, dry_run=args.dry_run)
+    stop = SignalStop()
+    with stop_on_signals(stop):         # SIGTERM and SIGHUP stop the run as Ctrl-C does: hold, record
+        outcome = run_task(cfg, options, say=lambda line: print(line, flush=True), stop=stop)
     print(summary_text(outcome))
     return EXIT_OK if outcome.success else EXIT_FAILED
 
@@ -134,11 +227,21 @@ def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
     row = get_backend(args.backend)
     if "scene" in row.run_options:
         _check_scene(cfg, args.scene)
-    problem = check_rate(row.name, args.rate or cfg.robot.control.rate_hz)
+    if args.rate is not None:                   # the same bounds as control.rate_hz in robot.yaml
+        for _, why in Control(rate_hz=args.rate).check():
+            raise UsageError(f"--rate {args.rate:g}: {why} (as control.rate_hz in robot.yaml)")
+    problem = check_rate(row.name, cfg.robot.control.rate_hz if args.rate is None else args.rate)
     if problem:
         raise UsageError(problem)
+    if args.record:
+        from arrc_bt.record import folder_problem
+
+        problem = folder_problem(args.record)
+        if problem:
+            raise UsageError(problem)
     if args.max_ticks is not None and args.max_ticks < 1:
         raise UsageError(f"--max-ticks {args.max_ticks}: give at least 1")
+    _check_hardware_arguments(args, row.name)
     if args.video:
         if row.name != "sim":
             raise UsageError(f"--video films the simulated cell; the {row.name!r} backend has no scene camera")
@@ -147,11 +250,28 @@ def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
             raise UsageError(f"--video {args.video}: use a {' or '.join(suffixes)} file name")
 
 
+def _check_hardware_arguments(args: argparse.Namespace, backend: str) -> None:
+    given = [f"--{name.replace('_', '-')}" for name in ("robot_ip", "gripper_port", "camera", "emulate",
+                                                         "clear_errors") if getattr(args, name)]
+    if backend != "xarm":
+        if given:
+            raise UsageError(f"{', '.join(given)}: options of the real cell; add --cell xarm")
+        return
+    if args.emulate:
+        if args.robot_ip or args.gripper_port or args.camera:
+            raise UsageError("--emulate starts its own emulators: leave out --robot-ip, --gripper-port and --camera")
+        return
+    missing = [f"--{n.replace('_', '-')}" for n in ("robot_ip", "gripper_port", "camera") if not getattr(args, n)]
+    if missing:
+        raise UsageError(f"--cell xarm needs {', '.join(missing)} (or --emulate for the emulated cell)")
+
+
 def cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
     from arrc_bt import render
     from arrc_bt.planners import PlannerError
     from arrc_bt.planners.commands import format_outcome, plan_from_args
 
+    _check_instruction(args.instruction)
     world = _a_look_from_home(cfg, args.scene) if args.scene else ()
     try:
         outcome = plan_from_args(args, cfg, world=world)
@@ -187,6 +307,7 @@ def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
 
 def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
     _check_scene(cfg, args.name)
+    _check_out_dir("--out", args.out)
     for path in sim_tools().scene_show(cfg, args.name, args.seed, args.out, renderer=args.renderer):
         print(path)
     return EXIT_OK
@@ -194,8 +315,12 @@ def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
 
 def cmd_calibrate(args: argparse.Namespace, cfg: Config) -> int:
     _check_scene(cfg, args.scene)
-    result = sim_tools().calibrate_hand_eye(cfg, n_poses=args.poses, seed=args.seed, write=args.write,
-                                            scene=args.scene)
+    try:
+        result = sim_tools().calibrate_hand_eye(cfg, n_poses=args.poses, seed=args.seed, write=args.write,
+                                                scene=args.scene)
+    except RuntimeError as exc:                 # the views could not be taken or measured: the task failed
+        print(f"arrc: calibration failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     print(f"hand-eye ({result.method}, {len(result.samples)} views): xyz_mm "
           f"{[round(v, 2) for v in result.xyz_mm]}, rpy_deg {[round(v, 3) for v in result.rpy_deg]}")
     print(f"  residuals: median {float(np.median(result.residual_mm)):.2f} mm, "
@@ -247,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_kb_parser(sub).set_defaults(func=cmd_kb)
     _add_sim_commands(sub)
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).add_parser(sub)
     p = sub.add_parser("init", help="copy the shipped config/ and knowledge/ into DIR for you to edit")
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--force", action="store_true", help="write into a non-empty DIR (your extra files are kept)")
@@ -284,13 +411,14 @@ def _add_run_command(sub: Any) -> None:
     p = sub.add_parser("run", help="plan and execute an instruction on a cell (default: the simulated one)")
     p.add_argument("instruction", nargs="?", help='e.g. "pick up the screwdriver and place it on the tray"')
     p.add_argument("--plan", metavar="FILE", help="execute this reviewed plan exactly as written (no planner)")
-    p.add_argument("--backend", default=DEFAULT_BACKEND, metavar="NAME",
+    p.add_argument("--backend", "--cell", dest="backend", default=DEFAULT_BACKEND, metavar="NAME",
                    help=f"the cell to drive (default {DEFAULT_BACKEND}; {backends})")
+    _add_hardware_arguments(p)
     p.add_argument("--scene", default="default", help="scene name from config/scenes (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="seed of randomised scenes (default 0)")
+    p.add_argument("--seed", type=count_arg(0, MAX_SEED), default=0, help="seed of randomised scenes (default 0)")
     add_plan_arguments(p)
-    p.add_argument("--max-replans", type=int, metavar="N", help="replanning budget (default: config)")
-    p.add_argument("--max-ticks", type=int, metavar="N", help="stop after N control ticks (exit 1; default: "
+    p.add_argument("--max-replans", type=count_arg(0), metavar="N", help="replanning budget (default: config)")
+    p.add_argument("--max-ticks", type=count_arg(1), metavar="N", help="stop after N control ticks (exit 1; default: "
                                                                "the plan and retreat timeouts)")
     p.add_argument("--record", metavar="DIR", help="run record folder (default: runs/<timestamp>)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window (needs a display)")
@@ -301,6 +429,20 @@ def _add_run_command(sub: Any) -> None:
     p.add_argument("--safety-caps-off", action="store_true",
                    help="evaluation ablation: loosen the rate caps (simulation only, printed loudly)")
     p.set_defaults(func=cmd_run)
+
+
+def _add_hardware_arguments(p: Any) -> None:
+    """The real cell's options (``--cell xarm``); see docs/HARDWARE.md."""
+    p.add_argument("--robot-ip", metavar="IP", help="xarm cell: the controller's IPv4 address")
+    p.add_argument("--gripper-port", metavar="PORT", help="xarm cell: the Dynamixel serial device, or 'emulated'")
+    p.add_argument("--camera", metavar="SERIAL", help="xarm cell: the RealSense serial number, or 'emulated'")
+    p.add_argument("--emulate", nargs="?", const="lockstep", choices=("lockstep", "realtime"),
+                   help="xarm cell: the real SDKs on emulators driven by the twin (--scene/--seed); lockstep "
+                        "(default: physics one period per setpoint, repeatable on a busy machine) or realtime")
+    p.add_argument("--clear-errors", action="store_true",
+                   help="xarm cell: allow clearing controller errors (at start, and for the emergency retreat)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="connect and check the cell (fences, kinematics), validate and render the plan; move nothing")
 
 
 def _add_plan_command(sub: Any) -> None:
@@ -320,7 +462,7 @@ def _add_sim_commands(sub: Any) -> None:
     scene_sub = p.add_subparsers(dest="scene_command", required=True, metavar="SCENE_COMMAND")
     q = scene_sub.add_parser("show", help="write pictures and the object list of a scene")
     q.add_argument("name")
-    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--seed", type=count_arg(0, MAX_SEED), default=0)
     q.add_argument("--out", default=".", metavar="DIR")
     q.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
     q.set_defaults(func=cmd_scene)
@@ -328,8 +470,9 @@ def _add_sim_commands(sub: Any) -> None:
     p = sub.add_parser("calibrate", help="calibration")
     cal_sub = p.add_subparsers(dest="calibrate_command", required=True, metavar="WHAT")
     q = cal_sub.add_parser("hand-eye", help="eye-in-hand calibration from tag views (simulated cell)")
-    q.add_argument("--poses", type=int, default=12, help="number of arm poses (default 12)")
-    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--poses", type=count_arg(MIN_HAND_EYE_POSES), default=12,
+                   help=f"number of arm poses (default 12, at least {MIN_HAND_EYE_POSES})")
+    q.add_argument("--seed", type=count_arg(0, MAX_SEED), default=0)
     q.add_argument("--scene", default="default")
     q.add_argument("--write", action="store_true", help="write the result into config/camera.yaml")
     q.set_defaults(func=cmd_calibrate)
@@ -340,14 +483,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key, value in (("TRANSFORMERS_VERBOSITY", "error"), ("HF_HUB_DISABLE_PROGRESS_BARS", "1"),
                        ("TQDM_DISABLE", "1"), ("ANONYMIZED_TELEMETRY", "False")):
         os.environ.setdefault(key, value)
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    # Untrusted text (goals, labels, model output) is printed in many places: made inert at the one exit.
+    out, err = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = terminal.SafeStream(out), terminal.SafeStream(err, max_line=2000)
+    try:
+        return _main(argv)
+    finally:
+        sys.stdout, sys.stderr = out, err
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    """Parse, load the config, run the command; every failure of our inputs or environment is one message."""
+    args = build_parser().parse_args(argv)
     try:
         if not getattr(args, "needs_config", True):
             return int(args.func(args))
         cfg = load_config(args.config)
         prepare(cfg)                    # the config's own action modules, and every action's keys checked
         return int(args.func(args, cfg))
+    except KeyboardInterrupt as exc:    # Ctrl-C (or SIGTERM/SIGHUP) before a run could take it: nothing moved
+        why = str(exc) or "interrupted (Ctrl-C)"
+        print(f"arrc: {why} during start-up: nothing moved", file=sys.stderr)
+        return EXIT_FAILED
     except ConfigError as err:
         print(f"arrc: configuration error:\n{err}", file=sys.stderr)
         return EXIT_USAGE
@@ -360,7 +517,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"arrc: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KnowledgeError as err:
-        print(f"arrc: knowledge base:\n{err}", file=sys.stderr)
+        text = str(err)
+        print(f"arrc: knowledge base: {text}" if "\n" not in text else f"arrc: knowledge base:\n{text}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    except (strict.StrictError, RecordError) as err:
+        print(f"arrc: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as err:              # the machine, not us: a full disk, a missing permission
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"arrc: {where}{err.strerror or err}", file=sys.stderr)
         return EXIT_USAGE
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from arrc_bt import strict
 from arrc_bt.config import Config
 from arrc_bt.knowledge import Hit, kb_dir
 from arrc_bt.plan import ACTIONS, PlanIssue, plan_schema
@@ -166,8 +167,9 @@ def object_labels(cfg: Config) -> list[str]:
     import yaml
 
     try:
-        data = yaml.safe_load(cfg.objects_file.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError):
+        text = strict.read_text(cfg.objects_file, strict.MAX_CONFIG_BYTES, "config file")
+        data = strict.load_yaml(text, cfg.objects_file) or {}
+    except (strict.StrictError, yaml.YAMLError):
         return []
     objects = data.get("objects") if isinstance(data, dict) else None
     if not isinstance(objects, dict):
@@ -185,7 +187,7 @@ def load_exemplars(knowledge: str | Path | None = None) -> list[dict[str, Any]]:
     folder = kb_dir(knowledge) / "exemplars"
     out = []
     for p in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = strict.loads_json(strict.read_text(p, strict.MAX_PLAN_BYTES, "exemplar"), p)
         if not isinstance(data, dict) or "instruction" not in data or "plan" not in data:
             raise ValueError(f"{p}: an exemplar needs 'instruction' and 'plan'")
         out.append(data)

@@ -2,14 +2,23 @@
 
 A record folder holds ``plan.json`` (every plan version), ``prompt.txt``, ``snapshots.txt`` (the tree at
 every tick where a status changed), ``events.jsonl``, ``trace.csv`` (control-rate samples) and
-``summary.json``. Files are written as the run goes (events and trace are appended and flushed), so a run
-that crashes or is interrupted still leaves a readable record; :meth:`RunRecord.finish` writes the rest.
+``summary.json``.
+
+A record must survive the run that writes it being killed, and must never mix two runs:
+
+* the folder belongs to one run: an existing non-empty folder is refused, and the run claims it by creating
+  the marker :data:`MARKER` exclusively (a second run racing for the same folder loses);
+* the marker says the record is incomplete until ``summary.json`` lands (written last, atomically), then
+  goes; a record with no summary is one whose run did not finish (killed, or still running);
+* ``events.jsonl`` and ``trace.csv`` grow by whole lines, each flushed as it is written, and the JSON files
+  are written to a temporary file and renamed into place, so a kill at any moment leaves valid lines and
+  valid JSON.
 """
 
 from __future__ import annotations
 
-import csv
 import json
+import os
 import re
 from collections.abc import Sequence
 from datetime import datetime, timezone
@@ -21,6 +30,13 @@ from arrc_bt.plan import Plan
 TRACE_COLUMNS = ["t", "tcp_x_mm", "tcp_y_mm", "tcp_z_mm", *[f"q{i}_deg" for i in range(1, 7)],
                  "gripper_width_mm", "gripper_load", "tcp_speed_mm_s"]
 
+#: The file that marks a record as incomplete (and claims its folder) until ``summary.json`` is written.
+MARKER = "INCOMPLETE"
+
+
+class RecordError(Exception):
+    """A record folder that cannot be used: not empty, in use by another run, not writable."""
+
 
 def default_run_dir(root: str | Path = "runs") -> Path:
     """``runs/<UTC timestamp>``: a new folder per run, sortable by time."""
@@ -28,32 +44,71 @@ def default_run_dir(root: str | Path = "runs") -> Path:
     return Path(root) / stamp
 
 
+def folder_problem(folder: str | Path) -> str | None:
+    """Why ``folder`` cannot hold a new record, or None (it is missing, or an empty folder)."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        return f"record folder {folder}: exists and is not a folder"
+    if folder.is_dir():
+        try:
+            entries = sorted(p.name for p in folder.iterdir())
+        except OSError as exc:
+            return f"record folder {folder}: cannot read the folder: {exc.strerror or exc}"
+        if entries:
+            shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+            return (f"record folder {folder}: the folder is not empty ({shown}); a record folder belongs to one run: "
+                    "give a new or empty folder")
+    return None
+
+
 class RunRecord:
-    """Writes one run's record folder incrementally."""
+    """Writes one run's record folder incrementally; the folder is claimed for this run alone.
+
+    Raises:
+        RecordError: the folder is not empty, another run holds it, or it cannot be created.
+    """
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
+        self._claim()
         self._events = (self.folder / "events.jsonl").open("w", encoding="utf-8")
         self._trace_file = (self.folder / "trace.csv").open("w", encoding="utf-8", newline="")
-        self._trace = csv.writer(self._trace_file)
-        self._trace.writerow(TRACE_COLUMNS)
+        self._line(self._trace_file, ",".join(TRACE_COLUMNS))
         self._snapshots = (self.folder / "snapshots.txt").open("w", encoding="utf-8")
         self.plans: list[dict[str, Any]] = []
 
+    def _claim(self) -> None:
+        problem = folder_problem(self.folder)
+        if problem is not None:
+            raise RecordError(problem)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.folder / MARKER, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            raise RecordError(f"record folder {self.folder}: another run is writing into this folder") from None
+        except OSError as exc:
+            raise RecordError(f"record folder {self.folder}: cannot create the record: {exc.strerror or exc}") from None
+        stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(f"This record is incomplete: the run (pid {os.getpid()}, started {stamp}) has not finished.\n"
+                    "summary.json replaces this marker when it does; if it never appears, the run was killed.\n")
+
+    @staticmethod
+    def _line(f: Any, text: str) -> None:
+        f.write(text + "\n")
+        f.flush()
+
     def event(self, event: dict[str, Any]) -> None:
-        self._events.write(json.dumps(event, default=str) + "\n")
-        self._events.flush()
+        self._line(self._events, json.dumps(event, default=str))
 
     def trace(self, row: Sequence[float]) -> None:
-        self._trace.writerow([f"{v:.4f}" if isinstance(v, float) else v for v in row])
+        self._line(self._trace_file, ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row))
 
     def snapshot(self, text: str) -> None:
-        self._snapshots.write(text + "\n")
-        self._snapshots.flush()
+        self._line(self._snapshots, text)
 
     def prompt(self, text: str) -> None:
-        (self.folder / "prompt.txt").write_text(text, encoding="utf-8")
+        _write_atomic(self.folder / "prompt.txt", text)
 
     def plan(self, plan: Plan | dict[str, Any], note: str = "") -> None:
         """Keep every plan version (the first, re-prompted ones, replans) in ``plan.json``."""
@@ -62,18 +117,27 @@ class RunRecord:
         _write_json(self.folder / "plan.json", {"versions": self.plans})
 
     def finish(self, summary: dict[str, Any]) -> Path:
-        self._trace_file.flush()
+        """Close the streams, write ``summary.json`` (atomically) and drop the incomplete marker."""
         for f in (self._events, self._trace_file, self._snapshots):
             f.close()
         path = self.folder / "summary.json"
         _write_json(path, summary)
+        (self.folder / MARKER).unlink(missing_ok=True)
         return path
 
 
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n", encoding="utf-8")
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader (or a kill) sees the old file or the new one, never half."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
     tmp.replace(path)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    _write_atomic(path, json.dumps(data, indent=2, default=_json_default) + "\n")
 
 
 def _json_default(o: Any) -> Any:
@@ -117,3 +181,24 @@ def snapshot_at(folder: str | Path, tick: int | None = None) -> str:
     if not before:
         raise ValueError(f"{folder}: no snapshot at or before tick {tick} (first is tick {snaps[0][0]})")
     return before[-1][2]
+
+
+def record_notes(folder: str | Path, tick: int | None = None) -> list[str]:
+    """What a reader of ``folder`` must be told besides the snapshot: an incomplete record, a tick past its end."""
+    folder = Path(folder)
+    notes = []
+    summary = None
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        notes.append(f"{folder}: this record is incomplete (no summary.json): its run was killed or is still "
+                     "running, so nodes shown RUNNING may never have finished")
+    if tick is not None:
+        last = summary.get("ticks") if isinstance(summary, dict) else None
+        if not isinstance(last, int):
+            snaps = load_snapshots(folder) if (folder / "snapshots.txt").is_file() else []
+            last = snaps[-1][0] if snaps else None
+        if last is not None and tick > last:
+            notes.append(f"--tick {tick} is past the end of this record (its last tick is {last}); "
+                         "showing the tree as it stood at the end")
+    return notes

@@ -22,10 +22,11 @@ offline:
   # A timeout with no recovery entry lengthens the remaining steps' timeouts by this factor (capped).
   timeout_factor: 1.5
 
-# The model planners' clients (--timeout overrides timeout_s per call).
+# The model planners' clients. timeout_s is the deadline of one plan (or replan) call, its re-prompts and retries
+# included (--timeout overrides it).
 anthropic:
   timeout_s: 60.0
-  max_retries: 2                      # the SDK's retries of 429 / 5xx / 529 before the error is reported
+  max_retries: 2                      # our retries of 429 / 5xx / 529, within the deadline
   max_tokens: 4096
 openai:                               # any OpenAI-compatible endpoint (a local model is slower: longer timeout)
   timeout_s: 120.0

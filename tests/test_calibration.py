@@ -148,3 +148,9 @@ def test_sim_calibration_recovers_the_true_mount_and_writes_only_when_asked(tmp_
     assert path == cfg_dir / "camera.yaml"
     assert np.allclose(written.xyz_mm, true.xyz_mm, atol=2.0)
     assert np.allclose(written.rpy_deg, true.rpy_deg, atol=0.5)
+
+
+def test_the_cli_asks_for_as_many_views_as_the_solver_needs():
+    from arrc_bt import calibration, cli
+
+    assert cli.MIN_HAND_EYE_POSES == calibration.MIN_POSES

@@ -23,6 +23,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from arrc_bt import strict
+
 T = TypeVar("T")
 
 
@@ -43,16 +45,14 @@ class ConfigError(ValueError):
 
 
 def read_yaml(path: str | Path) -> Any:
-    """Parse a YAML file, turning I/O and syntax errors into :class:`ConfigError`."""
+    """Parse a YAML file strictly (:mod:`arrc_bt.strict`: size, UTF-8, depth, duplicate keys), turning I/O
+    and syntax errors into :class:`ConfigError`."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, [("", "file not found")]) from None
-    except OSError as exc:
-        raise ConfigError(path, [("", f"cannot read: {exc.strerror}")]) from None
-    try:
-        return yaml.safe_load(text)
+        return strict.load_yaml(strict.read_text(path, strict.MAX_CONFIG_BYTES, "config file"), path)
+    except strict.StrictError as exc:
+        at = f"line {exc.line}: " if exc.line is not None else ""
+        raise ConfigError(path, [("", f"{at}{exc.reason}")]) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""

@@ -75,7 +75,7 @@ class ModelSettings:
     """How a model planner talks to its endpoint (``--timeout`` and ``--max-reprompts`` override per call).
 
     Attributes:
-        timeout_s: per-request timeout.
+        timeout_s: the deadline of one plan call (s): every request, retry and wait on the endpoint within it.
         max_retries: the client library's own retries of transient errors (429, 5xx) before one is reported.
         max_tokens: the answer budget (a plan of the maximum length fits well inside 4096).
         temperature: sampling temperature (0 for repeatable plans); None = the endpoint's default, not sent.

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from arrc_bt.config.loader import _non_negative, _positive
+from arrc_bt.config.rated import rated_problems
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ class Limits:
     check_interval_s: float
     max_single_move_mm: float
     measurement_tolerance: float
+    boundary_tolerance_mm: float        # a realised TCP may sit this far past a face (arrc_bt.safety.bounds)
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(
@@ -74,7 +76,9 @@ class Limits:
         )
         if not 0 <= self.measurement_tolerance < 0.5:
             problems.append(("measurement_tolerance", f"must be in [0, 0.5), got {self.measurement_tolerance}"))
-        return problems
+        if not 0.1 <= self.boundary_tolerance_mm <= 2.0:      # at least a path sample's IK error (safety.bounds)
+            problems.append(("boundary_tolerance_mm", f"must be in [0.1, 2] mm, got {self.boundary_tolerance_mm}"))
+        return problems + rated_problems(self)       # no cap above what the hardware is rated for
 
 
 @dataclass(frozen=True)

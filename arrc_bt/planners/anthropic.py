@@ -6,8 +6,9 @@ answers that tool call with a ``tool_result`` marked as an error carrying the va
 is how the API expects a rejected tool call to be reported.
 
 The key comes from ``ANTHROPIC_API_KEY`` and the endpoint from ``ANTHROPIC_BASE_URL`` (the SDK reads both);
-``model``, ``timeout_s`` and ``max_retries`` are options. API errors, overload (HTTP 529), timeouts and
-refusals surface as :class:`~arrc_bt.planners.base.PlannerError` with a reason a user can act on.
+``model``, ``timeout_s`` (one deadline for the whole plan) and ``max_retries`` are options. API errors,
+overload (HTTP 529), timeouts and refusals surface as :class:`~arrc_bt.planners.base.PlannerError` with a
+reason a user can act on.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Any
 
 from arrc_bt.plan import plan_schema
 from arrc_bt.planners.base import PlannerError, PlanRequest
-from arrc_bt.planners.llm import LLMPlanner, tool_schema
+from arrc_bt.planners.llm import LLMPlanner, strict_body, tool_schema
 from arrc_bt.prompt import Prompt
 
 DEFAULT_MODEL = "claude-sonnet-4-5"
@@ -32,8 +33,9 @@ class AnthropicPlanner(LLMPlanner):
 
     Args:
         model: model name (default ``$ARRC_ANTHROPIC_MODEL`` or :data:`DEFAULT_MODEL`).
-        timeout_s: per-request timeout.
-        max_retries: the SDK's own retries of transient errors (429, 5xx, 529) before we report them.
+        timeout_s: the deadline of one plan call: every request, retry and re-prompt (see
+            :mod:`arrc_bt.planners.llm`).
+        max_retries: retries of transient errors (429, 5xx, 529, a dropped connection), within the deadline.
         max_tokens: answer budget.
         api_key / base_url: override the environment.
         http_client: an ``httpx2.Client`` (tests pass one with a mock transport).
@@ -96,13 +98,18 @@ class AnthropicPlanner(LLMPlanner):
         import anthropic
 
         client = self.client()
+        where = f"the Anthropic API at {client.base_url}"
+
+        def request(timeout: float) -> Any:
+            raw = client.with_options(timeout=timeout, max_retries=0).messages.with_raw_response.create(
+                model=self.model, max_tokens=self.max_tokens, system=system, messages=messages, tools=[tool],
+                tool_choice={"type": "tool", "name": TOOL_NAME})
+            return strict_body(raw, where)
+
         try:
-            return client.messages.create(model=self.model, max_tokens=self.max_tokens, system=system,
-                                          messages=messages, tools=[tool],
-                                          tool_choice={"type": "tool", "name": TOOL_NAME})
+            return self.send(request, _transient, lambda: PlannerError(self.deadline_text("Claude")))
         except anthropic.APITimeoutError:
-            raise PlannerError(f"Claude did not answer within {self.timeout_s:g} s (timeout); "
-                               "raise the timeout or try again") from None
+            raise PlannerError(self.deadline_text("Claude")) from None
         except anthropic.OverloadedError as exc:
             raise PlannerError(f"Claude is overloaded (HTTP 529: {_msg(exc)}); try again later "
                                "or use --planner offline") from None
@@ -118,9 +125,19 @@ class AnthropicPlanner(LLMPlanner):
             raise PlannerError(f"cannot reach the Anthropic API at {client.base_url}: {exc}") from None
         except anthropic.APIError as exc:     # e.g. a body the SDK cannot read
             raise PlannerError(f"unusable response from the Anthropic API: {exc}") from None
-        except (ValueError, TypeError, KeyError, AttributeError) as exc:   # a body that is not JSON at all
-            raise PlannerError(f"unusable response from the Anthropic API at {client.base_url}: "
-                               f"{type(exc).__name__}: {exc}") from None
+        except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as exc:   # not a message at all
+            raise PlannerError(f"unusable response from {where}: {type(exc).__name__}: {exc}") from None
+
+
+def _transient(exc: Exception) -> bool:
+    """Worth another try within the deadline: the connection dropped, rate limited, overloaded, a 5xx."""
+    import anthropic
+
+    if isinstance(exc, anthropic.APITimeoutError):
+        return False                      # it waited for the time left: none is
+    if isinstance(exc, anthropic.APIConnectionError):
+        return True
+    return isinstance(exc, anthropic.APIStatusError) and (exc.status_code == 429 or exc.status_code >= 500)
 
 
 def _msg(exc: Any) -> str:

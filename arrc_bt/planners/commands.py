@@ -28,12 +28,13 @@ def add_store_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_kb_parser(subparsers: Any) -> argparse.ArgumentParser:
     """``arrc kb index | query "…" [-k 5] [--kind …] [--objects a,b] | list [--kind …]``."""
+    from arrc_bt.cli import count_arg
     kb = subparsers.add_parser("kb", help="index, query and list the knowledge base")
     sub = kb.add_subparsers(dest="kb_command", required=True)
     idx = sub.add_parser("index", help="embed new and edited entries, drop deleted ones")
     q = sub.add_parser("query", help="retrieve entries for a text")
     q.add_argument("text")
-    q.add_argument("-k", type=int, default=5, help="number of hits (default 5)")
+    q.add_argument("-k", type=count_arg(1), default=5, help="number of hits (default 5)")
     q.add_argument("--kind", choices=KINDS, help="only entries of this kind")
     q.add_argument("--objects", metavar="A,B", help="only entries about one of these labels")
     q.add_argument("--no-hybrid", action="store_true", help="plain cosine ranking, no lexical re-ranking")
@@ -56,12 +57,15 @@ def format_hits(hits: Iterable[Hit], text: bool = True) -> str:
     return "\n".join(out)
 
 
-def main_kb(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr,
+def main_kb(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None,
             config: Config | None = None) -> int:
     """Run ``arrc kb …``; returns the exit code (2 for bad knowledge or config, with file and reason).
 
     ``config`` is the one ``arrc --config DIR`` loaded; without it the default config folder is read.
+    ``out``/``err`` default to the streams of the moment (not of import time: the CLI wraps them).
     """
+    out = out if out is not None else sys.stdout
+    err = err if err is not None else sys.stderr
     try:
         cfg = config or load_config(getattr(args, "config", None))
         where = {"store": args.kb_store, "chroma_url": args.chroma_url, "knowledge": args.knowledge}
@@ -71,7 +75,9 @@ def main_kb(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sy
                 out.write(json.dumps({"added": report.added, "updated": report.updated, "deleted": report.deleted,
                                       "unchanged": report.unchanged, "total": report.total,
                                       "seconds": round(report.seconds, 3), "collection": report.collection,
-                                      "location": report.location, "warnings": report.warnings}) + "\n")
+                                      "location": report.location, "warnings": report.warnings,
+                                      "refreshed": report.refreshed,
+                                      "repaired": report.repaired}) + "\n")
             else:
                 out.write(report.summary() + "\n")
         elif args.kb_command == "query":
@@ -98,14 +104,16 @@ def main_kb(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sy
 
 def add_plan_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``arrc plan`` (and of the planning part of ``arrc run``)."""
+    from arrc_bt.cli import count_arg, positive_seconds
     p.add_argument("--planner", choices=PLANNERS, default="offline", help="default: offline (no key, no network)")
     p.add_argument("--no-rag", action="store_true", help="ablation: plan without retrieval")
-    p.add_argument("-k", type=int, default=None, help="entries to retrieve (default: retrieval.k in "
+    p.add_argument("-k", type=count_arg(1), default=None, help="entries to retrieve (default: retrieval.k in "
                                                        "config/planning.yaml)")
     p.add_argument("--model", help="model name for --planner anthropic|openai")
     p.add_argument("--llm-url", metavar="URL", help="OpenAI-compatible endpoint, e.g. http://127.0.0.1:11434/v1")
-    p.add_argument("--timeout", type=float, metavar="S", help="per-request timeout of a model planner")
-    p.add_argument("--max-reprompts", type=int, metavar="N", help="override defaults.max_reprompts")
+    p.add_argument("--timeout", type=positive_seconds, metavar="S",
+                   help="a model planner's deadline for one plan: every request, retry and re-prompt")
+    p.add_argument("--max-reprompts", type=count_arg(0), metavar="N", help="override defaults.max_reprompts")
     p.add_argument("--show-prompt", action="store_true", help="print the prompt a model planner gets")
     add_store_arguments(p)
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from arrc_bt.plan import plan_schema
 from arrc_bt.planners.base import PlannerError, PlanRequest
-from arrc_bt.planners.llm import LLMPlanner, tool_schema
+from arrc_bt.planners.llm import LLMPlanner, strict_body, tool_schema
 from arrc_bt.prompt import Prompt
 
 MODES = ("json_schema", "json_object", "plain")
@@ -28,7 +28,9 @@ class OpenAICompatPlanner(LLMPlanner):
             accepted as another name for it.
         model: model name (default ``$ARRC_LLM_MODEL`` or ``"local"``).
         api_key: default ``$OPENAI_API_KEY`` or a placeholder (local servers rarely check it).
-        timeout_s / max_retries: per request; the SDK's own retries.
+        timeout_s: the deadline of one plan call: every request, retry and re-prompt (see
+            :mod:`arrc_bt.planners.llm`).
+        max_retries: retries of transient errors (429, 5xx, a dropped connection), within the deadline.
         mode: ``json_schema``, ``json_object`` or ``plain``; None = try them in that order.
         temperature: 0 for repeatable plans.
     """
@@ -95,10 +97,10 @@ class OpenAICompatPlanner(LLMPlanner):
             if fmt is not None:
                 kwargs["response_format"] = fmt
             try:
-                resp = client.chat.completions.create(**kwargs)
+                resp = self.send(self._request(client, kwargs), _transient,
+                                 lambda: PlannerError(self.deadline_text(f"the model at {self.llm_url}")))
             except openai.APITimeoutError:
-                raise PlannerError(f"the model at {self.llm_url} did not answer within {self.timeout_s:g} s "
-                                   "(timeout)") from None
+                raise PlannerError(self.deadline_text(f"the model at {self.llm_url}")) from None
             except openai.APIStatusError as exc:
                 if fmt is not None and exc.status_code in (400, 404, 415, 422, 501) and not self.mode:
                     last = exc           # this server does not take this response_format: try the next
@@ -109,11 +111,31 @@ class OpenAICompatPlanner(LLMPlanner):
                 raise PlannerError(f"cannot reach the model endpoint {self.llm_url}: {exc}") from None
             except openai.APIError as exc:
                 raise PlannerError(f"unusable response from {self.llm_url}: {exc}") from None
-            except (ValueError, TypeError, KeyError, AttributeError) as exc:   # not a chat completion at all
+            except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as exc:   # not a completion
                 raise PlannerError(f"unusable response from {self.llm_url}: {type(exc).__name__}: {exc}") from None
             self.mode = mode
             return _text(resp)
         raise PlannerError(f"the model endpoint {self.llm_url} rejected every request format: {last}")
+
+    def _request(self, client: Any, kwargs: dict[str, Any]) -> Callable[[float], Any]:
+        """One chat completion with ``timeout`` seconds, its body read strictly."""
+        def request(timeout: float) -> Any:
+            raw = client.with_options(timeout=timeout, max_retries=0).chat.completions.with_raw_response.create(
+                **kwargs)
+            return strict_body(raw, f"the model endpoint {self.llm_url}")
+
+        return request
+
+
+def _transient(exc: Exception) -> bool:
+    """Worth another try within the deadline: the connection dropped, rate limited, a 5xx."""
+    import openai
+
+    if isinstance(exc, openai.APITimeoutError):
+        return False                      # it waited for the time left: none is
+    if isinstance(exc, openai.APIConnectionError):
+        return True
+    return isinstance(exc, openai.APIStatusError) and (exc.status_code == 429 or exc.status_code >= 500)
 
 
 def _msg(exc: Any) -> str:
