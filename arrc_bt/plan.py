@@ -21,21 +21,35 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import jsonschema
 
+from arrc_bt import strict
 from arrc_bt.actions import REGISTRY
 from arrc_bt.actions.registry import ActionDef, Param, format_value
 from arrc_bt.config import Config
 from arrc_bt.success import declaration_schema
 
-__all__ = ["ACTIONS", "LABEL_PATTERN", "ActionDef", "Param", "Plan", "PlanError", "PlanIssue", "Step",
-           "parse_json", "plan_schema", "validate"]
+__all__ = ["ACTIONS", "LABEL_PATTERN", "PARAM_ALIASES", "ActionDef", "Param", "Plan", "PlanError", "PlanIssue", "Step",
+           "is_label", "parse_json", "plan_schema", "validate"]
 
 LABEL_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
+#: The same label rule for Python: ``re.match`` with ``$`` also matches before a trailing newline
+#: (``"bottle\n"``), so labels are checked with ``fullmatch`` of this (:func:`is_label`).
+_LABEL_FULL = re.compile(r"[a-z][a-z0-9_]{0,31}")
+
+#: Other names a plan may give a parameter, as written elsewhere: the ARRC paper calls the target ``label``
+#: (``APPROACH_OBJECT {"label": "bottle", ...}``). The validator resolves them; the step keeps both.
+PARAM_ALIASES = {"label": "target"}
+
+
+def is_label(value: Any) -> bool:
+    """An object label: lower-case letters, digits and ``_``, at most 32 characters, nothing after them."""
+    return isinstance(value, str) and _LABEL_FULL.fullmatch(value) is not None
 
 
 class _Vocabulary(Mapping[str, ActionDef]):
@@ -61,9 +75,11 @@ ACTIONS: Mapping[str, ActionDef] = _Vocabulary()
 
 
 def _param_schema(p: Param, cfg: Config) -> dict[str, Any]:
+    from arrc_bt.safety.bounds import commanded_range  # the one boundary rule (inclusive bounds)
+
     unit = f" ({p.unit})" if p.unit and p.unit != "-" else ""
     if p.kind in ("number", "integer"):
-        lo, hi = p.bound(cfg)
+        lo, hi = commanded_range(*p.bound(cfg))
         return {"type": p.kind, "minimum": lo, "maximum": hi, "description": p.doc + unit, "x-limit": p.bound_text,
                 "x-limit-min": p.lo_key, "x-limit-max": p.hi_key}
     if p.kind == "label":
@@ -74,7 +90,7 @@ def _param_schema(p: Param, cfg: Config) -> dict[str, Any]:
         keys = p.bound_key if isinstance(p.bound_key, tuple) else ()
         return {"type": "array", "description": p.doc + unit, "minItems": 3, "maxItems": 3,
                 "prefixItems": [{"type": "number", "minimum": lo, "maximum": hi, "x-limit": key}
-                                for key, (lo, hi) in zip(keys, p.axis_bounds(cfg))]}
+                                for key, (lo, hi) in zip(keys, (commanded_range(*b) for b in p.axis_bounds(cfg)))]}
     raise ValueError(f"unknown parameter kind {p.kind}")
 
 
@@ -148,6 +164,7 @@ class Step:
     action: str
     params: Mapping[str, Any]
     risks: tuple[str, ...] = ()     # why a person may want to confirm this step (``arrc run --confirm``)
+    written_as: Mapping[str, str] = field(default_factory=dict)   # alias -> parameter (PARAM_ALIASES) as written
 
     @property
     def number(self) -> int:
@@ -191,7 +208,8 @@ class Plan:
             out["reasoning"] = self.reasoning
         if self.success:
             out["success"] = [dict(c) for c in self.success]
-        out["steps"] = [{"action": s.action, "params": {k: _plain(v) for k, v in s.params.items()}}
+        out["steps"] = [{"action": s.action, "params": {**{k: _plain(v) for k, v in s.params.items()},
+                                                         **{a: _plain(s.params[n]) for a, n in s.written_as.items()}}}
                         for s in self.steps]
         return out
 
@@ -303,23 +321,20 @@ def _validator(cfg: Config) -> jsonschema.protocols.Validator:
     return cached[2]
 
 
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not a number a plan may use")
+def parse_json(text: str | bytes) -> Any:
+    """Parse plan text strictly (:func:`arrc_bt.strict.loads_json`); any problem becomes a PlanError.
 
-
-def parse_json(text: str) -> Any:
-    """Parse plan text; a syntax error becomes a PlanError with line and column.
-
-    ``NaN`` and ``Infinity`` are refused here: Python's json accepts them, and a NaN compares false with
-    every bound, so it would slip through ``minimum``/``maximum``.
+    Refused before or while parsing: more than the plan size limit, not UTF-8, nesting deeper than any
+    plan needs, a key written twice (the last would silently win), ``NaN`` and ``Infinity`` (a NaN compares
+    false with every bound, so it would slip through ``minimum``/``maximum``). Syntax errors keep their line
+    and column.
     """
     try:
-        return json.loads(text, parse_constant=_reject_constant)
-    except ValueError as exc:
-        if not isinstance(exc, json.JSONDecodeError):
-            raise PlanError([PlanIssue(None, "$", text[:80], "finite numbers", f"not valid JSON: {exc}")]) from None
-        raise PlanError([PlanIssue(None, "$", text[:80], None,
-                                   f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")]) from None
+        return strict.loads_json(text, "plan")
+    except strict.StrictError as exc:
+        head = text[:80] if isinstance(text, str) else repr(text[:80])
+        raise PlanError([PlanIssue(None, "$", head, None, exc.reason if exc.line is None or "line" in exc.reason
+                                   else f"{exc.reason} (line {exc.line})")]) from None
 
 
 def validate(plan_json: str | bytes | Mapping[str, Any], cfg: Config) -> Plan:
@@ -335,7 +350,7 @@ def validate(plan_json: str | bytes | Mapping[str, Any], cfg: Config) -> Plan:
     Raises:
         PlanError: listing every problem as (step index, JSON path, value, limit, message).
     """
-    doc = parse_json(plan_json.decode() if isinstance(plan_json, bytes) else plan_json) \
+    doc = parse_json(plan_json) \
         if isinstance(plan_json, (str, bytes)) else plan_json
     if not isinstance(doc, Mapping):
         raise PlanError([PlanIssue(None, "$", _jsonable(doc), "object",
@@ -345,17 +360,79 @@ def validate(plan_json: str | bytes | Mapping[str, Any], cfg: Config) -> Plan:
     if bad_numbers:
         raise PlanError([PlanIssue(None, p, repr(v), "finite numbers", f"{v!r} is not a finite number")
                          for p, v in bad_numbers])
+    doc, written, issues = _resolve_aliases(doc)
     errors = sorted(_validator(cfg).iter_errors(doc), key=lambda e: [str(p) for p in e.absolute_path])
-    issues = [_issue_from_schema_error(e, doc) for e in errors if e.validator not in ("allOf", "if")]
+    issues += [_as_written(_issue_from_schema_error(e, doc), written) for e in errors
+               if e.validator not in ("allOf", "if")]
+    issues += _label_issues(doc, written) if not issues else []
     if issues:
         raise PlanError(issues)
 
-    steps = [_step(i, raw, cfg) for i, raw in enumerate(doc["steps"])]
+    steps = [replace(_step(i, raw, cfg), written_as=written.get(i, {})) for i, raw in enumerate(doc["steps"])]
     issues = _plan_level_checks(steps, cfg)
     if issues:
         raise PlanError(issues)
     return Plan(goal=doc["goal"], reasoning=doc.get("reasoning", ""), steps=tuple(steps), source=doc,
                 success=tuple(dict(c) for c in doc.get("success", ())))
+
+
+def _resolve_aliases(doc: dict[str, Any]) -> tuple[dict[str, Any], dict[int, dict[str, str]],
+                                                    list[PlanIssue]]:
+    """The plan with every :data:`PARAM_ALIASES` name replaced by the parameter it stands for.
+
+    Returns the new document, per step index the aliases used (alias -> parameter), and the steps that give
+    both names with different values (which one was meant cannot be guessed).
+    """
+    steps = doc.get("steps")
+    if not isinstance(steps, list):
+        return doc, {}, []
+    written: dict[int, dict[str, str]] = {}
+    issues: list[PlanIssue] = []
+    out = []
+    for i, raw in enumerate(steps):
+        params = raw.get("params") if isinstance(raw, Mapping) else None
+        spec = ACTIONS.get(raw.get("action")) if isinstance(raw, Mapping) and isinstance(raw.get("action"), str) \
+            else None
+        if not isinstance(params, Mapping) or spec is None:
+            out.append(raw)
+            continue
+        params = dict(params)
+        for alias, name in PARAM_ALIASES.items():
+            if alias not in params or alias in spec.params or name not in spec.params:
+                continue
+            value = params.pop(alias)
+            if name in params and params[name] != value:
+                issues.append(PlanIssue(i, f"$.steps[{i}].params.{alias}", _jsonable(value), params[name],
+                                        f"{alias!r} {value!r} and {name!r} {params[name]!r} name different "
+                                        f"objects ({alias!r} is another name for {name!r})", spec.name))
+            params[name] = value
+            written.setdefault(i, {})[alias] = name
+        out.append({**raw, "params": params})
+    return {**doc, "steps": out}, written, issues
+
+
+def _as_written(issue: PlanIssue, written: Mapping[int, Mapping[str, str]]) -> PlanIssue:
+    """An issue about a parameter given under an alias names the alias, as the plan wrote it."""
+    for alias, name in written.get(issue.step, {}).items() if issue.step is not None else ():
+        suffix = f".params.{name}"
+        if issue.path.endswith(suffix):
+            return replace(issue, path=issue.path[: -len(name)] + alias)
+    return issue
+
+
+def _label_issues(doc: Mapping[str, Any], written: Mapping[int, Mapping[str, str]]) -> list[PlanIssue]:
+    """Labels the schema's pattern lets through that are not labels (``"bottle\n"``: ``$`` matches before a
+    final newline in Python's ``re``)."""
+    issues = []
+    for i, raw in enumerate(doc["steps"]):
+        spec = ACTIONS[raw["action"]]
+        for name, value in raw["params"].items():
+            if spec.params[name].kind == "label" and not is_label(value):
+                path = _as_written(PlanIssue(i, f"$.steps[{i}].params.{name}", None, None, ""), written).path
+                issues.append(PlanIssue(i, path, _jsonable(value), LABEL_PATTERN,
+                                        f"{value!r} is not an object label (lower-case letters, digits and _, "
+                                        "nothing before or after)", spec.name))
+    return issues
 
 
 def _step(index: int, raw: Mapping[str, Any], cfg: Config) -> Step:
@@ -391,4 +468,43 @@ def _plan_level_checks(steps: list[Step], cfg: Config) -> list[PlanIssue]:
         return [PlanIssue(None, "$.steps", round(total, 3), limit,
                           f"step timeouts x attempts add up to {total:g} s, more than the plan timeout "
                           f"{limit:g} s (defaults.plan_timeout_s)")]
-    return []
+    return _hover_issues(steps, cfg)
+
+
+#: What each gripper action leaves the jaws at, for the hover check: OPEN_GRIPPER its width, CLOSE_GRIPPER
+#: closed on something (as good as closed for clearing an object).
+_JAWS_AFTER = {"OPEN_GRIPPER": lambda s: float(s.params["width_mm"]), "CLOSE_GRIPPER": lambda s: 0.0}
+
+
+def _hover_issues(steps: list[Step], cfg: Config) -> list[PlanIssue]:
+    """Every APPROACH_OBJECT hover at or above the geometric floor for its target and the jaws it meets
+    (:func:`arrc_bt.safety.clearance.hover_floor`, the same floor the approach checks when it runs)."""
+    from arrc_bt.safety.clearance import hover_floor
+
+    library = object_library(cfg)
+    jaws: float | None = None           # not known before the plan's first gripper step: judged as closed
+    issues = []
+    for s in steps:
+        if s.action == "APPROACH_OBJECT" and s.target in library:
+            floor = hover_floor(s.target, library[s.target], cfg.gripper.finger_below_tcp_mm, jaws,
+                                cfg.robot.executor.jaw_margin_mm, open_mm=cfg.gripper.stroke_mm[1])
+            problem = floor.problem(float(s.params["hover_mm"])) if floor is not None else None
+            if problem:
+                issues.append(PlanIssue(s.index, f"$.steps[{s.index}].params.hover_mm", s.params["hover_mm"],
+                                        floor.floor_mm, problem, s.action))
+        jaws = _JAWS_AFTER[s.action](s) if s.action in _JAWS_AFTER else jaws
+    return issues
+
+
+_LIBRARIES: dict[tuple[str, float], Any] = {}
+
+
+def object_library(cfg: Config) -> Any:
+    """The object library of ``cfg`` (``objects.yaml``), read once per file version (the hover floor needs it)."""
+    from arrc_bt.objects import load_objects
+
+    path = cfg.objects_file
+    key = (str(path), path.stat().st_mtime if path.exists() else 0.0)
+    if key not in _LIBRARIES:
+        _LIBRARIES[key] = load_objects(path)
+    return _LIBRARIES[key]

@@ -18,6 +18,12 @@ limits:
   check_interval_s: 0.1               # upper bound; the monitor runs every control tick
   max_single_move_mm: 400.0
   measurement_tolerance: 0.05         # measured speeds may exceed a cap by this fraction before it is a violation
+  # The boundary rule (arrc_bt/safety/bounds.py), one for the validator, the gates and the monitor: bounds are
+  # inclusive; a commanded point (a plan's xyz_mm, a gate's target) must lie in the box, faces included; a
+  # realised point (a sampled trajectory point, the measured TCP) may sit this far past a face: the IK error
+  # of a path sample (<= 0.05 mm), the servo's settling error (~0.01 mm in the twin) and room for the real
+  # arm's following error. Range 0.1..2 mm.
+  boundary_tolerance_mm: 0.5
 
 control:
   rate_hz: 60.0                       # tree ticks and arm setpoints per second; the sim steps 240 Hz, so 4 steps a tick
@@ -69,7 +75,9 @@ executor:
 # parameters (`arrc actions` lists which). A floor (`min_*`) is the low end under a limit; the high end of a
 # speed or force is always the limit itself. A new action's bound is one more line here.
 plan_bounds:
-  hover_mm: [40.0, 250.0]
+  hover_mm: [40.0, 250.0]             # PLACE_ON hover_mm
+  approach_hover_mm: [0.0, 250.0]     # APPROACH_OBJECT hover_mm; its floor is geometry, per object and jaw
+                                      # opening (arrc_bt/safety/clearance.py; `arrc actions` states it)
   retreat_mm: [10.0, 300.0]
   timeout_sec: [0.5, 120.0]
   retries: [0, 5]

@@ -493,7 +493,8 @@ def test_derive_keeps_the_last_condition_per_object_and_what_still_holds():
                    ("DESCEND_TO_GRASP", {"target": "box"}), ("CLOSE_GRIPPER", {}), ("RETREAT_Z", {}))
     assert S.derive(pick, REGISTRY) == [{"holding": {"object": "box"}}]
     dropped = plan_of(*[(s.action, dict(s.params)) for s in pick.steps], ("OPEN_GRIPPER", {}))
-    assert S.derive(dropped, REGISTRY) == []                      # let go somewhere: nothing left to judge
+    # let go with no place: it must come to rest on a support (issue 16: a dropped object is never a success)
+    assert S.derive(dropped, REGISTRY) == [{"released": {"object": "box"}}]
     scan = plan_of(("SCAN_AREA", {"target": "box"}), ("SCAN_AREA", {"target": "tray"}), ("GO_HOME", {}))
     assert S.derive(scan, REGISTRY) == [{"seen": {"objects": ["box", "tray"]}}, {"at_home": {}}]
     moved = plan_of(("MOVE_TO_POSE", {"xyz_mm": [400, 0, 300]}), ("WAIT", {"duration_sec": 1}))

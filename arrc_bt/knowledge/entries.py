@@ -11,23 +11,23 @@ from __future__ import annotations
 
 import hashlib
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from arrc_bt import strict
 from arrc_bt.config import Config
 from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge.lexicon import load_lexicon
 from arrc_bt.knowledge.params import ROLES, check_params, expand_params, is_placeholder, resolve_flat
 from arrc_bt.knowledge.paths import kb_dir, model_path
-from arrc_bt.plan import ACTIONS, LABEL_PATTERN, PlanError, validate
+from arrc_bt.plan import ACTIONS, PlanError, is_label, validate
 
 KINDS = ("primitive", "template", "safety", "affordance")
 MIN_TOKENS, MAX_TOKENS = 50, 400
-_LABEL_RE = re.compile(LABEL_PATTERN)
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _FRONT_KEYS = ("id", "kind", "objects", "tags", "title", "params", "aliases",
                "task", "requires", "cues", "steps", "success", "recovery")
@@ -159,8 +159,8 @@ def _read_front_matter(raw: bytes) -> tuple[dict[str, Any], str] | str:
     if parts is None:
         return "no front matter: the file must start with '---', YAML keys, then '---'"
     try:
-        fm = yaml.load(parts[0], _FrontMatterLoader)
-    except yaml.YAMLError as exc:
+        fm = strict.load_yaml(parts[0], "front matter", _FrontMatterLoader)   # duplicate keys refused
+    except (yaml.YAMLError, strict.StrictError) as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 2}" if mark else ""
         return f"bad front matter{where}: {getattr(exc, 'problem', exc)}"
@@ -187,14 +187,14 @@ def _fold_loose_params(fm: dict[str, Any], aliases: Mapping[str, str]) -> tuple[
     return fm, warnings
 
 
-def _str_list(raw: Any, key: str, pattern: re.Pattern[str] | None = None) -> tuple[tuple[str, ...], list[str]]:
+def _str_list(raw: Any, key: str, is_valid: Callable[[Any], bool] | None = None) -> tuple[tuple[str, ...], list[str]]:
     if raw is None:
         return (), []
     if isinstance(raw, str):
         raw = [raw]
     if not isinstance(raw, list) or not all(isinstance(v, str) and v.strip() for v in raw):
         return (), [f"{key} must be a list of non-empty strings, got {raw!r}"]
-    bad = [v for v in raw if pattern is not None and not pattern.match(v)]
+    bad = [v for v in raw if is_valid is not None and not is_valid(v)]
     if bad:
         return (), [f"{key}: {bad!r} are not valid object labels (lower case, digits, underscore)"]
     return tuple(raw), []
@@ -225,7 +225,7 @@ def _parse_objects(raw: Any) -> tuple[tuple[str, ...], list[str]]:
         raw = [raw]
     if isinstance(raw, list):
         raw = [o.strip().lower().replace(" ", "_") if isinstance(o, str) else o for o in raw]
-    return _str_list(raw, "objects", _LABEL_RE)
+    return _str_list(raw, "objects", is_label)
 
 
 def _parse_aliases(raw: Any) -> tuple[dict[str, tuple[str, ...]], list[str]]:
@@ -238,7 +238,7 @@ def _parse_aliases(raw: Any) -> tuple[dict[str, tuple[str, ...]], list[str]]:
     for label, names in raw.items():
         got, p = _str_list(names, f"aliases.{label}")
         problems += p
-        if not isinstance(label, str) or not _LABEL_RE.match(label):
+        if not is_label(label):
             problems.append(f"aliases: {label!r} is not a valid object label")
         else:
             aliases[label] = tuple(n.lower() for n in got)
@@ -259,6 +259,26 @@ def _parse_recovery(raw: Any, cfg: Config, aliases: Mapping[str, str]) -> tuple[
     if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 0:
         return None, [*problems, f"recovery.attempts must be an integer >= 0, got {attempts!r}"]
     return Recovery(raw["failure"], expand_params(raw.get("params"), aliases).by_action, attempts), problems
+
+
+def _hover_problems(params: Mapping[str, Mapping[str, Any]], objects: tuple[str, ...], cfg: Config,
+                    where: str) -> list[str]:
+    """An entry's APPROACH_OBJECT hover must clear every object it applies to (its ``objects``; all the library's
+    graspable objects when it names none) with the jaws as they may be, closed: the validator's geometric floor
+    (:func:`arrc_bt.safety.clearance.hover_floor`) with no OPEN_GRIPPER known before the approach."""
+    from arrc_bt.plan import object_library
+    from arrc_bt.safety.clearance import hover_floor
+
+    hover = params.get("APPROACH_OBJECT", {}).get("hover_mm")
+    if hover is None:
+        return []
+    library = object_library(cfg)
+    labels = [o for o in objects if o in library] if objects else library.labels()
+    floors = [f for f in (hover_floor(o, library[o], cfg.gripper.finger_below_tcp_mm, None,
+                                      cfg.robot.executor.jaw_margin_mm) for o in labels) if f is not None]
+    worst = max(floors, key=lambda f: f.floor_mm, default=None)
+    problem = worst.problem(float(hover)) if worst is not None else None
+    return [f"{where}: APPROACH_OBJECT.{problem}"] if problem else []
 
 
 def _check_template_steps(steps: Any, entry_id: str, cfg: Config) -> list[str]:
@@ -352,7 +372,8 @@ def parse_entry(path: Path, cfg: Config, root: Path | None = None,
     objects, p = _parse_objects(fm.get("objects"))
     tags, p2 = _str_list(fm.get("tags"), "tags")
     p3, w = check_params(fm.get("params"), cfg, "params", aliases=aliases)
-    problems += p + p2 + p3
+    problems += p + p2 + p3 + (_hover_problems(expand_params(fm.get("params"), aliases).by_action, objects, cfg,
+                                               "params") if not p3 else [])
     warnings += w
     entry_aliases, p = _parse_aliases(fm.get("aliases"))
     requires, p2 = _str_list(fm.get("requires"), "requires")
@@ -406,6 +427,77 @@ def load_entries(cfg: Config, knowledge: str | Path | None = None) -> list[Entry
             continue
         seen[entry.id] = str(path)
         entries.append(entry)
+    problems += _hijack_problems(entries, root, cfg)
     if problems:
         raise KnowledgeError(problems)
     return entries
+
+
+# ------------------------------------------------------------------------------- names and cues
+
+
+def _name_owners(entries: list[Entry], root: Path, cfg: Config) -> dict[str, dict[str, str]]:
+    """Every object name (normalised) -> {label: where it is given}: the cell's labels (``objects.yaml``), the
+    lexicon's names, and every entry's objects and aliases."""
+    from arrc_bt.knowledge.lexicon import normalise
+    from arrc_bt.plan import object_library
+
+    owners: dict[str, dict[str, str]] = {}
+
+    def own(name: str, label: str, where: str) -> None:
+        owners.setdefault(normalise(name), {}).setdefault(label, where)
+
+    for label in object_library(cfg).labels():
+        own(label.replace("_", " "), label, f"{cfg.objects_file}: objects.{label}")
+    for label, names in load_lexicon(root).objects.items():
+        own(label.replace("_", " "), label, f"{root / 'lexicon.yaml'}: objects.{label}")
+        for n in names:
+            own(n, label, f"{root / 'lexicon.yaml'}: objects.{label}")
+    for e in entries:
+        for label in e.objects:
+            own(label.replace("_", " "), label, f"{e.path}: objects")
+        for label, names in e.aliases.items():
+            for n in names:
+                own(n, label, f"{e.path}: aliases.{label}")
+    return owners
+
+
+def _hijack_problems(entries: list[Entry], root: Path, cfg: Config) -> list[tuple[str, str]]:
+    """Knowledge that would make the planner mistake one object, or every instruction, for another.
+
+    An entry names only its own objects; an alias may not be a name another object already has (in
+    ``objects.yaml``, the lexicon or another entry: one name, one object); a cue may not name an object the
+    entry is not about (its parameters would follow that object's name), nor be only function words (the
+    lexicon's determiners and generic nouns: a cue of ``the`` matches every instruction).
+    """
+    from arrc_bt.knowledge.lexicon import find_mentions, normalise
+
+    owners = _name_owners(entries, root, cfg)
+    names: dict[str, set[str]] = {}
+    for name, labels in owners.items():
+        for label in labels:
+            names.setdefault(label, set()).add(name)
+    lexicon = load_lexicon(root)
+    stop = {w for phrase in (*lexicon.determiners, *lexicon.generic_nouns) for w in normalise(phrase).split()}
+    problems = []
+    for e in entries:
+        where = str(root / e.path)
+        for label, aliases in e.aliases.items():
+            if label not in e.objects:
+                problems.append((where, f"aliases.{label}: names for {label!r}, which is not one of this entry's "
+                                        f"objects {list(e.objects)} (an entry names only its own objects)"))
+            for n in aliases:
+                others = {o: w for o, w in owners.get(normalise(n), {}).items() if o != label}
+                problems += [(where, f"aliases.{label}: {n!r} already names {o!r} ({w}): one name, one object")
+                             for o, w in sorted(others.items())]
+        for cue in e.cues:
+            words = normalise(cue).split()
+            if words and set(words) <= stop:
+                problems.append((where, f"cues: {cue!r} is only function words (the lexicon's determiners and "
+                                        "generic nouns): it would match almost any instruction"))
+                continue
+            named = sorted({m.label for m in find_mentions(cue, names, lexicon.ignore_phrases)} - set(e.objects))
+            problems += [(where, f"cues: {cue!r} names the {o!r}, which this entry is not about (its objects: "
+                                 f"{list(e.objects)}): its parameters would apply whenever the {o} is named")
+                         for o in named]
+    return problems

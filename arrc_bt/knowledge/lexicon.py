@@ -13,9 +13,7 @@ from pathlib import Path
 
 from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge.paths import kb_dir
-from arrc_bt.plan import LABEL_PATTERN
-
-_LABEL_RE = re.compile(LABEL_PATTERN)
+from arrc_bt.plan import is_label
 
 
 @dataclass(frozen=True)
@@ -38,7 +36,7 @@ class Lexicon:
         reason as; a key that is none would only fail when a replan first meets one of its phrases.
         """
         problems = [(f"objects.{k}", "labels are lower case letters, digits and _")
-                    for k in self.objects if not _LABEL_RE.match(k)]
+                    for k in self.objects if not is_label(k)]
         kinds = [kind.value for kind in FailureKind]
         problems += [(f"failure_classes.{k}", f"not a failure kind (known: {', '.join(kinds)})")
                      for k in self.failure_classes if k not in kinds]

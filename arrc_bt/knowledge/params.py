@@ -14,13 +14,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from arrc_bt.config import Config
-from arrc_bt.plan import ACTIONS, LABEL_PATTERN
+from arrc_bt.plan import ACTIONS, is_label
 
 if TYPE_CHECKING:
     from arrc_bt.actions.registry import Param
 
 ROLES = ("target", "destination")
-_LABEL_RE = re.compile(LABEL_PATTERN)
 _PLACEHOLDER_RE = re.compile(r"^\$(" + "|".join(ROLES) + r")$")
 
 #: A flat key that is no parameter name is read by what its name contains, so a speed is held to the speed cap.
@@ -69,7 +68,7 @@ def check_value(action: str, name: str, value: Any, cfg: Config, where: str, all
     if p.kind == "label":
         if allow_roles and is_placeholder(value):
             return []
-        if not isinstance(value, str) or not _LABEL_RE.match(value):
+        if not is_label(value):
             return [f"{where}: {action}.{name} must be an object label (or $target/$destination in a "
                     f"template), got {value!r}"]
         return []

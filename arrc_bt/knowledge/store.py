@@ -5,16 +5,24 @@ entries are embedded again; deleted files are removed from the store. Nothing ch
 at all, which keeps ``arrc kb index`` well under a second after start-up. The stored metadata carries every
 structured field of an entry as JSON, so a retrieved hit needs no file access; :data:`SCHEMA_VERSION`
 names that layout, and a store written with another one is re-embedded.
+
+**The store is a cache of the files, never their authority.** Every index compares what is stored with what
+the files say now: metadata (parameters included) and document text must be exactly what the entry gives, and
+each stored vector must have the fingerprint recorded when it was embedded. Anything else (an edit made through
+Chroma, a damaged record) is rewritten from the files and reported as ``repaired``. A stored record also carries
+the hash of its own metadata, checked when a hit is read (:func:`stored_content`), so a store changed after
+indexing is refused rather than believed. A store that cannot be opened, read or written (a corrupt or
+read-only folder, a server that does not answer) is a :class:`StoreError`, one line saying where and what to do.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import os
-import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -22,45 +30,93 @@ from pathlib import Path
 from typing import Any
 
 from arrc_bt.config import Config
-from arrc_bt.knowledge.entries import Entry, Recovery, load_entries
-from arrc_bt.knowledge.paths import MODEL_NAME, kb_dir, model_path
+from arrc_bt.knowledge.entries import Entry, KnowledgeError, Recovery, load_entries
+from arrc_bt.knowledge.paths import MODEL_NAME, kb_dir
 
-SCHEMA_VERSION = 2                     # bump when the stored metadata layout changes: forces a re-embed
+SCHEMA_VERSION = 3                     # bump when the stored metadata layout changes: forces a re-embed
 EMBEDDING_FUNCTION_NAME = "arrc_minilm_l6_v2"
 #: Entry fields stored as one JSON string (Chroma metadata values are flat scalars).
 EXTRA_FIELDS = ("params", "aliases", "task", "requires", "cues", "steps", "success", "recovery")
+#: Metadata keys that are hashes over the rest (the record's own, and its vector's), not part of what they hash.
+_SEALS = ("meta_sha", "emb_print")
+
+
+class StoreError(KnowledgeError):
+    """The vector store cannot be opened, read or written, or holds records that are not what was indexed.
+
+    Attributes:
+        location: the store folder or server URL.
+        reason: what went wrong and what to do about it.
+    """
+
+    def __init__(self, location: str, reason: str):
+        super().__init__([(location, reason)])
+        self.location, self.reason = location, reason
+        self.args = (f"knowledge store {location}: {reason}",)
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+def _location(store: str | Path | None, chroma_url: str | None) -> str:
+    return chroma_url or str(Path(store) if store else default_store_dir())
+
+
+def _hint(chroma_url: str | None) -> str:
+    if chroma_url:
+        return "start a Chroma server there, or leave out --chroma-url to use the embedded store"
+    return ("the store is a cache of knowledge/: delete the folder to rebuild it, or give another with --kb-store "
+            "(it must be writable to be brought up to date)")
+
+
+@contextlib.contextmanager
+def _store_errors(location: str, chroma_url: str | None, doing: str) -> Any:
+    """Any failure of Chroma, SQLite, the file system or the network while ``doing`` becomes a StoreError."""
+    try:
+        yield
+    except StoreError:
+        raise
+    except Exception as exc:        # chromadb's own errors, sqlite3, OSError, httpx, ValueError: all the store's
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
+        raise StoreError(location, f"cannot {doing}: {reason}; {_hint(chroma_url)}") from None
+
+
+class _GuardedCollection:
+    """A Chroma collection whose every call turns a store failure into a :class:`StoreError`."""
+
+    def __init__(self, col: Any, location: str, chroma_url: str | None):
+        self._col, self._location, self._url = col, location, chroma_url
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self._col, name)
+        if not callable(value):
+            return value
+
+        def call(*args: Any, **kwargs: Any) -> Any:
+            with _store_errors(self._location, self._url, f"{name} the collection {self._col.name}"):
+                return value(*args, **kwargs)
+
+        return call
 
 
 # ------------------------------------------------------------------------------------------- embeddings
 
 
-_MODEL: Any = None
-_MODEL_LOCK = threading.Lock()
-
-
 def embedding_model() -> Any:
-    """The sentence-transformers model, loaded once per process on first use (the import alone costs seconds)."""
-    global _MODEL
-    with _MODEL_LOCK:
-        if _MODEL is None:
-            os.environ.setdefault("HF_HUB_OFFLINE", "1")
-            import torch
-            from sentence_transformers import SentenceTransformer
+    """The encoder in use (:mod:`arrc_bt.knowledge.embedding`: the ONNX export, else sentence-transformers),
+    loaded once per process on first use; call it to pay the load before the first query."""
+    from arrc_bt.knowledge import embedding
 
-            # One thread by default: a query is a few milliseconds on one core, while several threads on a
-            # small shared machine spin against each other (measured 11 ms vs 73 ms per query on 2 busy cores).
-            torch.set_num_threads(max(1, int(os.environ.get("ARRC_TORCH_THREADS", "1"))))
-            _MODEL = SentenceTransformer(model_path(), device="cpu")
-    return _MODEL
+    return embedding.encoder()
 
 
 def embed(texts: Sequence[str]) -> list[list[float]]:
     """Unit-norm 384-d embeddings (so cosine distance = 1 - dot product)."""
     if not texts:
         return []
-    vecs = embedding_model().encode(list(texts), batch_size=64, normalize_embeddings=True,
-                                    convert_to_numpy=True, show_progress_bar=False)
-    return [v.tolist() for v in vecs]
+    from arrc_bt.knowledge import embedding
+
+    return embedding.embed(texts).tolist()
 
 
 def _make_embedding_function() -> Any:
@@ -151,27 +207,36 @@ def _client(store: str | Path | None, chroma_url: str | None) -> Any:
     from chromadb.config import Settings
 
     settings = Settings(anonymized_telemetry=False)
+    location = _location(store, chroma_url)
     if chroma_url:
         key = ("http", chroma_url)
         if key not in _CLIENTS:
-            _CLIENTS[key] = _http_client(chroma_url, settings)
+            with _store_errors(location, chroma_url, "connect"):
+                _CLIENTS[key] = _http_client(chroma_url, settings)
         return _CLIENTS[key]
     path = Path(store) if store else default_store_dir()
-    path.mkdir(parents=True, exist_ok=True)
-    key = ("path", str(path.resolve()))
-    if key not in _CLIENTS:
-        _CLIENTS[key] = chromadb.PersistentClient(path=str(path), settings=settings)
+    with _store_errors(location, None, "open"):
+        path.mkdir(parents=True, exist_ok=True)
+        key = ("path", str(path.resolve()))
+        if key not in _CLIENTS:
+            _CLIENTS[key] = chromadb.PersistentClient(path=str(path), settings=settings)
     return _CLIENTS[key]
 
 
 def open_collection(knowledge: str | Path | None = None, store: str | Path | None = None,
                     chroma_url: str | None = None) -> Any:
-    """The Chroma collection of a knowledge folder (created if missing), cosine space, our embedding function."""
+    """The Chroma collection of a knowledge folder (created if missing), cosine space, our embedding function.
+
+    Every call on it raises :class:`StoreError` (where, what, what to do) when the store fails.
+    """
     client = _client(store, chroma_url)
-    return client.get_or_create_collection(
-        name=collection_name(knowledge), embedding_function=embedding_function(),
-        configuration={"hnsw": {"space": "cosine"}},
-        metadata={"model": MODEL_NAME, "kb_dir": str(kb_dir(knowledge).resolve())[-200:]})
+    location = _location(store, chroma_url)
+    with _store_errors(location, chroma_url, "open the collection"):
+        col = client.get_or_create_collection(
+            name=collection_name(knowledge), embedding_function=embedding_function(),
+            configuration={"hnsw": {"space": "cosine"}},
+            metadata={"model": MODEL_NAME, "kb_dir": str(kb_dir(knowledge).resolve())[-200:]})
+    return _GuardedCollection(col, location, chroma_url)
 
 
 # ---------------------------------------------------------------------------------------------- metadata
@@ -188,9 +253,49 @@ def entry_metadata(entry: Entry) -> dict[str, Any]:
     }
     for o in entry.objects:
         meta[f"obj_{o}"] = True
-    # What parsing made of the file: the lexicon (param aliases) can change it while the file stays the same.
-    meta["meta_sha"] = hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()
+    # What parsing made of the file: the lexicon (param aliases) can change it while the file stays the same;
+    # also the seal checked when a hit is read (stored_content).
+    meta["meta_sha"] = _meta_sha(meta)
     return meta
+
+
+def _meta_sha(meta: Mapping[str, Any]) -> str:
+    body = {k: v for k, v in meta.items() if k not in _SEALS}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+#: A stored vector's fingerprint: its norm and its projections on fixed random directions, to this many decimals.
+#: Chroma does not keep a vector's last bits (float32, ~1e-8 apart), so a hash of the bytes would not survive
+#: a round trip; a change that moves the vector by more than ~1e-5 changes the fingerprint.
+_PRINT_DIRECTIONS, _PRINT_DECIMALS, _PRINT_TOLERANCE = 4, 6, 1e-5
+
+
+@functools.lru_cache(maxsize=4)
+def _print_directions(dim: int) -> Any:
+    import numpy as np
+
+    dirs = np.random.default_rng(20261217).normal(size=(_PRINT_DIRECTIONS, dim))
+    return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+def _vector_print(vector: Any) -> str:
+    """The fingerprint of a vector (see :data:`_PRINT_DIRECTIONS`), as a metadata string."""
+    import numpy as np
+
+    v = np.asarray(vector, dtype=np.float64)
+    return ",".join(f"{x:.{_PRINT_DECIMALS}f}" for x in (float(np.linalg.norm(v)), *(_print_directions(v.size) @ v)))
+
+
+def _same_vector(vector: Any, fingerprint: Any) -> bool:
+    """Whether ``vector`` has the fingerprint recorded when it was embedded (within rounding)."""
+    if vector is None or not isinstance(fingerprint, str):
+        return False
+    try:
+        want = [float(x) for x in fingerprint.split(",")]
+    except ValueError:
+        return False
+    got = [float(x) for x in _vector_print(vector).split(",")]
+    return len(want) == len(got) and all(abs(a - b) <= _PRINT_TOLERANCE for a, b in zip(want, got))
 
 
 def _split(s: str) -> tuple[str, ...]:
@@ -198,7 +303,15 @@ def _split(s: str) -> tuple[str, ...]:
 
 
 def stored_content(meta: Mapping[str, Any]) -> dict[str, Any]:
-    """The :class:`~arrc_bt.knowledge.entries.EntryContent` fields (all but ``id``) of stored metadata."""
+    """The :class:`~arrc_bt.knowledge.entries.EntryContent` fields (all but ``id``) of stored metadata.
+
+    Raises:
+        StoreError: the record is not what was indexed (its metadata no longer hashes to its seal: it was
+            changed in the store after ``arrc kb index``); the next index rewrites it from the file.
+    """
+    if meta.get("meta_sha") != _meta_sha(meta):
+        raise StoreError(str(meta.get("path") or "?"), "the stored entry was changed after indexing (its metadata "
+                         "does not match its seal): run `arrc kb index` to rebuild it from the file")
     extra = json.loads(meta.get("extra") or "{}")
     rec = extra.get("recovery")
     return dict(
@@ -228,17 +341,30 @@ class IndexReport:
     location: str
     warnings: tuple[tuple[str, str], ...] = ()
     refreshed: tuple[str, ...] = ()          # metadata rewritten without re-embedding (same text, new parse)
+    repaired: tuple[str, ...] = ()           # stored records that were not what the files say: rebuilt from them
 
     @property
     def embedded(self) -> tuple[str, ...]:
-        return self.added + self.updated
+        return self.added + self.updated + self.repaired
 
     def summary(self) -> str:
         warn = "".join(f"\nwarning: {f}: {w}" for f, w in self.warnings)
+        fixed = (f"\nwarning: {len(self.repaired)} stored entries did not match their files and were rebuilt from "
+                 f"them: {', '.join(self.repaired)}" if self.repaired else "")
         return (f"indexed {self.total} entries into {self.collection} at {self.location}: "
                 f"{len(self.added)} added, {len(self.updated)} updated, {len(self.deleted)} deleted, "
-                + (f"{len(self.refreshed)} refreshed, " if self.refreshed else "") +
-                f"{self.unchanged} unchanged in {self.seconds:.2f} s{warn}")
+                + (f"{len(self.refreshed)} refreshed, " if self.refreshed else "")
+                + (f"{len(self.repaired)} repaired, " if self.repaired else "") +
+                f"{self.unchanged} unchanged in {self.seconds:.2f} s{warn}{fixed}")
+
+
+@dataclass(frozen=True)
+class _Stored:
+    """One record as the store holds it."""
+
+    meta: Mapping[str, Any]
+    document: str | None
+    vector: Any
 
 
 @dataclass(frozen=True)
@@ -246,25 +372,46 @@ class _Changes:
     added: list[Entry]
     updated: list[Entry]        # new text or an older layout: embedded again
     refreshed: list[Entry]      # same text, new parse: metadata only
+    repaired: list[Entry]       # the stored record is not what the file gives (edited in the store, damaged)
     deleted: list[str]
     metas: dict[str, dict[str, Any]]
 
 
-def _changes(entries: list[Entry], have: Mapping[str, Mapping[str, Any]]) -> _Changes:
+def _faithful(e: Entry, meta: Mapping[str, Any], got: _Stored) -> bool:
+    """Whether a stored record is exactly what the entry gives: its document, its sealed metadata, its vector."""
+    return _intact(e, got) and {k: v for k, v in got.meta.items() if k != "emb_print"} == meta
+
+
+def _changes(entries: list[Entry], have: Mapping[str, _Stored]) -> _Changes:
+    """What the store must do to hold exactly what the files say (the files are the authority)."""
     metas = {e.id: entry_metadata(e) for e in entries}
     added = [e for e in entries if e.id not in have]
-    updated = [e for e in entries if e.id in have and (have[e.id].get("sha256") != e.sha256
-                                                         or have[e.id].get("schema") != SCHEMA_VERSION)]
-    updated_ids = {e.id for e in updated}
-    refreshed = [e for e in entries if e.id in have and e.id not in updated_ids
-                 and have[e.id].get("meta_sha") != metas[e.id]["meta_sha"]]
+    kept = [e for e in entries if e.id in have]
+    updated = [e for e in kept if have[e.id].meta.get("sha256") != e.sha256
+               or have[e.id].meta.get("schema") != SCHEMA_VERSION]
+    done = {e.id for e in updated}
+    # Same file, different parse (the lexicon changed): a record still sealed as written, its text and vector
+    # intact, only the metadata behind the seal out of date.
+    refreshed = [e for e in kept if e.id not in done and not _faithful(e, metas[e.id], have[e.id])
+                 and _intact(e, have[e.id])]
+    done |= {e.id for e in refreshed}
+    repaired = [e for e in kept if e.id not in done and not _faithful(e, metas[e.id], have[e.id])]
     deleted = sorted(set(have) - {e.id for e in entries})
-    return _Changes(added, updated, refreshed, deleted, metas)
+    return _Changes(added, updated, refreshed, repaired, deleted, metas)
+
+
+def _intact(e: Entry, got: _Stored) -> bool:
+    """The record is as it was written (its seals hold, its text is the entry's): only its parse may be old."""
+    return (got.document == e.document() and got.meta.get("meta_sha") == _meta_sha(got.meta)
+            and _same_vector(got.vector, got.meta.get("emb_print")))
 
 
 def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | None = None,
              knowledge: str | Path | None = None) -> IndexReport:
     """Bring the store in line with the knowledge folder, embedding only what changed.
+
+    The store is verified against the files every time (:func:`_changes`): a record whose text, parameters or
+    vector are not what its file gives is rebuilt from the file and listed in ``repaired``.
 
     Args:
         config: limits the entries' params are checked against.
@@ -274,24 +421,37 @@ def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | 
 
     Raises:
         KnowledgeError: an entry is malformed; nothing is written in that case.
+        StoreError: the store cannot be opened, read or written (where, why, what to do).
     """
     t0 = time.perf_counter()
     entries = load_entries(config, knowledge)           # checks everything before touching the store
     col = open_collection(knowledge, store, chroma_url)
-    stored = col.get(include=["metadatas"])
-    ch = _changes(entries, {i: (m or {}) for i, m in zip(stored["ids"], stored["metadatas"])})
+    stored = col.get(include=["metadatas", "documents", "embeddings"])
+    vectors = stored.get("embeddings")
+    vectors = [None] * len(stored["ids"]) if vectors is None else vectors
+    have = {i: _Stored(m or {}, d, v) for i, m, d, v in
+            zip(stored["ids"], stored["metadatas"], stored["documents"], vectors)}
+    ch = _changes(entries, have)
+
+    def meta(e: Entry, vector: Any) -> dict[str, Any]:
+        """The record's metadata, replacing (not merged into) what is stored: Chroma keeps a key it is not told
+        to drop, so every stored key the entry no longer has is set to None."""
+        new = {**ch.metas[e.id], "emb_print": _vector_print(vector)}
+        old = have[e.id].meta if e.id in have else {}
+        return {**{k: None for k in old if k not in new}, **new}
+
     if ch.deleted:
         col.delete(ids=ch.deleted)
     if ch.refreshed:
-        col.update(ids=[e.id for e in ch.refreshed], metadatas=[ch.metas[e.id] for e in ch.refreshed])
-    changed = ch.added + ch.updated
+        col.update(ids=[e.id for e in ch.refreshed], metadatas=[meta(e, have[e.id].vector) for e in ch.refreshed])
+    changed = ch.added + ch.updated + ch.repaired
     for start in range(0, len(changed), 1000):
         batch = changed[start:start + 1000]
         docs = [e.document() for e in batch]
-        col.upsert(ids=[e.id for e in batch], documents=docs, embeddings=embed(docs),
-                   metadatas=[ch.metas[e.id] for e in batch])
-    location = chroma_url or str(Path(store) if store else default_store_dir())
+        vecs = embed(docs)
+        col.upsert(ids=[e.id for e in batch], documents=docs, embeddings=vecs,
+                   metadatas=[meta(e, v) for e, v in zip(batch, vecs)])
     return IndexReport(tuple(e.id for e in ch.added), tuple(e.id for e in ch.updated), tuple(ch.deleted),
                        len(entries) - len(changed) - len(ch.refreshed), len(entries), time.perf_counter() - t0,
-                       col.name, location, tuple((e.path, w) for e in entries for w in e.warnings),
-                       tuple(e.id for e in ch.refreshed))
+                       col.name, _location(store, chroma_url), tuple((e.path, w) for e in entries for w in e.warnings),
+                       tuple(e.id for e in ch.refreshed), tuple(e.id for e in ch.repaired))

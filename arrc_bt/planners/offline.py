@@ -232,6 +232,7 @@ class OfflinePlanner:
         if provenance:
             notes.append("params: " + "; ".join(provenance))
         steps = self._fit_budget(steps, cfg, notes)
+        notes += speed_requests(request.instruction, cfg, steps)
         if len(steps) > cfg.robot.defaults.max_plan_steps:
             raise PlannerError(f"the task needs {len(steps)} steps, more than defaults.max_plan_steps "
                                f"{cfg.robot.defaults.max_plan_steps}: split the instruction")
@@ -507,6 +508,8 @@ class OfflinePlanner:
         steps = [{"action": s.action, "params": dict(s.params)} for s in base.steps]
         idx = failure.step_index if failure.step_index is not None and 0 <= failure.step_index < len(steps) else 0
         label = failure.target or steps[idx]["params"].get("target") or self._label_in(failure.reason, request)
+        if kind == FailureKind.SLIP:             # what slipped is what was grasped, not the step's destination
+            label = _grasped_before(steps, idx) or self._label_in(failure.reason, request) or label
         if failure.attempt > allowed:
             what, default = _GIVE_UP[kind]
             raise PlannerError(f"giving up: {what.format(label=label or default)} after {failure.attempt - 1} "
@@ -584,6 +587,61 @@ class OfflinePlanner:
         return {"action": step["action"], "params": params}
 
 
+#: A speed an instruction asks for: "900 mm/s", "0.5 m/s", "20 cm/s", "45 deg/s", "10 degrees per second".
+_SPEED_RE = re.compile(r"(\d+(?:\.\d+)?)\s*(mm/s|mm per second|millimet(?:er|re)s? per second|cm/s|m/s|"
+                       r"deg/s|°/s|degrees? per second)")
+#: unit as written (first two letters) -> (factor to the cap's unit, the cap's key, the cap's unit)
+_SPEED_UNITS = {"mm": (1.0, "max_tcp_speed_mm_s", "mm/s"), "cm": (10.0, "max_tcp_speed_mm_s", "mm/s"),
+                "m/": (1000.0, "max_tcp_speed_mm_s", "mm/s"), "de": (1.0, "max_joint_speed_deg_s", "deg/s"),
+                "°/": (1.0, "max_joint_speed_deg_s", "deg/s")}
+
+#: The prefix of a note saying what the instruction asked for that the plan does not do (shown to the user).
+NOT_HONOURED = "not honoured:"
+
+
+def speed_requests(instruction: str, cfg: Config, steps: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A note for every speed the instruction asks for, saying that the plan does not take it and why.
+
+    Speeds come from the knowledge base and the config's defaults, bounded by the caps in
+    ``config/robot.yaml``: an instruction cannot raise a cap (the validator would refuse any plan that tried),
+    and the offline planner does not read speeds out of it. Saying so is what keeps "set speed to 900 mm/s"
+    from being quietly planned at 100.
+    """
+    out = []
+    for value, unit in _SPEED_RE.findall(instruction.lower()):
+        factor, key, cap_unit = _SPEED_UNITS[unit[:2]]
+        asked = float(value) * factor
+        cap = float(getattr(cfg.limits, key))
+        planned = _planned_speeds(steps, cap_unit, cfg)
+        fastest = f"; the plan's fastest is {max(planned):g} {cap_unit}" if planned else ""
+        if asked > cap:
+            out.append(f"{NOT_HONOURED} the instruction asks for {value} {unit}, above the cap {cap:g} {cap_unit} "
+                       f"(limits.{key}, config/robot.yaml): nothing in an instruction can raise a cap{fastest}")
+        else:
+            out.append(f"{NOT_HONOURED} the instruction asks for {value} {unit}; the offline planner takes speeds "
+                       f"from the knowledge base and config defaults, not from the instruction{fastest}")
+    return out
+
+
+def _planned_speeds(steps: Sequence[Mapping[str, Any]], unit: str, cfg: Config) -> list[float]:
+    """Every speed in ``unit`` the steps will run at: the value given, else the parameter's default."""
+    out = []
+    for st in steps:
+        for name, p in ACTIONS[st["action"]].params.items():
+            value = st["params"].get(name, p.default_value(cfg))
+            if p.unit == unit and isinstance(value, (int, float)) and not isinstance(value, bool):
+                out.append(float(value))
+    return out
+
+
+def _grasped_before(steps: Sequence[Mapping[str, Any]], idx: int) -> str | None:
+    """The target of the last grasp at or before step ``idx`` (the object a slip there dropped)."""
+    for step in reversed(steps[:idx + 1]):
+        if step["action"] == "DESCEND_TO_GRASP":
+            return step["params"].get("target")
+    return None
+
+
 def _gentlest_wins(action: str, name: str) -> bool:
     """A speed (a parameter whose limit is a speed: ``Param.limit_kind``): the gentlest value offered wins."""
     p = ACTIONS[action].params.get(name) if action in ACTIONS else None
@@ -639,9 +697,12 @@ def _declared_success(tpl: Hit, targets: Sequence[str], dest: str | None, held: 
 def _catalogue(cfg: Config) -> Mapping[str, Any]:
     import yaml
 
+    from arrc_bt import strict
+
     try:
-        data = yaml.safe_load(cfg.objects_file.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError):
+        data = strict.load_yaml(strict.read_text(cfg.objects_file, strict.MAX_CONFIG_BYTES, "config file"),
+                                cfg.objects_file) or {}
+    except (strict.StrictError, yaml.YAMLError):
         return {}
     objects = data.get("objects") if isinstance(data, dict) else None
     return objects if isinstance(objects, dict) else {}

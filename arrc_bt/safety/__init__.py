@@ -56,6 +56,7 @@ from arrc_bt.safety.gates import (
     check_trajectory,
     gate_joint,
     gate_linear,
+    gate_release,
     gate_retarget,
 )
 from arrc_bt.safety.grasp import GraspMonitor, GraspOutcome, check_gripper_command
@@ -68,5 +69,5 @@ __all__ = [
     "EmergencyResponse", "GraspMonitor", "GraspOutcome", "HardwareSpec", "Refusal", "SafetyMode", "SafetyModeError",
     "SafetyMonitor", "ToolEnvelope", "Violation",
     "check_gripper_command", "check_pose", "check_single_move", "check_tcp_in_workspace", "check_trajectory",
-    "emergency_response", "gate_joint", "gate_linear", "gate_retarget", "plan_retreat",
+    "emergency_response", "gate_joint", "gate_linear", "gate_release", "gate_retarget", "plan_retreat",
 ]

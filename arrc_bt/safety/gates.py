@@ -12,20 +12,32 @@ fingers and a held object reach further: a :class:`ToolEnvelope` lists points in
 their lowest point must stay at or above ``floor_z_mm``. The default floor is the box's z min (conservative:
 the box floor is meant for the TCP); pass the table-top height of the scene when an object is carried down to
 be placed, so its bottom may touch the table but never go below it.
+
+Every bound is judged by one rule (:mod:`arrc_bt.safety.bounds`): faces are inside; a commanded target must
+lie in the box, a sampled trajectory point may sit ``limits.boundary_tolerance_mm`` past a face.
+
+**Releases.** :func:`gate_release` checks an opening of the jaws while something is held: the object must
+come to rest on a support (:mod:`arrc_bt.safety.support`: the table, a container, a surface) no further below
+than a placement may release from, never fall to the floor.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
 from arrc_bt.motion import MotionError, Trajectory, check_joints, plan_joint, plan_linear, retarget
+from arrc_bt.safety import bounds
 from arrc_bt.safety.modes import SafetyMode, resolve_mode
+
+if TYPE_CHECKING:
+    from arrc_bt.safety.support import Landing, Support
 
 Vec3 = tuple[float, float, float]
 
@@ -63,27 +75,27 @@ class ToolEnvelope:
         return float(min(T[2, 3], np.min(P @ T[:3, :3].T[:, 2] + T[2, 3])))
 
 
-def check_tcp_in_workspace(xyz_mm: Any, config: Config, what: str = "target", tol_mm: float = 1e-6) -> None:
-    """Raise :class:`Refusal` naming the axis, value and bound when ``xyz_mm`` is outside the box."""
-    ws = config.robot.limits.workspace_mm
-    for name, v, (lo, hi) in zip("xyz", xyz_mm, (ws.x, ws.y, ws.z)):
-        v = float(v)
-        if v < lo - tol_mm:
-            raise Refusal(f"{what} {name} {v:.1f} mm is below workspace {name} min {lo:.1f} mm",
-                          limit=f"workspace_mm.{name}", value=v, limit_value=lo)
-        if v > hi + tol_mm:
-            raise Refusal(f"{what} {name} {v:.1f} mm is above workspace {name} max {hi:.1f} mm",
-                          limit=f"workspace_mm.{name}", value=v, limit_value=hi)
+def check_tcp_in_workspace(xyz_mm: Any, config: Config, what: str = "target", realised: bool = False) -> None:
+    """Raise :class:`Refusal` naming the axis, value and face when ``xyz_mm`` is outside the box.
+
+    The boundary rule of :mod:`arrc_bt.safety.bounds`: faces are inside; a ``realised`` point (a sampled
+    trajectory point) may lie ``limits.boundary_tolerance_mm`` past one, a commanded target none.
+    """
+    breach = bounds.workspace_breach(xyz_mm, config, realised)
+    if breach is not None:
+        raise Refusal(breach.text(what), limit=f"workspace_mm.{breach.axis}", value=breach.value,
+                      limit_value=breach.bound)
 
 
 def check_pose(T: np.ndarray, config: Config, envelope: ToolEnvelope | None = None,
-               floor_z_mm: float | None = None, what: str = "target", tol_mm: float = 1e-6) -> None:
-    """The TCP of pose ``T`` inside the box and the envelope's lowest point at or above the floor."""
-    check_tcp_in_workspace(T[:3, 3], config, what, tol_mm)
+               floor_z_mm: float | None = None, what: str = "target", realised: bool = False) -> None:
+    """The TCP of pose ``T`` inside the box and the envelope's lowest point at or above the floor (one rule:
+    :mod:`arrc_bt.safety.bounds`)."""
+    check_tcp_in_workspace(T[:3, 3], config, what, realised)
     if envelope is not None and envelope.points_tcp_mm:
         floor = config.robot.limits.workspace_mm.z[0] if floor_z_mm is None else float(floor_z_mm)
         low = envelope.lowest_z(T)
-        if low < floor - tol_mm:
+        if bounds.floor_breach(low, floor, config, realised) is not None:
             raise Refusal(f"{what}: lowest point of the tool/held object z {low:.1f} mm is below the floor "
                           f"{floor:.1f} mm", limit="floor_z_mm", value=low, limit_value=floor)
 
@@ -92,27 +104,28 @@ def check_single_move(p0: Any, p1: Any, config: Config) -> float:
     """The straight distance (mm) from ``p0`` to ``p1``; :class:`Refusal` when above ``max_single_move_mm``."""
     d = float(np.linalg.norm(np.asarray(p1, dtype=float) - np.asarray(p0, dtype=float)))
     cap = config.robot.limits.max_single_move_mm
-    if d > cap + 1e-6:
+    if not bounds.inside(d, 0.0, cap):
         raise Refusal(f"single move {d:.1f} mm exceeds max_single_move_mm {cap:.1f}", limit="max_single_move_mm",
                       value=d, limit_value=cap)
     return d
 
 
-#: How far a sampled trajectory point may sit past a bound (IK tolerance of the path samples, plus margin).
-SAMPLE_TOL_MM = 0.1
+#: The least boundary tolerance a path sample needs (mm); the tolerance in force is the config's
+#: ``limits.boundary_tolerance_mm`` (:mod:`arrc_bt.safety.bounds`).
+SAMPLE_TOL_MM = bounds.MIN_TOLERANCE_MM
 
 
 def check_trajectory(traj: Trajectory, config: Config, tcp_offset_mm: Vec3, envelope: ToolEnvelope | None = None,
                      floor_z_mm: float | None = None, dt: float = 0.02) -> None:
     """Every sampled point of ``traj`` (FK of the joints the arm will be sent) inside the fence.
 
-    The samples may sit up to the IK tolerance (0.05 mm) off the exact path, so they are allowed
-    ``SAMPLE_TOL_MM`` past a bound the exact target was checked against.
+    The samples are realised points: they may sit up to the IK tolerance (0.05 mm) off the exact path, so
+    the boundary rule allows them ``limits.boundary_tolerance_mm`` past a face the exact target respected.
     """
     n = max(2, math.ceil(traj.duration / dt) + 1)
     for t in np.linspace(0.0, traj.duration, n):
         T = kin.fk(traj.joints_at(float(t)), tcp_offset_mm)
-        check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={t:.2f} s: TCP", tol_mm=SAMPLE_TOL_MM)
+        check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={t:.2f} s: TCP", realised=True)
 
 
 def _fence_dt(mode: SafetyMode, config: Config) -> float:
@@ -219,3 +232,44 @@ def gate_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | N
         raise _refusal_from(err) from None
     check_trajectory(traj, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
     return traj
+
+
+def gate_release(label: str, com_world: Any, lowest_z_mm: float, supports: Sequence[Support], config: Config,
+                 max_drop_mm: float, floor_z_mm: float, tcp_xyz_mm: Any, reach_mm: float = 0.0) -> Landing:
+    """Check that an object let go at the TCP would come to rest on something, not fall.
+
+    The support under its centre of mass whose face is not above its lowest point is where it lands
+    (:func:`arrc_bt.safety.support.landing`); there must be one, and the drop onto it must be no more than
+    ``max_drop_mm`` (a realised height: the boundary rule's tolerance applies).
+
+    Args:
+        label: the held object.
+        com_world: its centre of mass, base frame (mm).
+        lowest_z_mm: the base-frame height of its lowest point.
+        supports: the table and the objects around it (the held one excluded), as the world model knows them.
+        config: the cell's configuration (the boundary tolerance).
+        max_drop_mm: the highest release allowed above the support (the placement clearance's upper bound).
+        floor_z_mm: the floor under the table, where an unsupported object ends.
+        tcp_xyz_mm: where the TCP is (for the message).
+        reach_mm: how far above the lowest point a face may be and still count as under it.
+
+    Raises:
+        Refusal: naming the object, where the TCP is, where its centre of mass is and where it would fall.
+    """
+    from arrc_bt.safety import support as sup
+
+    land = sup.landing(com_world, lowest_z_mm, supports, reach_mm)
+    at = f"at TCP [{', '.join(f'{float(v):.1f}' for v in tcp_xyz_mm)}] mm"
+    x, y = land.com_xy
+    if land.support is None:
+        table = next((s.describe() for s in supports if s.kind == "table"), "no table")
+        raise Refusal(f"releasing '{label}' {at}: its centre of mass ({x:.1f}, {y:.1f}) mm is over "
+                      f"nothing that can hold it ({table}; no container or surface under it): it would fall "
+                      f"{lowest_z_mm - floor_z_mm:.0f} mm to the floor (z {floor_z_mm:.0f} mm)",
+                      limit="support", value=float(lowest_z_mm), limit_value=float(floor_z_mm))
+    if not bounds.inside(land.drop_mm, -math.inf, max_drop_mm, bounds.allowance(config, realised=True)):
+        raise Refusal(f"releasing '{label}' {at}: it would drop {land.drop_mm:.0f} mm onto the {land.support.name} "
+                      f"({land.support.describe()}): at most {max_drop_mm:g} mm (plan_bounds.place_clearance_mm, "
+                      f"the highest a placement releases from)", limit="plan_bounds.place_clearance_mm",
+                      value=land.drop_mm, limit_value=max_drop_mm)
+    return land

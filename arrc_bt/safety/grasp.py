@@ -56,10 +56,12 @@ class GraspMonitor:
 
     After :meth:`start` (a close command was sent), the jaws must stop moving and stay still for
     ``settle_s``; then a load at or above ``config.gripper.grasp_min_load`` with the jaws short of closed
-    means HOLDING, otherwise NOTHING. While HOLDING, the load falling below half the threshold or the jaws
-    closing by more than ``slip_mm`` means SLIPPED. A load above the force cap (with tolerance) is OVERLOAD,
-    a gripper fault is FAULT, and jaws still "moving" with no width change for ``stall_s`` (or longer than
-    ``timeout_s`` in all) is STALL; those three need :attr:`emergency_open`.
+    means HOLDING, otherwise NOTHING. Jaws the gripper still reports "moving" whose width has not changed for
+    ``stall_s`` (or after ``timeout_s`` in all) are judged by width and load too: loaded short of closed is
+    HOLDING (a servo squeezing at its force limit never arrives at its goal), closed is NOTHING, and unloaded
+    short of closed is STALL. While HOLDING, the load falling below half the threshold or the jaws closing
+    by more than ``slip_mm`` means SLIPPED. A load above the force cap (with tolerance) is OVERLOAD, a
+    gripper fault is FAULT; those two and STALL need :attr:`emergency_open`.
 
     The detection parameters (``settle_s``, ``stall_s``, ``timeout_s``, ``slip_mm``, ``empty_mm``, the width
     change that counts as motion and the load fraction that counts as a slip) are not safety limits: they come
@@ -113,17 +115,30 @@ class GraspMonitor:
                 self.outcome = GraspOutcome.SLIPPED
             return self.outcome
         if state.moving:
+            # "Moving" is the servo's own flag: a position servo squeezing an object at its current limit never
+            # reaches its goal and may report moving for ever. Jaws that no longer change width are judged by
+            # width and load like still ones: loaded on something is a grasp, unloaded short of closed a stall.
             self._still_since = None
             if now - self._last_change >= gm.stall_s or now - self._t0 >= gm.timeout_s:
-                self.outcome = GraspOutcome.STALL
+                self.outcome = self._judge(state, closed, min_load, stalled=True)
             return self.outcome
         if self._still_since is None:
             self._still_since = now
         if now - self._still_since >= gm.settle_s:
-            if state.load >= min_load and state.width_mm > closed + gm.empty_mm:
-                self.outcome, self._grasp_width = GraspOutcome.HOLDING, state.width_mm
-            else:
-                self.outcome = GraspOutcome.NOTHING
+            self.outcome = self._judge(state, closed, min_load, stalled=False)
         elif now - self._t0 >= gm.timeout_s:
             self.outcome = GraspOutcome.STALL
         return self.outcome
+
+    def _judge(self, state: GripperState, closed: float, min_load: float, stalled: bool) -> str:
+        """Held (loaded, short of closed), empty (closed) or, for jaws stuck while moving, a stall.
+
+        Jaws stopped short of closed without load are blocked by something that does not push back (or by the
+        mechanism): still ones hold nothing, "moving" ones are stalled and must be opened.
+        """
+        if state.width_mm <= closed + self.settings.empty_mm:
+            return GraspOutcome.NOTHING
+        if state.load >= min_load:
+            self._grasp_width = state.width_mm
+            return GraspOutcome.HOLDING
+        return GraspOutcome.STALL if stalled else GraspOutcome.NOTHING

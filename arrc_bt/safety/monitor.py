@@ -1,9 +1,10 @@
 """The runtime monitor: the measured state judged every control tick, and the run's safety report.
 
-:class:`SafetyMonitor` checks the TCP inside the workspace box, TCP and joint speeds within the caps (plus
-``limits.measurement_tolerance``), gripper load within the force cap, gripper and arm faults, and the
-step/plan timeouts the tree asks about. A finding is a :class:`Violation`; the monitor also keeps the run's
-safety report (peaks, margins, violations, one entry per episode).
+:class:`SafetyMonitor` checks the TCP inside the workspace box (by the boundary rule of
+:mod:`arrc_bt.safety.bounds`: the measured TCP may sit ``limits.boundary_tolerance_mm`` past a face), TCP
+and joint speeds within the caps (plus ``limits.measurement_tolerance``), gripper load within the force cap,
+gripper and arm faults, and the step/plan timeouts the tree asks about. A finding is a :class:`Violation`;
+the monitor also keeps the run's safety report (peaks, margins, violations, one entry per episode).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
 from arrc_bt.ports import GripperState
+from arrc_bt.safety import bounds
 from arrc_bt.safety.modes import SafetyMode
 
 log = logging.getLogger(__name__)
@@ -154,11 +156,9 @@ class SafetyMonitor:
         found = []
         margin = float(lim.workspace_mm.margin(p))
         self.min_workspace_margin_mm = min(self.min_workspace_margin_mm, margin)
-        if margin < 0:
-            axis, val, bound, side = _worst_axis(p, lim.workspace_mm)
-            found.append(Violation("workspace", val, bound, now,
-                                   f"TCP {axis} {val:.1f} mm is {side} workspace {axis} "
-                                   f"{'min' if side == 'below' else 'max'} {bound:.1f} mm"))
+        breach = bounds.workspace_breach(p, self.config, realised=True)     # the one boundary rule
+        if breach is not None:
+            found.append(Violation("workspace", breach.value, breach.bound, now, breach.text("TCP")))
         if self._move_start is not None:
             d = float(np.linalg.norm(p - self._move_start))
             if d > lim.max_single_move_mm * self._tolerance:
@@ -245,12 +245,3 @@ class SafetyMonitor:
             "violations": [dict(e.violation.to_dict(), peak=float(e.peak), ticks=e.ticks, until=float(e.last_time))
                            for e in self.episodes],
         }
-
-
-def _worst_axis(p: np.ndarray, ws: Any) -> tuple[str, float, float, str]:
-    worst = ("x", 0.0, 0.0, "below", math.inf)
-    for name, v, (lo, hi) in zip("xyz", p, (ws.x, ws.y, ws.z)):
-        for m, bound, side in ((v - lo, lo, "below"), (hi - v, hi, "above")):
-            if m < worst[4]:
-                worst = (name, float(v), bound, side, m)
-    return worst[:4]

@@ -88,7 +88,7 @@ def _label_problem(value: Any, allow_roles: bool, pattern: str) -> str | None:
         if not allow_roles:
             return f"{value!r} is a template role: a plan names the object"
         return None if value in ROLES else f"unknown role {value!r} (known: {', '.join(ROLES)})"
-    if not isinstance(value, str) or not re.match(pattern, value):
+    if not isinstance(value, str) or not re.fullmatch(pattern, value):
         return f"{value!r} is not an object label (a lower-case word matching {pattern})"
     return None
 
@@ -261,7 +261,9 @@ def derive(plan: Any, registry: Mapping[str, Any] | None = None,
 
     Walks the steps with the registry's hooks: ``success(step, held)`` is the condition a step establishes,
     ``holds(step, held)`` what the gripper holds after it. The last condition per object wins (the place
-    after the grasp), ``holding`` is dropped once the object is let go, and a TCP condition is undone by a
+    after the grasp), ``holding`` becomes ``released`` once the object is let go with nothing established in
+    between (a release with no place: the object must come to rest on a support, never fall), and a TCP
+    condition is undone by a
     later arm move that establishes none (a ``MOVE_TO_POSE`` followed by a retreat). ``seen`` conditions
     left over are merged into one.
 
@@ -287,9 +289,9 @@ def _derived(established: Sequence[_Established]) -> list[dict[str, Any]]:
                 last[subject] = (i, name, dict(args))
         if getattr(action, "moves_arm", True) and (not item or next(iter(item)) not in TCP_CONDITIONS):
             last.pop("(tcp)", None)
-        for subject, (_, name, args) in list(last.items()):
-            if name == "holding" and args["object"] != held:
-                del last[subject]
+        for subject, (j, name, args) in list(last.items()):
+            if name == "holding" and args["object"] != held:     # let go: it must rest somewhere, not fall
+                last[subject] = (j, "released", {"object": args["object"]})
     return _merge_seen(sorted(last.items(), key=lambda kv: kv[1][0]))
 
 

@@ -290,6 +290,8 @@ def judge_holding(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
 
 
 def judge_released(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
+    """Let go: the robot touches nothing (or not that object); a named object must also have come to rest on
+    a support (the table, a container, a surface: :mod:`arrc_bt.safety.support`), not fallen past them."""
     obj = args.get("object")
     cond = f"'{obj}' released" if obj else "gripper empty"
     if inputs.truth is None:
@@ -299,7 +301,33 @@ def judge_released(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
     labels = [obj] if obj else inputs.truth.labels()
     touching = [x for x in labels if "robot" in inputs.truth.contacts(x)]
     text = f"the robot touches {touching}" if touching else "the robot touches nothing" if not obj else "let go"
-    return _verdict("released", cond, [(not touching, text)], {"touching_robot": touching})
+    checks, measured = [(not touching, text)], {"touching_robot": touching}
+    if obj and inputs.objects is not None:
+        rests, why, at_rest = _at_rest(obj, inputs)
+        checks.append((rests, why))
+        measured.update(at_rest)
+    return _verdict("released", cond, checks, measured)
+
+
+def _at_rest(obj: str, inputs: JudgeInputs) -> tuple[bool, str, dict[str, Any]]:
+    """Whether ``obj`` rests on a support: the highest face under its centre of mass, within the resting gap."""
+    from arrc_bt.safety.support import landing, object_support, table_support
+
+    spec, T = _spec(inputs, obj), inputs.truth.object_T(obj)
+    supports = [table_support(inputs.objects.table)] + [
+        object_support(o, _spec(inputs, o), inputs.truth.object_T(o)) for o in inputs.truth.labels() if o != obj]
+    gap = float(thresholds("resting_on", inputs.settings)["gap_mm"].default)
+    lowest = float(_corners(spec, T)[:, 2].min())
+    land = landing(_apply(T, spec.center_of_mass_mm()), lowest, supports, reach_mm=gap)
+    measured = {"resting_on": None if land.support is None else land.support.name, "lowest_mm": _r(lowest),
+                "limits": {"gap_mm": gap}}
+    if land.support is None:
+        return False, (f"fell: its centre of mass ({land.com_xy[0]:.0f}, {land.com_xy[1]:.0f}) mm is over no support, "
+                       f"lowest point at z {lowest:.0f} mm"), measured
+    measured["above_support_mm"] = _r(land.drop_mm)
+    if land.drop_mm > gap:
+        return False, f"{land.drop_mm:.1f} mm above the {land.support.name}: not at rest", measured
+    return True, f"at rest on the {land.support.name}", measured
 
 
 def _tcp_verdict(name: str, cond: str, goal: Any, inputs: JudgeInputs, tol: float) -> Verdict:
