@@ -72,6 +72,9 @@ class CellExecutor:
         self.follower: Any = None
         self.grasp_monitor: GraspMonitor | None = None
         self.frames = 0
+        self.coverage: Any = None    # the scans' arrc_bt.coverage.CoverageMap, built by the first scan of the run
+        self.grasp_choice: dict[str, np.ndarray] = {}   # label -> grasp in the object frame a regrasp chose
+        self.placed: dict[str, np.ndarray] = {}         # label -> its frame where PLACE_ON set it down this run
 
     # ---------------------------------------------------------------------------------- factory and gate
 
@@ -305,10 +308,7 @@ class CellExecutor:
         """The top-down grasp of ``label``: of the two jaw yaws 180° apart (a parallel gripper is
         symmetric), the one that puts the eye-in-hand camera over the tag, so the look from the hover
         pose can confirm the object; when both see it as well, the one nearer the current yaw."""
-        spec = self.spec(label)
-        if spec.grasp is None:
-            raise ActionFailed(f"'{label}' has no grasp hint in config/objects.yaml", FailureKind.REFUSED)
-        T = self.object_pose(label, est) @ spec.grasp_in_object()
+        T = self.object_pose(label, est) @ self.grasp_in_object(label)
         flipped = T.copy()
         flipped[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
         here = self.tcp()
@@ -322,6 +322,21 @@ class CellExecutor:
         if abs(camera_to_tag(T) - camera_to_tag(flipped)) > self.settings.camera_tag_preference_mm:
             return min((T, flipped), key=camera_to_tag)
         return min((T, flipped), key=turn)            # no view to gain: never swing the wrist half a turn
+
+    def grasp_in_object(self, label: str) -> np.ndarray:
+        """The grasp of ``label`` in its object frame: a regrasp's choice, else the best from its shape and hint
+        (:mod:`arrc_bt.grasping`); a refusal naming the object when the gripper cannot hold it from above."""
+        from arrc_bt import grasping
+
+        if label in self.grasp_choice:
+            return self.grasp_choice[label]
+        spec = self.spec(label)
+        chosen = grasping.best(spec, self.config) if spec.tag is not None else None
+        if chosen is None:
+            found = grasping.grasps(spec, self.config) if spec.tag is not None else []
+            why = found[0].why if found else "it has no tag to locate it by"
+            raise ActionFailed(f"'{label}' cannot be grasped from above: {why}", FailureKind.REFUSED)
+        return chosen.in_object
 
     @property
     def tcp_cam(self) -> np.ndarray:

@@ -71,6 +71,17 @@ objects:
     tag: {id: 3, size_mm: 30.0, part: 0, face: top, offset_mm: [-58.0, 0.0]}   # tag centre at x = -93
     grasp: {height_mm: 24.0, yaw_deg: 90.0, width_mm: 36.0, offset_mm: [22.0, 0.0]}   # jaws across the handle
 
+  tea_box:
+    description: tall tea carton standing upright, 95 x 62 x 120 mm, tag on the lid; grasped across its 62 mm side
+    role: object
+    shape: box
+    size_mm: [95.0, 62.0, 120.0]
+    mass_kg: 0.18
+    friction: 0.9
+    colour: [0.55, 0.75, 0.85, 1.0]
+    tag: {id: 4, size_mm: 40.0, face: top}
+    grasp: {height_mm: 96.0, yaw_deg: 90.0, width_mm: 62.0}   # jaws across the 62 mm side, pads 24 mm under the lid
+
   tray:
     description: low-walled tray, 270 x 180 mm outside (the screwdriver fits lying straight), tag on the floor
     role: container

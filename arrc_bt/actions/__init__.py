@@ -84,11 +84,15 @@ def prepare(config: Config) -> Registry:
         ConfigError: a listed module is missing, fails to import or defines a wrong action (``robot.yaml``,
             ``action_modules[i]``); a bound, default or limit key an action names is missing or out of its
             limit (the file that should hold it); an ``offline.generic`` skeleton names an action that is not
-            in the plan vocabulary (``planning.yaml``).
+            in the plan vocabulary (``planning.yaml``); the actions' working values (``manipulation.yaml``)
+            are wrong.
     """
+    from arrc_bt.manipulation import manipulation
+
     _register_config_modules(config)
     REGISTRY.check(config)
     check_generic_plans(config)
+    manipulation(config)            # read now, so a mistake in it stops the run before anything moves
     return REGISTRY
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from arrc_bt.actions._params import GRIP_FORCE, GRIP_SPEED
+from arrc_bt.actions.descend_to_grasp import open_for
 from arrc_bt.actions.registry import ActionDef, Param, common
 from arrc_bt.failures import FailureKind
 from arrc_bt.lifecycle import ActionFailed, Script
@@ -18,7 +20,31 @@ if TYPE_CHECKING:
 
 
 def close_gripper(ex: CellExecutor, step: Step) -> Script:
-    """Close, wait for the monitor's verdict, and record what is now held and how it hangs in the hand."""
+    """Close, wait for the monitor's verdict, and record what is now held and how it hangs in the hand.
+
+    A close that holds nothing, stalls, or holds at a width far from the object's (``doubt_width_mm``: the
+    pads caught an edge, or a neighbour) is retried before the step fails: the jaws open, the arm rises to
+    look again, and the object is grasped another way (another yaw or offset, :func:`arrc_bt.grasping.alternatives`),
+    up to ``regrasp_attempts`` times (``config/manipulation.yaml``). Only then does the planner hear of it.
+    """
+    from arrc_bt.manipulation import manipulation
+
+    label = ex.state.grasping
+    attempts = manipulation(ex.config).grasping.regrasp_attempts if label else 0
+    for attempt in range(attempts + 1):
+        verdict = yield from _close(ex, step)
+        if verdict is None:
+            return
+        if attempt == attempts or step.params["expect_object"] != "yes":
+            break
+        ex.context.events.emit("regrasp", target=label, reason=verdict, attempt=attempt + 1)
+        yield from _regrasp(ex, label)
+    if step.params["expect_object"] == "yes" or verdict.startswith("gripper"):
+        raise ActionFailed(verdict + (f" ('{label}')" if label else ""))
+
+
+def _close(ex: CellExecutor, step: Step) -> Generator[None, None, str | None]:
+    """One close: None when it holds (or holds nothing and nothing was expected), else why it failed."""
     from arrc_bt.safety import GraspOutcome, Refusal, check_gripper_command
 
     closed = ex.config.gripper.stroke_mm[0]
@@ -35,16 +61,70 @@ def close_gripper(ex: CellExecutor, step: Step) -> Script:
     state = ex.cell.gripper.state()
     if outcome in GraspOutcome.EMERGENCY:
         ex.cell.gripper.emergency_open()
-        raise ActionFailed(f"gripper {outcome}: opened (width {state.width_mm:.1f} mm, load {state.load:.1f})")
+        return f"gripper {outcome}: opened (width {state.width_mm:.1f} mm, load {state.load:.1f})"
     label = ex.state.grasping
     if outcome == GraspOutcome.HOLDING:
+        doubt = _doubt(ex, label, state.width_mm) if step.params["expect_object"] == "yes" else None
+        if doubt:
+            return doubt
         if label:
             _hold(ex, label)
         ex.grasp_monitor = monitor
         ex.context.events.emit("grasp", target=label, width_mm=round(state.width_mm, 1), load=round(state.load, 1))
-        return
+        return None
     if step.params["expect_object"] == "yes":
-        raise ActionFailed(f"grasp failed: nothing held (jaws at {state.width_mm:.1f} mm, load {state.load:.1f})")
+        return f"grasp failed: nothing held (jaws at {state.width_mm:.1f} mm, load {state.load:.1f})"
+    return None
+
+
+def _doubt(ex: CellExecutor, label: str | None, width_mm: float) -> str | None:
+    """Why a hold is doubtful (the jaws far from the object's width at this grasp), or None."""
+    from arrc_bt import grasping
+    from arrc_bt.manipulation import manipulation
+
+    if not label or label not in ex.objects or ex.held == label:      # already in the hand: it moved with it
+        return None
+    T_obj, goal = ex.state.target(label).pose, ex.state.target(label).grasp
+    if T_obj is None or goal is None:
+        return None
+    expected = grasping.check(ex.spec(label), np.linalg.inv(T_obj) @ ex.tcp(), ex.config).width_mm
+    tolerance = manipulation(ex.config).grasping.doubt_width_mm
+    if abs(width_mm - expected) <= tolerance:
+        return None
+    return (f"doubtful grasp: jaws at {width_mm:.1f} mm, '{label}' is {expected:.1f} mm wide there "
+            f"(more than {tolerance:g} mm apart)")
+
+
+def _regrasp(ex: CellExecutor, label: str) -> Script:
+    """Open, rise to look again, and descend on another grasp of ``label`` from its fresh estimate."""
+    from arrc_bt import grasping
+    from arrc_bt.manipulation import manipulation
+
+    s = manipulation(ex.config).grasping
+    d = ex.config.robot.defaults
+    ex.state.release()
+    ex.grasp_monitor = None
+    ex.cell.gripper.command(ex.config.gripper.stroke_mm[1], d.grip_speed_sdk, d.grip_force_sdk)
+    yield
+    while ex.cell.gripper.state().moving:
+        yield
+    up = ex.tcp()
+    up[2, 3] = min(up[2, 3] + d.hover_mm, ex.ceiling_z_mm)
+    yield from ex.move(ex.gated_line(up, d.speed_mm_s), f"rise to look at {label} again")
+    yield from ex.observe(ex.settings.approach_look_s)
+    est = ex.require(label)
+    tried = ex.grasp_in_object(label)
+    others = grasping.alternatives(ex.spec(label), ex.config, tried)
+    if others:
+        ex.grasp_choice[label] = others[0].in_object
+    goal = ex.grasp_pose(label, est)
+    target = ex.state.target(label)
+    target.grasp, target.pose = goal, ex.object_pose(label, est)
+    above = goal.copy()
+    above[2, 3] = max(goal[2, 3] + d.hover_mm, ex.tcp()[2, 3])
+    yield from ex.travel_above(above, d.speed_mm_s, f"hover above {label} for a regrasp")
+    yield from open_for(ex, label, goal)
+    yield from ex.move(ex.gated_line(goal, s.regrasp_speed_mm_s), f"descend to regrasp {label}")
 
 
 def _hold(ex: CellExecutor, label: str) -> None:
@@ -54,6 +134,7 @@ def _hold(ex: CellExecutor, label: str) -> None:
     seen_at = ex.state.target(label).pose
     in_tcp = np.linalg.inv(ex.tcp()) @ seen_at if seen_at is not None else None   # which of the two yaws
     ex.state.held = Held(label=label, below_mm=below, in_tcp=in_tcp)
+    ex.placed.pop(label, None)      # picked up again: no longer where it was set down
     ex.world.forget(label)          # it moves with the gripper now
 
 

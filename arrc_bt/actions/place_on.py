@@ -22,6 +22,7 @@ from arrc_bt.lifecycle import ActionFailed, Script
 if TYPE_CHECKING:
     from arrc_bt.executor import CellExecutor
     from arrc_bt.objects import ObjectSpec
+    from arrc_bt.placement import Occupant
     from arrc_bt.plan import Step
     from arrc_bt.world import ObjectEstimate
 
@@ -46,6 +47,8 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
                            yaw_deg=round(math.degrees(math.atan2(place[1, 0], place[0, 0])), 1))
     speed = min(step.params["speed_mm_s"], ex.settings.place_lower_speed_mm_s)
     yield from ex.move(ex.gated_line(place, speed), f"lower {held} onto {dest}")
+    if ex.state.held is not None and ex.state.held.in_tcp is not None:
+        ex.placed[held] = ex.tcp() @ ex.state.held.in_tcp       # where it stands now, whether or not seen again
 
 
 def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.ndarray:
@@ -65,6 +68,14 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
     d = ex.settings
     candidates = fit_in(ex.tcp(), held_spec, T_dest, dest, ex.state.held.in_tcp, d.place_yaw_step_deg,
                         d.place_yaw_count)
+    occupants = _occupants(ex, step.target, T_dest)
+    more = _more_to_come(ex, step)
+    if dest.container is not None and (occupants or more):
+        spots = beside(ex, held_spec, dest, T_dest, occupants, pack=more)
+        if not spots:
+            raise ActionFailed(f"no free space in '{step.target}' for '{ex.state.held.label}' beside "
+                               f"{', '.join(repr(o.label) for o in occupants)}", FailureKind.REFUSED)
+        candidates = spots
     for T in candidates:
         T[2, 3] = T_dest[2, 3] + surface + ex.held_below_mm() + step.params["clearance_mm"]
         above = T.copy()
@@ -72,6 +83,77 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
         if all(kin.ik(P, ex.q(), ex.offset).ok for P in (above, T)):
             return T
     return candidates[0]                          # the gate will say why it cannot be reached
+
+
+def _occupants(ex: CellExecutor, dest: str, T_dest: np.ndarray) -> list[Occupant]:
+    """The objects standing inside the container ``dest``: those the world model sees there, and those this run
+    placed there and has not seen since (a tag hidden from the look above); none for a plain surface."""
+    from arrc_bt.placement import inside, occupant
+
+    spec = ex.spec(dest)
+    if spec.container is None:
+        return []
+    half = np.asarray(spec.container.inner_size_mm, float) / 2.0
+    poses = {label: T for label, T in ex.placed.items() if label not in (dest, ex.held)}   # what this run put there
+    for label in ex.world.labels():
+        est = ex.world.estimate(label, ex.now())
+        if label in (dest, ex.held) or est is None or label not in ex.objects or ex.objects[label].tag is None:
+            continue
+        poses[label] = ex.object_pose(label, est)                   # seen: where it is now
+    out = []
+    for label, T in poses.items():
+        lo, hi = ex.objects[label].bounds_mm()
+        occ = occupant(label, np.linalg.inv(T_dest) @ T, lo, hi)
+        if inside(occ, half):
+            out.append(occ)
+    return out
+
+
+def _more_to_come(ex: CellExecutor, step: Step) -> bool:
+    """Whether a later step of the current plan places something else into the same destination."""
+    plan = ex.state.plans[-1] if ex.state.plans else None
+    if plan is None or step.index >= len(plan.steps) or plan.steps[step.index] is not step:
+        return False
+    return any(s.action == step.action and s.target == step.target for s in plan.steps[step.index + 1:])
+
+
+def beside(ex: CellExecutor, held: ObjectSpec, dest: ObjectSpec, T_dest: np.ndarray,
+           occupants: list[Occupant], pack: bool = False) -> list[np.ndarray]:
+    """Down-pointing TCP poses that set the held object's footprint, and the open fingers around it, in the
+    container's free space, the most clearance first (:func:`arrc_bt.placement.free_spots`); only those keeping
+    ``placement.gap_mm`` to the walls and to what is there. With ``pack`` (more objects will follow) the free
+    spot farthest along the container's long side comes first, leaving the rest of it free. The event
+    ``place_free_space`` names the occupants and the clearance found."""
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.placement import free_spots
+
+    s, d = manipulation(ex.config).placement, ex.settings
+    assert dest.container is not None and ex.state.held is not None
+    corners = np.c_[held.footprint_corners_mm(), np.zeros(4), np.ones(4)]
+    T_tcp_obj = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    in_tcp = (T_tcp_obj @ corners.T).T[:, :2]
+    centre = in_tcp.mean(axis=0)
+    fingers = manipulation(ex.config).fingers
+    reach = (ex.config.gripper.stroke_mm[1] / 2 + fingers.finger_thickness_mm, fingers.pad_width_mm / 2)
+    outline = np.vstack([in_tcp, [[sx * reach[1], sy * reach[0]] for sx in (-1, 1) for sy in (-1, 1)]])
+    lo, hi = outline.min(axis=0), outline.max(axis=0)
+    in_tcp = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    R_dest = T_dest[:2, :2]
+    here = ex.tcp()
+    yaw_now = math.atan2(here[1, 0], here[0, 0])
+    yaws = [yaw_now + math.radians(d.place_yaw_step_deg * k) for k in range(d.place_yaw_count)]
+    footprints = [(y, (in_tcp - centre) @ _tcp_xy(y).T @ R_dest) for y in yaws]
+    half = np.asarray(dest.container.inner_size_mm, float) / 2.0
+    spots = [sp for sp in free_spots(footprints, half, occupants, s.cell_mm, pack=s.gap_mm if pack else None)
+             if sp.clearance_mm >= s.gap_mm]
+    ex.context.events.emit("place_free_space", occupants=[o.label for o in occupants],
+                           clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
+    poses = []
+    for sp in spots:
+        T = kin.down_pose((0.0, 0.0, here[2, 3]), math.degrees(sp.yaw))
+        T[:2, 3] = T_dest[:2, 3] + R_dest @ sp.xy - _tcp_xy(sp.yaw) @ centre
+        poses.append(T)
+    return poses
 
 
 def fit_in(current: np.ndarray, held: ObjectSpec, T_dest: np.ndarray, dest: ObjectSpec,

@@ -1,0 +1,225 @@
+"""Top-down grasps from an object's shape: where the pads close, how wide the jaws must open to get there.
+
+An object's ``grasp`` hint in ``config/objects.yaml`` says where a person would grasp it; this module checks
+that hint against the gripper's fingers and proposes grasps of its own from the object's parts, so an object
+without a hint, or one whose hint fails, can still be picked. A grasp is a TCP pose in the object frame,
+pointing down, the jaws closing along the TCP y axis. For each one, from points sampled on the object's
+surfaces:
+
+- **width**: the object between the pads (the pads' height band and width along TCP x);
+- **opening**: how wide the open jaws must be for both fingers (pad and plate, ``config/manipulation.yaml``
+  ``fingers``) to pass outside everything they sweep past on the way down, allowing for the observed pose
+  being off by ``position_uncertainty_mm`` and ``yaw_uncertainty_deg``, with ``descent_clearance_mm`` to
+  spare on each side (the 62 mm box: the open fingers must clear it, not brush it);
+- whether the gripper body clears the object's top at the grasp.
+
+A grasp is feasible when the opening fits in the stroke. Candidates come from every part: across a box part's
+horizontal faces, around an upright cylinder in ``yaw_step_deg`` steps, across a lying cylinder; the pads at
+``grasp_depth_mm`` under the part's top (or its middle, for a part lower than that). They are ranked hint
+first, then by the torque a grasp far from the centre of mass would have to resist.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from arrc_bt.config import Config
+from arrc_bt.kinematics import pose
+from arrc_bt.manipulation import FingerGeometry, GraspSettings, manipulation
+from arrc_bt.objects import ObjectSpec, PartSpec
+
+#: surface sampling pitch (mm): finer than any pad, finger or gap that matters
+_PITCH_MM = 4.0
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One top-down grasp of an object.
+
+    Attributes:
+        in_object: the TCP pose in the object frame (4x4, mm), pointing down, jaws along its y axis.
+        width_mm: the object's width between the pads.
+        opening_mm: the jaw opening the descent needs (both fingers pass outside what they sweep).
+        source: ``hint`` (the objects.yaml grasp) or ``part N`` (from the geometry of part N).
+        feasible: the opening fits the stroke, the pads grip the part, the body clears the object's top.
+        why: why not, when not feasible.
+    """
+
+    in_object: np.ndarray
+    width_mm: float
+    opening_mm: float
+    source: str
+    feasible: bool = True
+    why: str = ""
+
+    @property
+    def height_mm(self) -> float:
+        return float(self.in_object[2, 3])
+
+
+def grasps(spec: ObjectSpec, config: Config) -> list[Grasp]:
+    """Every grasp considered for ``spec``, feasible ones first, best first (see the module docstring)."""
+    m = manipulation(config)
+    return _grasps(spec, m.fingers, m.grasping, tuple(config.gripper.stroke_mm),
+                   float(config.gripper.finger_below_tcp_mm), _body_above_tcp(config, m.fingers))
+
+
+def best(spec: ObjectSpec, config: Config) -> Grasp | None:
+    """The best feasible grasp of ``spec``, or None when the gripper cannot hold it from above."""
+    found = grasps(spec, config)
+    return found[0] if found and found[0].feasible else None
+
+
+def alternatives(spec: ObjectSpec, config: Config, after: np.ndarray) -> list[Grasp]:
+    """Feasible grasps other than ``after`` (an ``in_object`` pose tried already), the most different first:
+    turned by at least ``regrasp_yaw_deg`` or moved by ``regrasp_offset_mm``."""
+    s = manipulation(config).grasping
+    out = []
+    for g in grasps(spec, config):
+        if not g.feasible:
+            continue
+        turn = abs(math.degrees(math.remainder(_yaw(g.in_object) - _yaw(after), math.pi)))
+        shift = float(np.linalg.norm(g.in_object[:3, 3] - after[:3, 3]))
+        if turn >= s.regrasp_yaw_deg - 1e-6 or shift >= s.regrasp_offset_mm:
+            out.append(g)
+    return sorted(out, key=lambda g: -abs(math.remainder(_yaw(g.in_object) - _yaw(after), math.pi)))
+
+
+def check(spec: ObjectSpec, in_object: np.ndarray, config: Config) -> Grasp:
+    """Width, opening and feasibility of one grasp pose ``in_object`` (e.g. an observed pose's)."""
+    m = manipulation(config)
+    return _evaluate(spec, in_object, "given", m.fingers, m.grasping, tuple(config.gripper.stroke_mm),
+                     float(config.gripper.finger_below_tcp_mm), _body_above_tcp(config, m.fingers))
+
+
+def max_width_mm(config: Config) -> float:
+    """The widest object the stroke admits: the stroke less the descent clearance on both sides."""
+    s = manipulation(config).grasping
+    return float(config.gripper.stroke_mm[1] - 2 * s.descent_clearance_mm)
+
+
+# ----------------------------------------------------------------------------------------------- internals
+
+
+def _body_above_tcp(config: Config, fingers: FingerGeometry) -> float:
+    """How far above the TCP the gripper body's lower face is (the body hangs from the flange)."""
+    return float(config.gripper.tcp_offset_mm[2] - fingers.body_size_mm[2])
+
+
+@functools.lru_cache(maxsize=64)
+def _grasps(spec: ObjectSpec, fingers: FingerGeometry, s: GraspSettings, stroke: tuple[float, float],
+            finger_below: float, body_above: float) -> list[Grasp]:
+    found: list[Grasp] = []
+    if spec.grasp is not None and spec.tag is not None:
+        found.append(_evaluate(spec, spec.grasp_in_object(), "hint", fingers, s, stroke, finger_below, body_above))
+    com = spec.center_of_mass_mm()
+    geometric = []
+    for i, part in enumerate(spec.all_parts()):
+        for T in _part_candidates(part, s, finger_below):
+            geometric.append(_evaluate(spec, T, f"part {i}", fingers, s, stroke, finger_below, body_above))
+    geometric.sort(key=lambda g: (float(np.linalg.norm(g.in_object[:2, 3] - com[:2])), g.opening_mm))
+    found += geometric
+    return sorted(found, key=lambda g: not g.feasible)          # stable: hint first among the feasible
+
+
+def _part_candidates(part: PartSpec, s: GraspSettings, finger_below: float) -> list[np.ndarray]:
+    """TCP poses (object frame) closing across one part: pads under its top, jaws across a horizontal axis."""
+    T = part.transform()
+    lo, hi = part.corners_mm()[:, 2].min(), part.corners_mm()[:, 2].max()
+    z = max(hi - min(s.grasp_depth_mm, (hi - lo) / 2.0), finger_below + 2.0)
+    centre = T[:3, 3]
+    axes = [T[:3, k] for k in range(3)]
+    directions: list[np.ndarray] = []
+    if part.shape == "cylinder" and abs(axes[2][2]) > 0.99:              # upright: any direction
+        n = max(1, round(180.0 / s.yaw_step_deg))
+        directions = [np.array([math.cos(math.pi * k / n), math.sin(math.pi * k / n), 0.0]) for k in range(n)]
+    elif part.shape == "cylinder":                                       # lying: across its axis
+        a = axes[2]
+        directions = [np.array([-a[1], a[0], 0.0])]
+    else:
+        directions = [a for a in axes if abs(a[2]) < 0.01]               # a box's horizontal axes
+    out = []
+    for d in directions:
+        d = d / np.linalg.norm(d)
+        yaw = math.degrees(math.atan2(-d[0], d[1]))                      # jaws close along the TCP y axis
+        out.append(pose((centre[0], centre[1], z), (180.0, 0.0, yaw)))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _surface(spec: ObjectSpec) -> np.ndarray:
+    """Points on every part's surface (object frame, mm), about ``_PITCH_MM`` apart."""
+    return np.concatenate([_part_surface(p) for p in spec.all_parts()])
+
+
+def _part_surface(part: PartSpec) -> np.ndarray:
+    if part.shape == "box":
+        h = np.asarray(part.size_mm, float) / 2.0
+        pts = []
+        for k in range(3):
+            a, b = [j for j in range(3) if j != k]
+            ua = np.linspace(-h[a], h[a], max(2, math.ceil(2 * h[a] / _PITCH_MM) + 1))
+            ub = np.linspace(-h[b], h[b], max(2, math.ceil(2 * h[b] / _PITCH_MM) + 1))
+            ga, gb = np.meshgrid(ua, ub, indexing="ij")
+            for sign in (-1.0, 1.0):
+                face = np.zeros((ga.size, 3))
+                face[:, a], face[:, b], face[:, k] = ga.ravel(), gb.ravel(), sign * h[k]
+                pts.append(face)
+        local = np.concatenate(pts)
+    else:
+        d, height = part.size_mm
+        r = d / 2.0
+        n = max(12, math.ceil(math.pi * d / _PITCH_MM))
+        ang = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+        zs = np.linspace(-height / 2, height / 2, max(2, math.ceil(height / _PITCH_MM) + 1))
+        ring = np.c_[np.cos(ang), np.sin(ang)] * r
+        side = np.concatenate([np.c_[ring, np.full(n, z)] for z in zs])
+        radii = np.linspace(0.0, r, max(2, math.ceil(r / _PITCH_MM) + 1))
+        disk = np.concatenate([np.c_[np.cos(ang) * q, np.sin(ang) * q] for q in radii])
+        caps = np.concatenate([np.c_[disk, np.full(len(disk), z)] for z in (-height / 2, height / 2)])
+        local = np.concatenate([side, caps])
+    T = part.transform()
+    return local @ T[:3, :3].T + T[:3, 3]
+
+
+def _evaluate(spec: ObjectSpec, in_object: np.ndarray, source: str, fingers: FingerGeometry, s: GraspSettings,
+              stroke: tuple[float, float], finger_below: float, body_above: float) -> Grasp:
+    """Width at the pads, opening for the descent, and whether the grasp can work (see the module docstring)."""
+    P = (_surface(spec) - in_object[:3, 3]) @ in_object[:3, :3]          # TCP frame: z down the tool
+    half_pad = 24.0 / 2.0 if fingers is None else fingers.pad_width_mm / 2.0
+    pad_h = fingers.pad_width_mm                                          # the pads are square
+    at_pads = P[(np.abs(P[:, 0]) <= half_pad) & (np.abs(P[:, 2]) <= pad_h / 2.0)]
+    width = float(at_pads[:, 1].max() - at_pads[:, 1].min()) if len(at_pads) else 0.0
+    overlap = float(at_pads[:, 2].max() - at_pads[:, 2].min()) if len(at_pads) else 0.0
+    reach = 0.0
+    for turn in (-s.yaw_uncertainty_deg, 0.0, s.yaw_uncertainty_deg):
+        c, si = math.cos(math.radians(turn)), math.sin(math.radians(turn))
+        x, y = c * P[:, 0] - si * P[:, 1], si * P[:, 0] + c * P[:, 1]
+        swept = (np.abs(x) <= half_pad + s.position_uncertainty_mm) & (P[:, 2] <= finger_below)
+        if swept.any():
+            reach = max(reach, float(np.abs(y[swept]).max()))
+    opening = 2.0 * (reach + s.position_uncertainty_mm + s.descent_clearance_mm)
+    why = ""
+    if not len(at_pads) or overlap < min(s.min_pad_overlap_mm, pad_h) - 1e-6:
+        why = f"the pads meet {overlap:.0f} mm of the object's height (need {s.min_pad_overlap_mm:g})"
+    elif opening > stroke[1]:
+        why = f"the descent needs the jaws open {opening:.0f} mm, the stroke is {stroke[1]:g} mm"
+    elif width <= stroke[0]:
+        why = "nothing between the pads"
+    elif (P[:, 2] < -body_above).any() and _under_body(P, fingers, body_above):
+        why = "the gripper body would meet the object's top"
+    return Grasp(in_object, round(width, 1), round(min(max(opening, width), stroke[1]), 1), source, not why, why)
+
+
+def _under_body(P: np.ndarray, fingers: FingerGeometry, body_above: float) -> bool:
+    bx, by, _ = fingers.body_size_mm
+    high = P[P[:, 2] < -body_above]
+    return bool(((np.abs(high[:, 0]) <= bx / 2) & (np.abs(high[:, 1]) <= by / 2)).any())
+
+
+def _yaw(T: np.ndarray) -> float:
+    return math.atan2(T[1, 0], T[0, 0])

@@ -1,0 +1,137 @@
+"""``config/manipulation.yaml``: how the executor searches the table, grasps from shape and places.
+
+Working values, not limits: the caps in ``config/robot.yaml`` bound every motion these choices lead to.
+Loaded strictly (unknown keys, missing keys and bad values fail with the file and key), once per config
+folder.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+from arrc_bt.config import Config, ConfigError, load_dataclass
+
+FILE = "manipulation.yaml"
+
+
+def _positive(obj: object, *names: str) -> list[tuple[str, str]]:
+    return [(n, f"must be > 0, got {getattr(obj, n)}") for n in names if not getattr(obj, n) > 0]
+
+
+def _non_negative(obj: object, *names: str) -> list[tuple[str, str]]:
+    return [(n, f"must be >= 0, got {getattr(obj, n)}") for n in names if not getattr(obj, n) >= 0]
+
+
+@dataclass(frozen=True)
+class CoverageSettings:
+    """What a view counts as seen, and how far the search goes (see the file's comments)."""
+
+    cell_mm: float
+    border_px: float
+    max_range_mm: float
+    max_tilt_deg: float
+    enough_fraction: float
+    extra_views: int
+    edge_pad_mm: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "cell_mm", "max_range_mm", "max_tilt_deg")
+        problems += _non_negative(self, "border_px", "extra_views", "edge_pad_mm")
+        if not 0 < self.enough_fraction <= 1:
+            problems.append(("enough_fraction", f"must be in (0, 1], got {self.enough_fraction}"))
+        return problems
+
+
+@dataclass(frozen=True)
+class FingerGeometry:
+    """The fingers and gripper body in the TCP frame (jaws close along y)."""
+
+    pad_width_mm: float
+    plate_thickness_mm: float
+    pad_thickness_mm: float
+    body_size_mm: tuple[float, float, float]
+    camera_size_mm: tuple[float, float, float]
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "pad_width_mm", "plate_thickness_mm", "pad_thickness_mm")
+        for key in ("body_size_mm", "camera_size_mm"):
+            if not all(v > 0 for v in getattr(self, key)):
+                problems.append((key, f"every size must be > 0, got {list(getattr(self, key))}"))
+        return problems
+
+    @property
+    def finger_thickness_mm(self) -> float:
+        """Pad and plate together: how far a finger reaches outside its jaw face."""
+        return self.pad_thickness_mm + self.plate_thickness_mm
+
+
+@dataclass(frozen=True)
+class GraspSettings:
+    """How a grasp is chosen from shape and pose, and how a doubtful one is retried."""
+
+    descent_clearance_mm: float
+    yaw_uncertainty_deg: float
+    position_uncertainty_mm: float
+    min_pad_overlap_mm: float
+    max_squeeze_fraction: float
+    grasp_depth_mm: float
+    yaw_step_deg: float
+    regrasp_yaw_deg: float
+    regrasp_offset_mm: float
+    regrasp_attempts: int
+    doubt_width_mm: float
+    regrasp_speed_mm_s: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "min_pad_overlap_mm", "grasp_depth_mm", "yaw_step_deg", "doubt_width_mm",
+                             "regrasp_speed_mm_s")
+        problems += _non_negative(self, "descent_clearance_mm", "yaw_uncertainty_deg", "position_uncertainty_mm",
+                                  "max_squeeze_fraction", "regrasp_yaw_deg", "regrasp_offset_mm", "regrasp_attempts")
+        return problems
+
+
+@dataclass(frozen=True)
+class PlacementSettings:
+    """Free-space placement: the grid, the gap kept to what is there, the support a stack needs."""
+
+    cell_mm: float
+    gap_mm: float
+    stack_support_fraction: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "cell_mm") + _non_negative(self, "gap_mm")
+        if not 0 < self.stack_support_fraction <= 1:
+            problems.append(("stack_support_fraction", f"must be in (0, 1], got {self.stack_support_fraction}"))
+        return problems
+
+
+@dataclass(frozen=True)
+class ManipulationConfig:
+    coverage: CoverageSettings
+    fingers: FingerGeometry
+    grasping: GraspSettings
+    placement: PlacementSettings
+
+
+def manipulation(config: Config) -> ManipulationConfig:
+    """The settings of ``manipulation.yaml`` in this config's folder, or the shipped ones when a folder made
+    before the file existed has none (they are working values, not limits: the caps stay the folder's own).
+
+    Raises:
+        ConfigError: the file is wrong (file and key named).
+    """
+    path = Path(config.root) / FILE
+    if not path.is_file():
+        from arrc_bt import defaults
+
+        path = defaults.config_dir() / FILE
+    return _load(path)
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: Path) -> ManipulationConfig:
+    if not path.is_file():
+        raise ConfigError(path, [("", "missing: the search, grasp and placement settings")])
+    return load_dataclass(ManipulationConfig, path)
