@@ -14,4 +14,4 @@ test:
 
 bench:
 	@bash scripts/setup.sh --dev
-	HF_HUB_OFFLINE=1 sh -c 'for b in bench/bench_*.py; do echo "== $$b"; .venv/bin/python $$b || exit 1; done'
+	HF_HUB_OFFLINE=1 .venv/bin/python bench/report.py $(if $(FULL),--full,)

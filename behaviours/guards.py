@@ -104,6 +104,18 @@ class Retry(py_trees.decorators.Retry):
         self.step = step
         self.retries = retries
 
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        # py_trees' Decorator.tick, less its per-tick debug line and its check that update() returned a Status
+        # (it builds list(Status) every tick): this update always returns one.
+        if self.status != Status.RUNNING:
+            self.initialise()
+        yield from self.decorated.tick()
+        new_status = self.update()
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
     def update(self) -> Status:
         status = super().update()
         if self.decorated.status != Status.FAILURE:

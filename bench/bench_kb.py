@@ -1,13 +1,17 @@
 """Benchmark of the knowledge base: recall, index build, query latency, instruction -> validated plan.
 
-Run: ``.venv/bin/python bench/bench_kb.py [--synthetic 10000] [--queries 200] [--no-server]``
+Run: ``.venv/bin/python bench/bench_kb.py [--synthetic 10000] [--queries 200] [--no-server] [--json FILE]``
 
 Prints one table. Figures:
 
 - recall@k on ``tests/data/retrieval_labels.yaml`` (fraction of the needed entries in the top k), for the
   hybrid ranking used by the planners and for the plain cosine ranking;
 - index build time of the shipped KB into a fresh embedded store, and a re-index with nothing changed;
-- index build time of N synthetic entries (default 10,000) written as markdown files;
+- indexing throughput (entries per second: parse + embed + store) of N synthetic entries (default 200) with
+  the ONNX encoder against the anchor, sentence-transformers as it indexed before (one torch thread, batches
+  of 64), each into a fresh store, alternated twice so load on the machine lands on both; the ONNX path also
+  re-indexed with nothing changed;
+- the embedding itself: the two encoders on the shipped knowledge base (worst cosine, throughput);
 - query latency p50/p95 (embed + search + re-rank) against the embedded store and a ``chroma run`` server;
 - instruction -> validated plan latency with the offline planner (retrieval included).
 """
@@ -15,6 +19,7 @@ Prints one table. Figures:
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import random
 import shutil
@@ -32,7 +37,15 @@ os.environ.setdefault("ANONYMIZED_TELEMETRY", "False")
 import yaml
 
 from arrc_bt.config import load_config
-from arrc_bt.knowledge import DEFAULT_KB_DIR, Retriever, embedding_model, kb_index, query_vector
+from arrc_bt.knowledge import (
+    DEFAULT_KB_DIR,
+    Retriever,
+    embedding,
+    embedding_model,
+    kb_index,
+    load_entries,
+    query_vector,
+)
 from arrc_bt.planners import plan_instruction
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,6 +100,69 @@ def write_synthetic(folder: Path, n: int, seed: int = 0) -> None:
             f"params:\n  DESCEND_TO_GRASP: {{speed_mm_s: {speed}}}\n---\n{body}\n")
 
 
+#: Entries the anchor indexes at most (its rate on them stands in for a larger set).
+ANCHOR_MAX = 400
+
+
+def index_rate(cfg, syn: Path, store: Path, enc) -> tuple[float, float]:
+    """Entries per wall second and per CPU second (all threads) of a full index of ``syn`` into a new ``store``
+    folder with encoder ``enc``."""
+    if store.exists():
+        raise ValueError(f"{store} exists: a store folder reused in one process keeps its client's entries")
+    with embedding.using(enc):
+        t, cpu = time.perf_counter(), time.process_time()
+        rep = kb_index(cfg, store=store, knowledge=syn)
+        return rep.total / (time.perf_counter() - t), rep.total / (time.process_time() - cpu)
+
+
+def throughput(cfg, tmp: Path, n: int, fig: dict) -> list[tuple[str, str]]:
+    """Indexing throughput, ONNX against the reference, alternated; the best of two rounds of each."""
+    syn = tmp / "synthetic"
+    write_synthetic(syn, n)
+    anchor_syn = syn
+    if n > ANCHOR_MAX:                  # the anchor's rate on the first entries stands in (10,000 take it 13 min)
+        anchor_syn = tmp / "synthetic_anchor"
+        write_synthetic(anchor_syn, ANCHOR_MAX)
+    onnx, ref = embedding.encoder(), embedding.reference()
+    rates: dict[str, list[tuple[float, float]]] = {"onnx": [], "reference": []}
+    for i in range(2 if n <= ANCHOR_MAX else 1):
+        rates["onnx"].append(index_rate(cfg, syn, tmp / f"syn_onnx{i}", onnx))
+        rates["reference"].append(index_rate(cfg, anchor_syn, tmp / f"syn_ref{i}", ref))
+    best = {k: max(w for w, _ in v) for k, v in rates.items()}
+    per_cpu = {k: max(c for _, c in v) for k, v in rates.items()}
+    fig.update(index_rate_onnx=best["onnx"], index_rate_reference=best["reference"], index_n=n,
+               index_speedup=best["onnx"] / best["reference"], index_10k_minutes=10000 / best["onnx"] / 60,
+               embed_threads=embedding.embed_threads(), index_cpu_rate_onnx=per_cpu["onnx"],
+               index_cpu_rate_reference=per_cpu["reference"])
+    with embedding.using(onnx):
+        rep = kb_index(cfg, store=tmp / "syn_onnx0", knowledge=syn)
+    fig["reindex_unchanged_s"] = rep.seconds
+    return [(f"index {n} synthetic entries, ONNX ({embedding.embed_threads()} threads)",
+             f"{best['onnx']:.1f} entries/s  (10,000 in {fig['index_10k_minutes']:.1f} min)"),
+            (f"index {min(n, ANCHOR_MAX)} synthetic entries, anchor: sentence-transformers, 1 thread",
+             f"{best['reference']:.1f} entries/s  ({fig['index_speedup']:.2f}x faster with ONNX; target >= 3x)"),
+            ("  the same per CPU second (all threads), ONNX / anchor",
+             f"{per_cpu['onnx']:.1f} / {per_cpu['reference']:.1f} entries per CPU-s"),
+            (f"re-index {n} synthetic, nothing changed ({len(rep.embedded)} embedded)", f"{rep.seconds:.2f} s")]
+
+
+def encoders(cfg, fig: dict) -> list[tuple[str, str]]:
+    """The two encoders on the shipped knowledge base: agreement and speed."""
+    import numpy as np
+
+    docs = [e.document() for e in load_entries(cfg)]
+    out = {}
+    for enc in (embedding.encoder(), embedding.reference()):
+        enc.encode(docs[:4])
+        t = time.perf_counter()
+        out[enc.kind] = (enc.encode(docs), time.perf_counter() - t)
+    worst = float(np.min(np.sum(out["onnx"][0] * out["reference"][0], axis=1)))
+    fig["kb_worst_cosine"] = worst
+    return [(f"ONNX vs sentence-transformers on the {len(docs)} shipped entries", f"worst cosine {worst:.7f}"),
+            ("  embedding time, ONNX / sentence-transformers",
+             f"{out['onnx'][1]:.2f} s / {out['reference'][1]:.2f} s")]
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -110,17 +186,20 @@ def start_server(path: Path) -> tuple[subprocess.Popen, str]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--synthetic", type=int, default=10000, help="synthetic entries to index (0 = skip)")
+    ap.add_argument("--synthetic", type=int, default=200, help="synthetic entries to index (0 = skip)")
     ap.add_argument("--queries", type=int, default=200, help="queries per latency figure")
     ap.add_argument("--no-server", action="store_true", help="skip the Chroma server figures")
+    ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON (bench/report.py reads it)")
     args = ap.parse_args()
     cfg = load_config()
     rows: list[tuple[str, str]] = []
+    fig: dict = {}
     tmp = Path(tempfile.mkdtemp(prefix="bench_kb_"))
     try:
         t = time.perf_counter()
         embedding_model()
-        rows.append(("model load (once per process)", f"{time.perf_counter() - t:.2f} s"))
+        rows.append((f"model load (once per process, {embedding_model().kind})", f"{time.perf_counter() - t:.2f} s"))
+        rows += encoders(cfg, fig)
         kb = tmp / "knowledge"
         shutil.copytree(DEFAULT_KB_DIR, kb)
         store = tmp / "store"
@@ -142,9 +221,17 @@ def main() -> int:
         rows.append((f"recall@k hybrid ({len(LABELS)} labelled instructions)",
                      "  ".join(f"@{k} {rec[k]:.3f}" for k in ks)))
         rows.append(("recall@k dense cosine only", "  ".join(f"@{k} {rec_dense[k]:.3f}" for k in ks)))
+        with embedding.using(embedding.reference()):
+            query_vector.cache_clear()
+            rec_ref = recall(r, ks)
+        query_vector.cache_clear()
+        rows.append(("recall@k hybrid, queries embedded by sentence-transformers",
+                     "  ".join(f"@{k} {rec_ref[k]:.3f}" for k in ks)))
+        fig.update(recall5=rec[5], recall5_reference=rec_ref[5], recall5_dense=rec_dense[5])
 
         p50, p95 = query_latency(r, args.queries)
         rows.append(("query latency, embedded store (k=5)", f"p50 {p50:.1f} ms  p95 {p95:.1f} ms"))
+        fig.update(query_p50_ms=p50, query_p95_ms=p95)
 
         times = []
         instructions = [item["q"] for item in LABELS]
@@ -174,17 +261,11 @@ def main() -> int:
                 proc.wait(timeout=30)
 
         if args.synthetic:
-            syn = tmp / "synthetic"
-            write_synthetic(syn, args.synthetic)
-            t = time.perf_counter()
-            rep = kb_index(cfg, store=tmp / "syn_store", knowledge=syn)
-            rows.append((f"index {rep.total} synthetic entries (parse + embed + store)",
-                         f"{time.perf_counter() - t:.1f} s"))
-            rep = kb_index(cfg, store=tmp / "syn_store", knowledge=syn)
-            rows.append((f"re-index {rep.total} synthetic, nothing changed", f"{rep.seconds:.2f} s"))
-            rsyn = Retriever(cfg, knowledge=syn, store=tmp / "syn_store", auto_index=False)
+            rows += throughput(cfg, tmp, args.synthetic, fig)
+            rsyn = Retriever(cfg, knowledge=tmp / "synthetic", store=tmp / "syn_onnx0", auto_index=False)
             p50, p95 = query_latency(rsyn, args.queries)
-            rows.append((f"query latency, {rep.total} entries embedded (k=5)", f"p50 {p50:.1f} ms  p95 {p95:.1f} ms"))
+            rows.append((f"query latency, {args.synthetic} entries embedded (k=5)",
+                         f"p50 {p50:.1f} ms  p95 {p95:.1f} ms"))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -193,6 +274,8 @@ def main() -> int:
     print("-" * (width + 40))
     for a, b in rows:
         print(f"{a:<{width}}  {b}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(fig, indent=1))
     return 0
 
 

@@ -1,11 +1,17 @@
-"""Wall time of ``arrc run`` on the default pick-and-place, cold and warm, split by phase.
+"""Wall time of ``arrc run`` on the default pick-and-place: process start to the first tick, the whole demo,
+and the twin's speed during execution, each beside its anchor.
 
-Run: .venv/bin/python bench/bench_run.py [--repeat N]
+Run: .venv/bin/python bench/bench_run.py [--repeat N] [--json FILE]
 
-Each run is a fresh process (``arrc run "pick up the screwdriver and place it on the tray"``), so the
-figures include Python start-up and imports. *Cold* uses an empty knowledge store (the knowledge base is
-embedded first); *warm* reuses it. Phases come from the run's ``summary.json``; ``process`` is the wall
-time of the whole command. The sim/wall ratio is simulated seconds per wall second during execution.
+Each run is a fresh process (``arrc run "pick up the screwdriver and place it on the tray"``, the command
+``make demo`` runs), so the figures include Python start-up and every import. *First tick* is measured from
+the process launch to the moment the progress line of tick 1 is printed (unbuffered output). The anchor
+is the same command embedding with sentence-transformers (``ARRC_EMBEDDING=reference``: torch imported, as
+before the ONNX path); the two are run in alternation on the same warm store, so load on the machine lands
+on both. *Cold* is a fresh store (the 48 entries embedded first; the ONNX export itself is cached per user).
+Phases come from each run's ``summary.json``; the sim/wall ratio is simulated seconds per wall second of
+execution. CPU seconds (user + system of the child) are printed too: on a busy machine they show what the
+run itself costs.
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -24,38 +32,65 @@ ROOT = Path(__file__).resolve().parent.parent
 ARRC = [sys.executable, "-m", "arrc_bt.cli"]
 INSTRUCTION = "pick up the screwdriver and place it on the tray"
 PHASES = ["startup_s", "planner_setup_s", "retrieval_s", "planning_s", "compile_s", "execution_s"]
+FIRST_TICK = re.compile(r"\btick\s+1\b")
 
 
-def one_run(store: Path, record: Path) -> dict:
-    env = dict(os.environ, ARRC_KB_STORE=str(store), HF_HUB_OFFLINE="1")
-    t = time.perf_counter()
-    proc = subprocess.run([*ARRC, "run", INSTRUCTION, "--record", str(record)], cwd=ROOT, env=env,
-                          capture_output=True, text=True)
+def _child_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def one_run(store: Path, record: Path, reference: bool = False) -> dict:
+    env = dict(os.environ, ARRC_KB_STORE=str(store), HF_HUB_OFFLINE="1", PYTHONUNBUFFERED="1")
+    if reference:
+        env["ARRC_EMBEDDING"] = "reference"
+    cpu0, t = _child_cpu(), time.perf_counter()
+    first = None
+    out: list[str] = []
+    with subprocess.Popen([*ARRC, "run", INSTRUCTION, "--record", str(record)], cwd=ROOT, env=env, text=True,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as proc:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if first is None and FIRST_TICK.search(line):
+                first = time.perf_counter() - t
+            out.append(line)
     wall = time.perf_counter() - t
-    if proc.returncode != 0:
-        raise SystemExit(f"arrc run failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+    if proc.returncode != 0 or first is None:
+        raise SystemExit(f"arrc run failed ({proc.returncode}):\n{''.join(out)[-3000:]}")
     summary = json.loads((record / "summary.json").read_text())
     row = {k: summary["timings_s"].get(k, 0.0) for k in PHASES}
-    row["process"] = wall
-    row["sim_per_wall"] = summary["sim_time_s"] / max(1e-9, summary["timings_s"]["execution_s"])
-    row["sim_time_s"] = summary["sim_time_s"]
+    row.update(process=wall, first_tick=first, cpu=_child_cpu() - cpu0, sim_time_s=summary["sim_time_s"],
+               sim_per_wall=summary["sim_time_s"] / max(1e-9, summary["timings_s"]["execution_s"]))
     return row
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--repeat", type=int, default=2, help="warm runs (default 2)")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=2, help="warm runs of each kind (default 2)")
+    parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON (bench/report.py reads it)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         store = Path(tmp) / "store"
         cold = one_run(store, Path(tmp) / "cold")
-        warm = [one_run(store, Path(tmp) / f"warm{i}") for i in range(args.repeat)]
-    print(f"arrc run \"{INSTRUCTION}\" (default scene, offline planner, embedded Chroma)")
-    print(f"{'phase':<18}{'cold (s)':>10}{'warm median (s)':>18}")
-    for key in [*PHASES, "process"]:
-        print(f"{key:<18}{cold[key]:>10.2f}{statistics.median(w[key] for w in warm):>18.2f}")
-    for key, label in (("sim_time_s", "sim time (s)"), ("sim_per_wall", "sim/wall in exec")):
-        print(f"{label:<18}{cold[key]:>10.2f}{statistics.median(w[key] for w in warm):>18.2f}")
+        onnx, ref = [], []
+        for i in range(args.repeat):
+            onnx.append(one_run(store, Path(tmp) / f"onnx{i}"))
+            ref.append(one_run(store, Path(tmp) / f"ref{i}", reference=True))
+    med = {name: {k: statistics.median(r[k] for r in rows) for k in rows[0]}
+           for name, rows in (("onnx", onnx), ("reference", ref))}
+    print(f"arrc run \"{INSTRUCTION}\" (default scene, offline planner, embedded Chroma; "
+          f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f})")
+    print(f"{'':<18}{'warm, ONNX':>12}{'anchor: torch':>15}{'cold store':>12}   (seconds, medians)")
+    for key in ["first_tick", *PHASES, "process", "cpu"]:
+        print(f"{key:<18}{med['onnx'][key]:>12.2f}{med['reference'][key]:>15.2f}{cold[key]:>12.2f}")
+    print(f"{'sim time (s)':<18}{med['onnx']['sim_time_s']:>12.2f}{med['reference']['sim_time_s']:>15.2f}"
+          f"{cold['sim_time_s']:>12.2f}")
+    print(f"{'sim/wall in exec':<18}{med['onnx']['sim_per_wall']:>12.2f}{med['reference']['sim_per_wall']:>15.2f}"
+          f"{cold['sim_per_wall']:>12.2f}")
+    print("targets: first tick <= 3 s, whole demo <= 9 s, the twin >= 15x real time")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"onnx": med["onnx"], "reference": med["reference"], "cold": cold,
+                                               "load": os.getloadavg()[0]}, indent=1))
 
 
 if __name__ == "__main__":

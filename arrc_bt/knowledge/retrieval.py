@@ -13,9 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from arrc_bt.config import Config
+from arrc_bt.knowledge.embedding import embed
 from arrc_bt.knowledge.entries import KINDS, Entry, EntryContent
 from arrc_bt.knowledge.lexicon import Lexicon, find_mentions, has_phrase, load_lexicon, normalise
-from arrc_bt.knowledge.store import IndexReport, embed, kb_index, open_collection, stored_content
+from arrc_bt.knowledge.store import IndexReport, kb_index, open_collection, stored_content
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -125,7 +126,7 @@ def query_vector(text: str, scene: str = "", scene_weight: float = 0.25) -> tupl
     """The unit query vector: instruction and scene summary fused (cached: planning asks twice per query)."""
     import numpy as np
 
-    vecs = np.asarray(embed([text] + ([scene] if scene else [])))
+    vecs = embed([text] + ([scene] if scene else []))
     q = vecs[0] if len(vecs) == 1 else (1 - scene_weight) * vecs[0] + scene_weight * vecs[1]
     q = q / (np.linalg.norm(q) or 1.0)
     return tuple(float(v) for v in q)

@@ -1,0 +1,14 @@
+# Rows of the README's measured table that no speed bench measures (bench/report.py appends them after its
+# own). Edit the figure when you re-measure it.
+- what: pick-and-place in `cluttered`, seeds 0–9 × screwdriver/bottle/box
+  figure: 29 of 30 succeed by ground truth; the 30th (screwdriver, seed 9) is stopped by the monitor (the gripper touched a tall neighbour while descending) and retreats
+  reproduce: '`arrc run "pick up the box and place it on the tray" --scene cluttered --seed N`'
+- what: '"put the screwdriver on top of the box" (default scene)'
+  figure: 'resting on the box: centre of mass 24.9 mm inside its top face, 0.0 mm above it, touching, not held'
+  reproduce: '`arrc run "put the screwdriver on top of the box"`'
+- what: files a new action touches
+  figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
+  reproduce: '`examples/03_add_an_action.py`'
+- what: the test suite
+  figure: 551 tests in 3 min 1 s
+  reproduce: '`make test`'

@@ -1,0 +1,97 @@
+"""The ONNX query path embeds like sentence-transformers, ranks like it, and keeps torch out of the process.
+
+The export is made once per machine (in the per-user cache, keyed by the model's hash) and reused by every
+later run, so only the first test session on a fresh machine pays for it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from kb_fixtures import cfg, indexed, kb_copy, kb_store  # noqa: F401
+
+from arrc_bt.knowledge import embedding, load_entries
+
+ROOT = Path(__file__).resolve().parent.parent
+LABELS = yaml.safe_load((ROOT / "tests" / "data" / "retrieval_labels.yaml").read_text())
+
+pytestmark = pytest.mark.kb
+
+
+@pytest.fixture(scope="module")
+def encoders():
+    onnx = embedding.encoder()
+    assert onnx.kind == "onnx", "no ONNX export could be made: the query path would load torch"
+    return onnx, embedding.reference()
+
+
+@pytest.fixture(scope="module")
+def kb_texts(cfg) -> tuple[list[str], list[str]]:  # noqa: F811
+    entries = load_entries(cfg)
+    return [e.id for e in entries], [e.document() for e in entries]
+
+
+@pytest.fixture(scope="module")
+def vectors(encoders, kb_texts) -> dict[str, dict[str, np.ndarray]]:
+    """Both encoders' vectors of every entry and every labelled instruction (computed once)."""
+    _, docs = kb_texts
+    queries = [item["q"] for item in LABELS]
+    return {enc.kind: {"docs": enc.encode(docs), "queries": enc.encode(queries)} for enc in encoders}
+
+
+def test_onnx_embeds_the_whole_knowledge_base_like_sentence_transformers(encoders, vectors):
+    onnx, ref = encoders
+    edge = ["", "a", "word " * 400]                  # empty, one piece, past the 256-piece cut
+    pairs = [(vectors["onnx"][k], vectors["reference"][k]) for k in ("docs", "queries")]
+    pairs.append((onnx.encode(edge), ref.encode(edge)))
+    for a, b in pairs:
+        assert a.shape == b.shape and a.shape[1] == 384
+        np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, atol=1e-5)
+        assert float((a * b).sum(axis=1).min()) >= embedding.MIN_COSINE
+
+
+def test_batching_and_order_do_not_change_a_vector(encoders, kb_texts):
+    onnx, _ = encoders
+    _, docs = kb_texts
+    alone = np.stack([onnx.encode([d])[0] for d in docs[:6]])
+    together = onnx.encode(list(reversed(docs[:6])))[::-1]
+    assert float((alone * together).sum(axis=1).min()) >= embedding.MIN_COSINE
+
+
+def test_recall_at_5_on_the_labelled_set_is_that_of_the_reference(vectors, kb_texts):
+    ids, _ = kb_texts
+    recalls = {}
+    for kind, v in vectors.items():
+        top = np.argsort(-(v["queries"] @ v["docs"].T), axis=1, kind="stable")[:, :5]
+        recalls[kind] = np.mean([sum(n in {ids[j] for j in row} for n in item["need"]) / len(item["need"])
+                                 for item, row in zip(LABELS, top)])
+    assert recalls["onnx"] >= recalls["reference"]
+
+
+def test_the_export_is_keyed_by_the_model_files(tmp_path, monkeypatch):
+    monkeypatch.setenv("ARRC_MODEL_CACHE", str(tmp_path / "cache"))
+    model = tmp_path / "model"
+    (model / "1_Pooling").mkdir(parents=True)
+    for name in ("config.json", "tokenizer.json", "modules.json", "1_Pooling/config.json"):
+        (model / name).write_text("{}")
+    first = embedding.export_path(model)
+    assert embedding.export_path(model) == first                     # remembered, same key
+    (model / "tokenizer.json").write_text('{"changed": true}')
+    assert embedding.export_path(model) != first                     # any file's bytes change the key
+    assert json.loads((tmp_path / "cache" / "hashes.json").read_text())
+
+
+def test_a_query_after_indexing_never_imports_torch(kb_copy, kb_store, indexed):  # noqa: F811
+    code = (f"import sys\nfrom arrc_bt.knowledge import kb_query\n"
+            f"hits = kb_query('pick up the screwdriver', k=3, store={str(kb_store)!r}, "
+            f"knowledge={str(kb_copy)!r}, index=False)\n"
+            "print(hits[0].id, 'torch' in sys.modules, 'sentence_transformers' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["affordance-screwdriver", "False", "False"]
