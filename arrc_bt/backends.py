@@ -58,7 +58,14 @@ class Backend:
 #: checking a control rate does not import PyBullet (a test keeps the two equal).
 BACKENDS: dict[str, Backend] = {
     "sim": Backend("sim", "arrc_bt.sim.cell", "make_sim_cell", "the PyBullet twin (scene, seed, gui, renderer)",
-                   needs=("pybullet",), physics_hz=240.0, run_options=("scene", "seed", "gui", "renderer")),
+                   needs=("pybullet",), physics_hz=240.0,
+                   run_options=("scene", "seed", "gui", "renderer", "faults")),
+    "xarm": Backend("xarm", "arrc_bt.hardware.cell", "make_xarm_cell",
+                    "the real cell: xArm 850, Dynamixel gripper, RealSense (robot_ip, gripper_port, camera; "
+                    "emulate: the same SDKs on emulators driven by the twin)",
+                    hardware=True, needs=("xarm-python-sdk", "dynamixel-sdk", "pyrealsense2"),
+                    run_options=("robot_ip", "gripper_port", "camera", "dry_run", "clear_errors", "emulate", "scene",
+                                 "seed", "renderer")),
 }
 DEFAULT_BACKEND = "sim"
 

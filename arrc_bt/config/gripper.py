@@ -46,14 +46,58 @@ class GraspMonitorSettings:
 
 
 
+#: The only rates dynamixel-sdk's ``PortHandler.setBaudRate`` accepts (it has no custom baud rate).
+SDK_BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1_000_000, 1_152_000,
+                  2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000)
+
+
 @dataclass(frozen=True)
 class ServoConfig:
+    """The Dynamixel servo behind the jaws (``servo:``); register values in the servo's raw units.
+
+    Attributes:
+        id, model, baudrate, port: where the servo is and what it must be (``config/gripper/servo_models.yaml``).
+        position_closed, position_open: Goal Position pulses at the ends of the stroke.
+        effort_limit: the servo's own ceiling written at start: Current Limit, or PWM Limit where the model has
+            no current limit (MX-28).
+        goal_effort_per_n, present_effort_per_n: effort-register units per newton of finger force, commanded
+            (Goal Current / Goal PWM) and measured (Present Current / Present Load).
+        overload_load, overload_s: a load (SDK units) above this for that long opens the jaws.
+        stall_s: a move with no progress and no load for this long opens the jaws.
+        position_tolerance: pulses from the goal that count as arrived.
+        reply_retries: retries of a transaction that got no or a corrupt status packet.
+        reboot_timeout_s: how long a rebooted servo may take to answer again.
+    """
+
     id: int
     model: str
     baudrate: int
     port: str
     position_closed: int
     position_open: int
+    effort_limit: int
+    goal_effort_per_n: float
+    present_effort_per_n: float
+    overload_load: float
+    overload_s: float
+    stall_s: float
+    position_tolerance: int
+    reply_retries: int
+    reboot_timeout_s: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "effort_limit", "goal_effort_per_n", "present_effort_per_n", "overload_load",
+                             "overload_s", "stall_s", "position_tolerance", "reboot_timeout_s")
+        problems += _non_negative(self, "reply_retries")
+        if not 0 <= self.id <= 252:
+            problems.append(("id", f"must be a bus ID in 0..252, got {self.id}"))
+        if self.baudrate not in SDK_BAUD_RATES:
+            problems.append(("baudrate", f"{self.baudrate} is not a rate dynamixel-sdk accepts "
+                                         f"({', '.join(map(str, SDK_BAUD_RATES))})"))
+        if abs(self.position_open - self.position_closed) <= 2 * self.position_tolerance:
+            problems.append(("position_open", f"{self.position_open} is within 2 x position_tolerance of "
+                                              f"position_closed {self.position_closed}"))
+        return problems
 
 
 @dataclass(frozen=True)
@@ -77,6 +121,9 @@ class GripperConfig:
         lo, hi = self.stroke_mm
         if not 0 <= lo < hi:
             problems.append(("stroke_mm", f"needs 0 <= closed < open, got [{lo}, {hi}]"))
+        if self.servo.overload_load <= self.grasp_min_load:
+            problems.append(("servo.overload_load", f"{self.servo.overload_load} must exceed grasp_min_load "
+                                                    f"{self.grasp_min_load}"))
         for key in ("slip_mm", "empty_mm"):
             if getattr(self.grasp_monitor, key) >= hi - lo:
                 problems.append((f"grasp_monitor.{key}", f"{getattr(self.grasp_monitor, key)} is not below the "

@@ -6,13 +6,28 @@ finger_below_tcp_mm: 14.0             # the finger tips reach this far past the 
 sdk_speed_to_mm_s: 0.5                # jaw speed (mm/s) per SDK speed unit
 sdk_force_to_n: 0.4                   # grip force (N) per SDK force unit
 grasp_min_load: 5.0                   # load (SDK units) that means something is held
+# The Dynamixel (Protocol 2.0) servo that drives the jaws (arrc_bt/hardware/dynamixel.py). Register values are in
+# the servo's raw units; config/gripper/servo_models.yaml says which registers each model has and their units.
 servo:
-  id: 1
-  model: XL330-M288
-  baudrate: 57600
-  port: /dev/ttyUSB0
+  id: 1                               # bus ID (0..252)
+  model: XL330-M288                   # a model in servo_models.yaml: XL330-M288, MX-28, MX-64, MX-106
+  baudrate: 57600                     # one of the SDK's standard rates (the servo's Baud Rate register must agree)
+  port: /dev/ttyUSB0                  # the U2D2's serial device (the command line's --gripper-port wins)
   position_closed: 2048               # pulse at width 0
   position_open: 3100                 # pulse at full stroke
+  # The servo's own ceiling, written to EEPROM at start and read back: Current Limit (XL330 1 mA, MX-64/106
+  # 3.36 mA units) on models that have one; on the MX-28, which has none, PWM Limit (0.113 % units).
+  effort_limit: 1200
+  # Finger force (N) to and from the effort registers: Goal Current (or Goal PWM on the MX-28) units per newton,
+  # and Present Current (or Present Load, 0.1 % units, on the MX-28) units per newton.
+  goal_effort_per_n: 28.0
+  present_effort_per_n: 28.0
+  overload_load: 110.0                # load (SDK units) that, held for overload_s, opens the jaws at once
+  overload_s: 0.3
+  stall_s: 1.5                        # a move making no progress, with no load, for this long: emergency open
+  position_tolerance: 12              # pulses: a move within this of its goal has arrived
+  reply_retries: 2                    # a transaction that gets no (or a corrupt) reply is retried this often
+  reboot_timeout_s: 2.0               # after a reboot (clearing a hardware error) the servo must answer by then
 # How the grasp monitor judges a close (detection parameters, not limits: the force cap and grasp_min_load are).
 grasp_monitor:
   settle_s: 0.3                       # jaws still this long after closing before the grasp is judged
