@@ -33,8 +33,11 @@ from arrc_bt.behaviours.retreat import emergency_retreat
 from arrc_bt.behaviours.scan import fallback
 from arrc_bt.config import Config
 from arrc_bt.context import TaskContext
-from arrc_bt.lifecycle import ActionFactory, Gate, OpenGate
+from arrc_bt.lifecycle import SCAN_ARC, SCAN_HORIZONTAL, ActionFactory, Gate, OpenGate
 from arrc_bt.plan import Plan, Step
+
+#: The evaluation ablation (``arrc eval --condition no-arc-fallback``): scans compile without their arc branch.
+NO_ARC_FALLBACK = "no-arc-fallback"
 
 
 @dataclass
@@ -94,6 +97,9 @@ class Compiler:
         the action's label when it has one."""
         defn = REGISTRY[step.action]
         kinds = defn.variants(step) if defn.variants is not None else ()
+        if SCAN_ARC in kinds and NO_ARC_FALLBACK in self.context.ablations:
+            kinds = tuple(k for k in kinds if k != SCAN_ARC) or (SCAN_HORIZONTAL,)
+            return fallback(step, kinds, lambda kind: self.guarded(step, kind))     # no label: no arc to name
         if kinds:
             name = defn.label.format(target=step.target or "any object") if defn.label else None
             return fallback(step, kinds, lambda kind: self.guarded(step, kind), name)

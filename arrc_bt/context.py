@@ -29,6 +29,7 @@ class TaskContext:
     failures: list[Failure] = field(default_factory=list)
     violation: Violation | None = None                 # the first runtime-monitor violation, if any
     state: TaskState = field(default_factory=TaskState)
+    ablations: frozenset[str] = frozenset()            # evaluation switches (arrc_bt.eval.conditions), read-only
 
     @classmethod
     def create(cls, clock: Clock, **kwargs: Any) -> TaskContext:

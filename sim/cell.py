@@ -17,16 +17,18 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
 
+from arrc_bt.backends import BackendError
 from arrc_bt.config import Config
 from arrc_bt.ports import Cell
 from arrc_bt.scene import Layout, load_layout
 from arrc_bt.sim.camera import CameraNoise, SimCamera, load_renderer, quiet_stdout
+from arrc_bt.sim.faults import Faults
 from arrc_bt.sim.ground_truth import GroundTruth
 from arrc_bt.sim.objects import BuiltObject, MeshDir, build_object, build_table
 from arrc_bt.sim.ports import PhysicsStepper, SimClock
@@ -51,6 +53,7 @@ class SimHandles:
     table_body: int
     renderer: str
     meshes: MeshDir
+    faults: Faults | None = None        # injected faults (sim/faults.py), when an evaluation condition asks
 
 
 def _connect(gui: bool) -> tuple[int, bool]:
@@ -79,17 +82,26 @@ class SimCell(Cell):
 
     backend = "sim"
 
-    def __init__(self, handles: SimHandles, ground_truth: GroundTruth):
+    def __init__(self, handles: SimHandles, ground_truth: GroundTruth, faults: Faults | None = None):
         robot = handles.robot
         super().__init__(robot.arm if robot else None, robot.gripper if robot else None,  # type: ignore[arg-type]
                          handles.camera, handles.stepper.clock)
         self.handles = handles
+        if faults is not None:
+            handles.faults = faults
+            self.arm, self.gripper, self.camera = faults.wrap(self.arm, self.gripper, self.camera)  # type: ignore
+            handles.stepper.before_step(faults.on_step)
         self._truth = ground_truth
         self._closed = False
 
     @property
     def ground_truth(self) -> GroundTruth:
         return self._truth
+
+    @property
+    def faults(self) -> Faults | None:
+        """The faults injected into the ports (evaluation conditions), whose report goes into the run record."""
+        return self.handles.faults
 
     @property
     def is_hardware(self) -> bool:
@@ -110,7 +122,8 @@ class SimCell(Cell):
 
 
 def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bool = False, renderer: str = "auto",
-                  camera_noise: CameraNoise | None = None, with_robot: bool = True) -> SimCell:
+                  camera_noise: CameraNoise | None = None, with_robot: bool = True,
+                  faults: Sequence[tuple[str, float]] = ()) -> SimCell:
     """Build the simulated cell for ``scene`` (``config/scenes/NAME.yaml``) drawn with ``seed``.
 
     Args:
@@ -122,6 +135,7 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
         camera_noise: imperfections added to every frame, or None for clean renders.
         with_robot: False builds the scene alone (the camera then hangs at the home flange pose); for
             scene pictures and tests that need no arm.
+        faults: ``(kind, rate)`` pairs injected into the ports (``sim/faults.py``), drawn from ``seed``.
 
     Returns:
         A :class:`SimCell` at rest, the arm at the home joints.
@@ -130,6 +144,12 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
         ConfigError: the scene or objects file is wrong.
     """
     layout = load_layout(config, scene, seed)
+    injected = None
+    if faults:
+        try:
+            injected = Faults(faults, seed, lambda: stepper.clock.now())
+        except ValueError as exc:
+            raise BackendError(f"backend 'sim': faults: {exc}") from None
     client, gui_on = _connect(gui)
     meshes = MeshDir()
     try:
@@ -152,7 +172,7 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
         raise
     handles = SimHandles(client=client, robot=robot, camera=camera, stepper=stepper, layout=layout,
                          objects=objects, table_body=table, renderer=rend, meshes=meshes)
-    return SimCell(handles, truth)
+    return SimCell(handles, truth, injected)
 
 
 def _build_objects(client: int, layout: Layout, meshes: MeshDir) -> dict[str, BuiltObject]:

@@ -6,6 +6,7 @@ the task state as the target's grasp pose.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -20,16 +21,24 @@ if TYPE_CHECKING:
     from arrc_bt.plan import Step
     from arrc_bt.world import ObjectEstimate
 
+#: The evaluation ablation (``arrc eval --condition no-vision-gating``): hover without looking again.
+NO_VISION_GATING = "no-vision-gating"
+
 
 def approach_object(ex: CellExecutor, step: Step) -> Script:
     """Hover above the target, look, and accept the estimate once it holds still (or the tag is hidden)."""
     label, hover, speed = step.target, step.params["hover_mm"], step.params["speed_mm_s"]
+    _check_hover(ex, label, hover)
     d = ex.settings
     for attempt in range(d.approach_attempts):
         est = ex.require(label)
         goal = ex.grasp_pose(label, est)
         goal[2, 3] += hover
         yield from ex.travel_above(goal, speed, f"hover {hover:g} mm above {label}")
+        if NO_VISION_GATING in ex.context.ablations:      # the evaluation ablation: descend on the scan's estimate
+            ex.context.events.emit("approach_ungated", target=label, reason="ablation no-vision-gating")
+            _keep(ex, label, est)
+            return
         seen = yield from _look(ex, label)
         if not any(o.label == label for o in seen):
             _accept_unconfirmed(ex, label, est)
@@ -42,6 +51,18 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         ex.context.events.emit("approach_correction", target=label, drift_mm=round(drift, 2), attempt=attempt + 1)
     raise ActionFailed(f"'{label}' kept moving between observations (> {d.approach_tolerance_mm:g} mm)",
                        FailureKind.FAILED)
+
+
+def _check_hover(ex: CellExecutor, label: str, hover: float) -> None:
+    """Refuse a hover below the geometric floor for the jaws as they are now (the validator judged the plan by
+    the same floor with the opening its steps leave: :func:`arrc_bt.safety.clearance.hover_floor`)."""
+    from arrc_bt.safety.clearance import hover_floor
+
+    jaws = float(ex.cell.gripper.state().width_mm)
+    floor = hover_floor(label, ex.spec(label), ex.config.gripper.finger_below_tcp_mm, jaws, ex.settings.jaw_margin_mm)
+    problem = floor.problem(hover) if floor is not None else None
+    if problem:
+        raise ActionFailed(problem, FailureKind.REFUSED)
 
 
 def _look(ex: CellExecutor, label: str) -> Any:
@@ -87,7 +108,16 @@ def _hovering(step: Step, held: str | None) -> dict[str, Any] | None:
     return {"hovering": {"object": step.target, "height_mm": step.params["hover_mm"]}}
 
 
+#: The hover's bound is the config range; its floor is geometric, per object and jaw opening (stated here, so
+#: ``arrc actions`` and the prompt say it): :mod:`arrc_bt.safety.clearance`.
+HOVER_ABOVE_OBJECT = replace(HOVER, bound_key="plan_bounds.approach_hover_mm", doc=(
+    "height of the hover pose above the object's grasp point, at least where the gripper clears the object: "
+    "the finger tips (gripper.finger_below_tcp_mm below the TCP) above its top (config/objects.yaml), or, "
+    "with the jaws opened first wider than the object by executor.jaw_margin_mm, above every part too wide "
+    "for them"))
+
 ACTION = ActionDef(
     "APPROACH_OBJECT", "Move above an observed object to its hover pose and re-observe it.",
-    common(target=target("object to approach"), hover_mm=HOVER, speed_mm_s=SPEED),
+    common(target=target("object to approach (the paper's 'label' is accepted for it)"), hover_mm=HOVER_ABOVE_OBJECT,
+           speed_mm_s=SPEED),
     approach_object, success=_hovering)

@@ -1,0 +1,1 @@
+"""The evaluation protocol: task sets, conditions, metrics and reports (``arrc eval``)."""
