@@ -23,13 +23,14 @@ from arrc_bt.actions import REGISTRY, prepare
 from arrc_bt.backends import DEFAULT_BACKEND, get_backend, make_cell, sim_tools
 from arrc_bt.compiler import Compiler
 from arrc_bt.config import Config
+from arrc_bt.config.rated import beyond_table_i, loud_line
 from arrc_bt.context import TaskContext
 from arrc_bt.executor import CellExecutor
 from arrc_bt.plan import Plan, Step, validate
 from arrc_bt.ports import Cell
 from arrc_bt.record import RunRecord, default_run_dir
 from arrc_bt.render import review_text
-from arrc_bt.runner import Observer, Runner, RunResult
+from arrc_bt.runner import Observer, Runner, RunResult, StopRequest
 from arrc_bt.success import TaskVerdict
 
 
@@ -61,6 +62,14 @@ class RunOptions:
     knowledge: Path | None = None
     kb_store: Path | None = None
     max_ticks: int | None = None
+    ablations: frozenset[str] = frozenset()   # evaluation switches (arrc_bt.eval.conditions), recorded in the summary
+    faults: tuple[tuple[str, float], ...] = ()  # injected faults (kind, rate), simulation only (arrc_bt.sim.faults)
+    robot_ip: str | None = None       # xarm cell: the controller's IPv4 address
+    gripper_port: str | None = None   # xarm cell: the Dynamixel serial device, or "emulated"
+    camera: str | None = None         # xarm cell: the RealSense serial number, or "emulated"
+    emulate: str | None = None        # xarm cell: "lockstep" or "realtime": the real SDKs on emulators of the twin
+    clear_errors: bool = False        # xarm cell: the operator allows clearing controller errors
+    dry_run: bool = False             # connect and check the cell, validate and render the plan; move nothing
 
 
 @dataclass
@@ -117,6 +126,9 @@ class Session:
     timings: dict[str, float] = field(default_factory=dict)
     tcp_trace: list[tuple[float, np.ndarray]] = field(default_factory=list)   # (t, TCP xyz mm), each tick
     verdict: TaskVerdict | None = None
+    stop: StopRequest = field(default_factory=StopRequest)   # a Stop from another thread or a signal handler
+    ask: Callable[[str], str] = input          # --confirm's question to the operator (the station asks its page)
+    retreat_on_stop: bool = False              # after a Stop: hold, then rise to the safe height (the station)
 
     @classmethod
     def open(cls, config: Config, options: RunOptions) -> Session:
@@ -131,10 +143,11 @@ class Session:
         try:
             mode = SafetyMode.for_cell(cell, caps_off=options.caps_off)
             record = RunRecord(Path(options.record_dir) if options.record_dir else default_run_dir())
-            context = TaskContext.create(cell.clock, world=WorldModel.from_config(config))
+            context = TaskContext.create(cell.clock, world=WorldModel.from_config(config),
+                                         ablations=frozenset(options.ablations))
             context.events.subscribe(record.event)
             monitor = SafetyMonitor(config, mode=mode)
-            executor = CellExecutor(cell, config, context, TagPerception.from_config(config),
+            executor = CellExecutor(cell, config, context, _perception(config, options, TagPerception, context),
                                     load_objects(config.objects_file), mode, monitor, actions=REGISTRY)
         except BaseException:
             cell.close()
@@ -148,7 +161,7 @@ class Session:
         return 1.0 / (self.options.rate_hz or self.config.robot.control.rate_hz)
 
     def compile(self, plan: Plan, replanner: Any = None) -> Any:
-        gate = ConfirmGate(self.executor) if self.options.confirm else self.executor
+        gate = ConfirmGate(self.executor, self.ask) if self.options.confirm else self.executor
         compiler = Compiler(self.config, self.executor, self.context, gate)
         return compiler.compile(plan, replanner, self.options.max_replans)
 
@@ -163,7 +176,7 @@ class Session:
             watch.append(_progress(say))
         return Runner(task, self.cell.advance, self.period, monitor=CellMonitor(self.monitor, self.cell),
                       observers=[*watch, *observers], on_interrupt=self.executor.hold,
-                      on_snapshot=lambda snap: self.record.snapshot(snap.text))
+                      on_snapshot=lambda snap: self.record.snapshot(snap.text), stop=self.stop)
 
     def max_ticks(self) -> int:
         d = self.config.robot.defaults
@@ -187,6 +200,10 @@ class Session:
             "knowledge_dir": None if options.plan_file else str(kb_dir(options.knowledge)),
             "planner": "plan-file" if options.plan_file else options.planner,
             "rag": options.rag,
+            "ablations": sorted(options.ablations),
+            "faults": injected.report() if (injected := getattr(cell, "faults", None)) is not None else None,
+            "max_replans": options.max_replans,
+            "perception": type(self.executor.perception).__name__,
             "success": status == "SUCCESS",
             "status": status,
             "reason": reason,
@@ -203,12 +220,26 @@ class Session:
             "world": context.world.summary(now) if context.world is not None else [],
             "ground_truth": _truth_json(cell),
             "planning": state.planning.to_json(),
+            "caps_beyond_table_i": beyond_table_i(config.limits),
         }
         self.record.finish(summary)
         return summary
 
     def close(self) -> None:
         self.cell.close()
+
+
+def _perception(config: Config, options: RunOptions, tags: Any, context: TaskContext) -> Any:
+    """Tag perception, or for the ``scripted`` evaluation baseline the scene file's nominal poses (no camera read),
+    known from the start like a scripted cell's."""
+    from arrc_bt.eval.nominal import NOMINAL_POSES, NominalPerception
+
+    if NOMINAL_POSES not in options.ablations:
+        return tags.from_config(config)
+    nominal = NominalPerception.for_scene(config, options.scene, options.seed)
+    assert context.world is not None
+    context.world.update(nominal.observations(context.clock.now()))
+    return nominal
 
 
 def open_cell(config: Config, options: RunOptions) -> Cell:
@@ -221,13 +252,19 @@ def open_cell(config: Config, options: RunOptions) -> Cell:
     return make_cell(config, row.name, **{name: getattr(options, name) for name in row.run_options})
 
 
-def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = print) -> RunOutcome:
+def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = print,
+             stop: StopRequest | None = None, *, watch: Callable[[Session], Sequence[Observer]] | None = None,
+             ask: Callable[[str], str] | None = None, retreat_on_stop: bool = False) -> RunOutcome:
     """Run one instruction (or plan file) on the chosen cell and write its record.
 
     Args:
         config: the loaded configuration.
         options: what to run and how.
         say: where progress lines go (the CLI prints; tests collect).
+        stop: lets another thread (a Stop button) or a signal handler stop the run safely, like Ctrl-C.
+        watch: given the open session, the observers to add to the runner (the station's live feed).
+        ask: how ``--confirm`` asks the operator (default: the terminal).
+        retreat_on_stop: after a stop request, rise to the safe height once the arm holds (the station's Stop).
 
     Returns:
         The outcome; in simulation ``success`` is judged by the simulator's ground truth, not by the tree alone.
@@ -238,17 +275,26 @@ def run_task(config: Config, options: RunOptions, say: Callable[[str], None] = p
     wall0 = time.perf_counter()
     if options.caps_off:
         say("!!! SAFETY CAPS OFF: evaluation ablation, simulation only !!!")
+    if beyond_table_i(config.limits):               # caps looser than the paper's: said on every run
+        say(loud_line(config.limits) or "")
     session = Session.open(config, options)
+    if stop is not None:
+        session.stop = stop
+    if ask is not None:
+        session.ask = ask
+    session.retreat_on_stop = retreat_on_stop
     plan: Plan | None = None
     result: RunResult | None = None
     status, reason = "FAILURE", ""
     try:
         plan, planning = _first_plan(session, say)
-        result = _execute(session, plan, planning, say)
+        result = (_dry_run(session, plan, say) if options.dry_run
+                  else _execute(session, plan, planning, say, watch(session) if watch is not None else ()))
         status, reason = result.status, result.reason
     except KeyboardInterrupt:
         session.executor.hold()
-        status, reason = "INTERRUPTED", "interrupted by the operator (Ctrl-C) before execution"
+        why = session.stop.reason or "interrupted by the operator (Ctrl-C)"      # or a SIGTERM/SIGHUP
+        status, reason = "INTERRUPTED", f"{why} before execution"
     except Exception as exc:
         from arrc_bt.plan import PlanError
         from arrc_bt.planners.base import PlannerError
@@ -283,7 +329,7 @@ def _first_plan(session: Session, say: Callable[[str], None]) -> tuple[Plan, Any
 
     options, record, timings = session.options, session.record, session.timings
     if options.plan_file is not None:
-        plan = validate(Path(options.plan_file).read_text(encoding="utf-8"), session.config)
+        plan = validate(Path(options.plan_file).read_bytes(), session.config)   # strict: encoding, size, keys
         record.plan(plan, note=f"from {options.plan_file}")
         record.prompt(f"(no planner: the plan was read from {options.plan_file} and validated)\n")
         say(f"plan: {options.plan_file} (validated, no planner)")
@@ -292,12 +338,24 @@ def _first_plan(session: Session, say: Callable[[str], None]) -> tuple[Plan, Any
     planning = Planning.create(session.config, options, session.context, record, say)
     timings["planner_setup_s"] = time.perf_counter() - t
     try:
-        return planning.first_plan(), planning
+        plan = planning.first_plan()
     finally:
         timings.update(planning.timings)
+    for note in _not_honoured(planning):          # e.g. a speed over a cap: say so, it is in the record too
+        say(f"note: {note}")
+    return plan, planning
 
 
-def _execute(session: Session, plan: Plan, planning: Any, say: Callable[[str], None]) -> RunResult:
+def _not_honoured(planning: Any) -> list[str]:
+    """The planner's notes on what the instruction asked for that the plan does not do (and why)."""
+    from arrc_bt.planners.offline import NOT_HONOURED
+
+    results = getattr(planning, "results", None) or []
+    return [n for n in (results[-1].notes if results else ()) if str(n).startswith(NOT_HONOURED)]
+
+
+def _execute(session: Session, plan: Plan, planning: Any, say: Callable[[str], None],
+             watchers: Sequence[Observer] = ()) -> RunResult:
     """Compile, show the tree, and tick it to the end (filming it with ``--video``)."""
     t = time.perf_counter()
     task = session.compile(plan, None if planning is None else planning.replanner())
@@ -307,15 +365,51 @@ def _execute(session: Session, plan: Plan, planning: Any, say: Callable[[str], N
     if session.options.video is not None:
         video = sim_tools().video_recorder(session.cell, session.options.video)
     try:
-        runner = session.runner(task, say, observers=[video] if video is not None else ())
+        runner = session.runner(task, say, observers=[*([video] if video is not None else ()), *watchers])
         t = time.perf_counter()
         result = runner.run(max_ticks=session.max_ticks())
+        if result.status == "INTERRUPTED" and session.stop.is_set() and session.retreat_on_stop:
+            _retreat_after_stop(session, runner)
         session.timings["execution_s"] = time.perf_counter() - t
         return result
     finally:
         if video is not None:
             video.close()
             say(f"video: {session.options.video} ({video.frames} frames)")
+
+
+def _retreat_after_stop(session: Session, runner: Runner) -> None:
+    """After a Stop (the tree stopped, the arm held): the emergency retreat's capped rise to the safe height.
+
+    Ticked like any action, with the runner's observers still watching (the trace, the live feed), within the
+    configured retreat timeout; a retreat that cannot be planned leaves the arm holding, and says so.
+    """
+    from arrc_bt.lifecycle import EMERGENCY_RETREAT, Progress
+
+    clock, events = session.cell.clock, session.context.events
+    action = session.executor(EMERGENCY_RETREAT, None)
+    events.emit("stop_retreat", phase="start")
+    action.start(clock.now())
+    deadline = clock.now() + session.config.robot.defaults.retreat_timeout_s
+    progress = Progress.RUNNING
+    while progress is Progress.RUNNING and clock.now() < deadline:
+        progress = action.step(clock.now())
+        for observe in runner.observers:
+            observe(runner)
+        session.cell.advance(session.period)
+    if progress is Progress.RUNNING:
+        action.cancel(clock.now())
+    events.emit("stop_retreat", phase="end", result=progress.value, reason=action.reason,
+                tcp_z_mm=round(float(session.executor.tcp()[2, 3]), 1))
+
+
+def _dry_run(session: Session, plan: Plan, say: Callable[[str], None]) -> RunResult:
+    """``--dry-run``: the cell is open and checked, the plan valid; show the tree and tick nothing."""
+    task = session.compile(plan, None)
+    say(review_text(task.root, plan).rstrip())
+    return RunResult(status="DRY_RUN", ticks=0, sim_time_s=0.0, wall_time_s=0.0,
+                     reason=f"dry run on the {session.cell.backend} cell: connected and checked, plan valid "
+                            f"({len(plan.steps)} steps); nothing moved")
 
 
 def _sampler(cell: Cell, config: Config, record: RunRecord, period: float,
@@ -359,7 +453,7 @@ def _judge(session: Session, status: str) -> TaskVerdict | None:
     """
     from arrc_bt import success
 
-    if not session.context.state.plans or status == "ERROR":
+    if not session.context.state.plans or status in ("ERROR", "DRY_RUN"):
         return None
     cell, config = session.cell, session.config
     declarations, source = success.for_plan(session.context.state.plans[-1], settings=config.success)
@@ -373,6 +467,8 @@ def _judge(session: Session, status: str) -> TaskVerdict | None:
 
 def _outcome(status: str, reason: str, verdict: TaskVerdict | None) -> tuple[bool, str, str]:
     """``(success, status, reason)``: a finished tree succeeds only when its declared condition holds."""
+    if status == "DRY_RUN":
+        return True, status, reason
     if status != "SUCCESS":
         return False, status, reason
     if verdict is None:

@@ -15,6 +15,8 @@ if [ "${1:-}" = "--dev" ]; then extras="[dev,hardware]"; fi
 # System libraries: pyrealsense2 needs libusb; PyBullet's EGL renderer uses Mesa's software GL when present.
 need_apt=()
 if [ -n "$extras" ] && ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then need_apt+=(libusb-1.0-0); fi
+# tests/test_serve_browser.py drives Debian's headless chromium through Playwright (never `playwright install`).
+if [ -n "$extras" ] && [ ! -x /usr/bin/chromium ]; then need_apt+=(chromium); fi
 if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then need_apt+=(libegl1 libgl1 libgl1-mesa-dri); fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
