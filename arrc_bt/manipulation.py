@@ -12,16 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arrc_bt.config import Config, ConfigError, load_dataclass
+from arrc_bt.config.loader import _non_negative, _positive
 
 FILE = "manipulation.yaml"
-
-
-def _positive(obj: object, *names: str) -> list[tuple[str, str]]:
-    return [(n, f"must be > 0, got {getattr(obj, n)}") for n in names if not getattr(obj, n) > 0]
-
-
-def _non_negative(obj: object, *names: str) -> list[tuple[str, str]]:
-    return [(n, f"must be >= 0, got {getattr(obj, n)}") for n in names if not getattr(obj, n) >= 0]
 
 
 @dataclass(frozen=True)

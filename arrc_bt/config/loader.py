@@ -168,7 +168,7 @@ def _positive(obj: Any, *names: str) -> list[tuple[str, str]]:
 
 
 def _non_negative(obj: Any, *names: str) -> list[tuple[str, str]]:
-    return [(n, f"must be >= 0, got {getattr(obj, n)}") for n in names if getattr(obj, n) < 0]
+    return [(n, f"must be >= 0, got {getattr(obj, n)}") for n in names if not getattr(obj, n) >= 0]   # NaN too
 
 
 
