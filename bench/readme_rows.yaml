@@ -6,9 +6,15 @@
 - what: '"put the screwdriver on top of the box" (default scene)'
   figure: 'resting on the box: centre of mass 24.9 mm inside its top face, 0.0 mm above it, touching, not held'
   reproduce: '`arrc run "put the screwdriver on top of the box"`'
+- what: pick-and-place through the real xArm, Dynamixel and RealSense SDKs on emulators of the twin
+  figure: 'the default scene succeeds by ground truth; SDK round trip p50 0.34 ms (get_servo_angle), 0.67 ms (set_servo_angle_j) at load 12'
+  reproduce: '`.venv/bin/python bench/bench_hardware.py`'
+- what: the station, instruction → plan and tree drawn in Chromium (warm)
+  figure: 'p50 0.94 s, p95 1.53 s at load 12'
+  reproduce: '`.venv/bin/python bench/bench_serve.py --repeats 10`'
 - what: files a new action touches
   figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
   reproduce: '`examples/03_add_an_action.py`'
 - what: the test suite
-  figure: 551 tests in 3 min 1 s
+  figure: 821 tests in 10 min 41 s (the emulated cell's end-to-end runs and the browser test are the longest)
   reproduce: '`make test`'
