@@ -120,3 +120,22 @@ def test_a_killed_eval_resumes_from_results(tmp_path):
     report.build(out, readme=readme)
     new = readme.read_text(encoding="utf-8")
     assert "old" not in new and f"| rag-off | {trials} |" in new and new.endswith("after\n")
+
+
+def test_rerun_commands_name_the_config_folder_as_given_never_this_machines_path(tmp_path, monkeypatch):
+    from arrc_bt.cli import build_parser
+    from arrc_bt.config import load_config
+    from arrc_bt.eval.commands import _specs as eval_specs
+
+    monkeypatch.delenv("ARRC_CONFIG", raising=False)
+    cfg = load_config(None)
+    out = str(tmp_path / "e")
+    args = build_parser().parse_args(["eval", "--task", "plan-only", "--trials", "1", "--out", out])
+    specs, _ = eval_specs(args, cfg)
+    assert specs and all(s.config_dir is None for s in specs)
+    assert all("--config" not in s.command() for s in specs)
+
+    args = build_parser().parse_args(["--config", "mycell/config", "eval", "--task", "plan-only", "--trials", "1",
+                                      "--out", out])
+    specs, _ = eval_specs(args, cfg)
+    assert all(s.command().startswith("arrc --config mycell/config eval") for s in specs)

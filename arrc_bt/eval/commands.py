@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import os
 import shlex
 import sys
 import time
@@ -132,7 +133,10 @@ def _specs(args: argparse.Namespace, cfg: Any) -> tuple[list[Any], Path]:
     except (conditions.ConditionError, tasks.TaskError) as exc:
         raise UsageError(str(exc)) from None
     out = Path(args.out) if args.out else Path("evals") / time.strftime("%Y%m%d-%H%M%S")
-    common = {"out": str(out), "planner": args.planner, "config_dir": str(cfg.root),
+    # The config folder as the user named it (None: the shipped default), so each row's rerun command holds on
+    # another machine or checkout; ARRC_CONFIG is written out for workers that do not share this environment.
+    config_dir = args.config or os.environ.get("ARRC_CONFIG") or None
+    common = {"out": str(out), "planner": args.planner, "config_dir": config_dir,
               "knowledge": args.knowledge, "chroma_url": args.chroma_url, "llm_url": args.llm_url, "model": args.model,
               "tasks_file": args.tasks, "max_ticks": args.max_ticks}
     specs: list[tuple[int, Any]] = []          # (trial index, spec): tasks interleaved, so a cut eval is balanced
