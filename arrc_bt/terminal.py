@@ -6,12 +6,16 @@ clickable link, a changed window title), and a 10 MB goal buries the screen. So 
 printable text (C0 and C1 controls but newline and tab, DEL, the bidirectional overrides that reorder what is
 shown) is written as its escape (``\\x1b``), and long text is cut with a note of how much was left out.
 
+A reader that goes away (``arrc run … | head``) must not stop a run halfway through a motion: the stream
+then drops what is left to print, and the run goes on to its safe end and its record.
+
 :class:`SafeStream` applies :func:`clean` to everything the ``arrc`` command writes, so no print site can
 forget it; :func:`shorten` is for the places that echo a whole untrusted value.
 """
 
 from __future__ import annotations
 
+import os
 import re
 from typing import Any, TextIO
 
@@ -52,14 +56,36 @@ class SafeStream:
     def __init__(self, inner: TextIO, max_line: int | None = None):
         self.inner = inner
         self.max_line = max_line
+        self.reader_gone = False
 
     def write(self, text: str) -> int:
         out = clean(text)
         if self.max_line is not None and len(out) > self.max_line:
             out = "\n".join(shorten(line, self.max_line) if len(line) > self.max_line else line
                             for line in out.split("\n"))
-        self.inner.write(out)
+        if not self.reader_gone:
+            try:
+                self.inner.write(out)
+            except BrokenPipeError:
+                self._lose_reader()
         return len(text)
+
+    def flush(self) -> None:
+        if not self.reader_gone:
+            try:
+                self.inner.flush()
+            except BrokenPipeError:
+                self._lose_reader()
+
+    def _lose_reader(self) -> None:
+        """The reader closed the pipe: drop further output, here and at the interpreter's final flush."""
+        self.reader_gone = True
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self.inner.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):  # not a real file (a test's StringIO): nothing to redirect
+            pass
 
     def writelines(self, lines: Any) -> None:
         for line in lines:

@@ -325,3 +325,18 @@ def test_safe_stream_cuts_only_over_long_lines():
     stream.write("short\n" + "y" * 10_000 + "\n")
     out = "".join(sink.parts)
     assert out.startswith("short\n") and "9950 more characters not shown" in out and len(out) < 200
+
+
+def test_a_reader_that_goes_away_does_not_stop_the_run_at_the_next_print():
+    """``arrc run … | head``: once head exits, a print must not raise mid-motion; later output is dropped."""
+    import os
+
+    read_fd, write_fd = os.pipe()
+    os.close(read_fd)                                   # the reader is gone before anything is written
+    with os.fdopen(write_fd, "w", buffering=1) as pipe_end:
+        stream = terminal.SafeStream(pipe_end)
+        stream.write("tick 1\n")                        # line-buffered: the write reaches the closed pipe
+        stream.flush()
+        assert stream.reader_gone
+        stream.write("tick 2\n")
+        stream.flush()                                  # and the interpreter's last flush has nowhere to fail
