@@ -11,6 +11,7 @@ tree (which cancels the running action) and calls ``on_interrupt`` so the arm ho
 
 from __future__ import annotations
 
+import operator
 import threading
 import time
 from collections.abc import Callable
@@ -98,10 +99,10 @@ class Runner:
     tick_count: int = 0
     _last: list[Status] = field(default_factory=list)
     _nodes: list[py_trees.behaviour.Behaviour] | None = None
-    _ids: set[Any] = field(default_factory=set)
+    _members: set[py_trees.behaviour.Behaviour] = field(default_factory=set)
 
     def __post_init__(self) -> None:
-        self._visitor = py_trees.visitors.SnapshotVisitor()
+        self._visitor = _Ticked()
         self.task.tree.visitors.append(self._visitor)
 
     @property
@@ -132,15 +133,17 @@ class Runner:
 
     def _snapshot_if_changed(self, now: float) -> None:
         # The flat node list is rebuilt only when a node it lacks was ticked (a replanned subtree): then the
-        # tree has changed anyway. Otherwise comparing its statuses is one cheap pass.
-        rebuilt = self._nodes is None or any(i not in self._ids for i in self._visitor.visited)
+        # tree has changed anyway. Otherwise comparing its statuses is one cheap pass. Nodes are compared by
+        # identity (a C-level set test), not by their uuid ids, whose hash is Python code.
+        ticked = self._visitor.nodes
+        rebuilt = self._nodes is None or not self._members.issuperset(ticked)
         if rebuilt:
             self._nodes = _nodes(self.task.root)
-            self._ids = {node.id for node in self._nodes}
-        current = [node.status for node in self._nodes]
+            self._members = set(self._nodes)
+        current = list(map(_STATUS, self._nodes))
         if rebuilt or current != self._last:
-            snap = Snapshot(self.tick_count, now, snapshot_text(self.task.root, self.tick_count, now,
-                                                                self._visitor.visited))
+            visited = {node.id: node.status for node in ticked}
+            snap = Snapshot(self.tick_count, now, snapshot_text(self.task.root, self.tick_count, now, visited))
             self.snapshots.append(snap)
             self._last = current
             if self.on_snapshot is not None:
@@ -188,6 +191,23 @@ def _as_fields(violation: Any) -> dict[str, Any]:
     if callable(to_json):
         return dict(to_json())
     return {"message": str(violation)}
+
+
+_STATUS = operator.attrgetter("status")
+
+
+class _Ticked(py_trees.visitors.VisitorBase):
+    """Collects the nodes one tick visited, in order: all the runner's snapshots need (which to mark)."""
+
+    def __init__(self) -> None:
+        super().__init__(full=False)
+        self.nodes: list[py_trees.behaviour.Behaviour] = []
+
+    def initialise(self) -> None:
+        self.nodes = []
+
+    def run(self, behaviour: py_trees.behaviour.Behaviour) -> None:
+        self.nodes.append(behaviour)
 
 
 def _tick_tree(tree: py_trees.trees.BehaviourTree) -> None:

@@ -10,6 +10,8 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import py_trees
 from py_trees.common import Status
 
@@ -49,6 +51,17 @@ class ActionLeaf(py_trees.behaviour.Behaviour):
             self.action.start(now)
         except Exception as exc:  # an executor bug must fail the step, not kill the tick loop
             self.action.fail(f"{type(exc).__name__}: {exc}")
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        # py_trees' Behaviour.tick, less its per-tick debug line and its check that update() returned a Status
+        # (it builds list(Status) every tick): update() below always returns one.
+        if self.status != Status.RUNNING:
+            self.initialise()
+        new_status = self.update()
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
 
     def update(self) -> Status:
         try:

@@ -12,7 +12,8 @@ machine slows both alike.
 
 The runner figure is one control period's work of the tick loop, for the longest plan the validator admits
 (``defaults.max_plan_steps``): the tree's tick and the snapshot-change detection, against 1 % of the control
-period; then the same with the safety monitor's check of the measured state added (physics excluded).
+period; then the same with the safety monitor's check of the measured state added (an arm in motion, so
+every reading is new; physics excluded). Both as wall time and as this thread's CPU time per tick.
 """
 
 from __future__ import annotations
@@ -120,30 +121,42 @@ def per_tick(build, plan) -> float:
 
 
 class _Polled:
-    """The runner's monitor adapter over the real safety monitor, fed the arm at rest."""
+    """The runner's monitor adapter over the real safety monitor, fed an arm in motion: each joint swings
+    0.05 rad about home at 0.5 Hz (well inside the caps), so every reading is new and costs its kinematics."""
 
     def __init__(self):
         from arrc_bt.safety import SafetyMonitor
 
         self.monitor = SafetyMonitor(CFG)
-        self.q = [math.radians(v) for v in CFG.robot.poses.home_joints_deg]
+        home = [math.radians(v) for v in CFG.robot.poses.home_joints_deg]
+        period = 1.0 / CFG.robot.control.rate_hz
+        self.readings = [tuple(h + 0.05 * math.sin(math.pi * k * period + j) for j, h in enumerate(home))
+                         for k in range(int(CFG.robot.control.rate_hz * 2))]
+        self.k = 0
 
     def update(self, now: float):
-        return self.monitor.update(now, self.q)
+        self.k += 1
+        return self.monitor.update(now, self.readings[self.k % len(self.readings)])
 
 
-def runner_tick(plan, monitor: bool) -> float:
-    """Seconds per control period of the runner (monitor, tick, snapshot detection) on a manual clock."""
+def runner_tick(plan, monitor: bool) -> tuple[float, float]:
+    """Seconds per control period of the runner (monitor, tick, snapshot detection) on a manual clock: wall
+    and this thread's CPU (which a busy machine inflates far less)."""
     from arrc_bt.runner import Runner
 
     clock = ManualClock()
     task = compile_plan(plan, CFG, factory(TICKS_PER_STEP), TaskContext.create(clock))
     runner = Runner(task, clock.advance, 1.0 / CFG.robot.control.rate_hz, monitor=_Polled() if monitor else None)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.thread_time()
     result = runner.run(max_ticks=100000)
+    cpu, t = time.thread_time() - cpu, time.perf_counter() - t
     if result.status != "SUCCESS":
         raise SystemExit(f"runner: the tree ended {result.status} ({result.reason})")
-    return (time.perf_counter() - t) / result.ticks
+    return t / result.ticks, cpu / result.ticks
+
+
+def _medians(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    return statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs)
 
 
 def main() -> None:
@@ -161,8 +174,8 @@ def main() -> None:
         compiled.append(c)
         anchor.append(a)
         ratios.append(c / a)
-    run_t = statistics.median(runner_tick(longest, monitor=False) for _ in range(3))
-    run_m = statistics.median(runner_tick(longest, monitor=True) for _ in range(3))
+    run_t, run_t_cpu = _medians([runner_tick(longest, monitor=False) for _ in range(5)])
+    run_m, run_m_cpu = _medians([runner_tick(longest, monitor=True) for _ in range(5)])
     period = 1.0 / CFG.robot.control.rate_hz
     fig = {
         "validate_ms": statistics.median(validate_t) * 1e3, "compile_ms": statistics.median(compile_t) * 1e3,
@@ -170,6 +183,8 @@ def main() -> None:
         "tick_ratio": statistics.median(ratios), "steps": STEPS,
         "runner_tick_us": run_t * 1e6, "longest_steps": len(longest.steps), "period_ms": period * 1e3,
         "runner_share": run_t / period, "runner_monitor_us": run_m * 1e6, "runner_monitor_share": run_m / period,
+        "runner_tick_cpu_us": run_t_cpu * 1e6, "runner_share_cpu": run_t_cpu / period,
+        "runner_monitor_cpu_us": run_m_cpu * 1e6, "runner_monitor_share_cpu": run_m_cpu / period,
     }
     print(f"{'measure':<62}{'median':>14}")
     print(f"{f'validate a {STEPS}-step plan':<62}{fig['validate_ms']:>11.2f} ms")
@@ -178,11 +193,12 @@ def main() -> None:
     print(f"{'tick, same tree from py_trees Timeout/Retry/EternalGuard':<62}{fig['tick_anchor_us']:>11.1f} µs")
     print(f"{'ratio compiled / anchor (target <= 1.2)':<62}{fig['tick_ratio']:>12.2f}x")
     print(f"{f'runner period, {len(longest.steps)}-step plan (tick + snapshot detection)':<62}"
-          f"{fig['runner_tick_us']:>11.1f} µs")
+          f"{fig['runner_tick_us']:>11.1f} µs  (CPU {fig['runner_tick_cpu_us']:.1f} µs)")
     share = f"  share of the {fig['period_ms']:.1f} ms control period (target <= 1 %)"
-    print(f"{share:<62}{fig['runner_share'] * 100:>11.2f} %")
-    print(f"{'  with the safety monitor (forward kinematics every tick)':<62}{fig['runner_monitor_us']:>11.1f} µs"
-          f"  ({fig['runner_monitor_share'] * 100:.2f} %)")
+    print(f"{share:<62}{fig['runner_share'] * 100:>11.2f} %  (CPU {fig['runner_share_cpu'] * 100:.2f} %)")
+    print(f"{'  with the safety monitor, the arm moving':<62}{fig['runner_monitor_us']:>11.1f} µs"
+          f"  ({fig['runner_monitor_share'] * 100:.2f} %; CPU {fig['runner_monitor_cpu_us']:.1f} µs = "
+          f"{fig['runner_monitor_share_cpu'] * 100:.2f} %)")
     if args.json:
         Path(args.json).write_text(json.dumps(fig, indent=1))
 

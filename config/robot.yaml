@@ -18,6 +18,11 @@ limits:
   check_interval_s: 0.1               # upper bound; the monitor runs every control tick
   max_single_move_mm: 400.0
   measurement_tolerance: 0.05         # measured speeds may exceed a cap by this fraction before it is a violation
+  # The monitor measures TCP and joint speeds as distance over this much of its recent readings (s; 0 = one
+  # step between two readings). A servo loop that holds for a late tick and catches up reads, over one step,
+  # up to ~30 % over the commanded speed; over 0.1 s (6 ticks at 60 Hz) that is within the tolerance above.
+  # A sustained over-speed is flagged within this window plus one period. At most check_interval_s.
+  speed_window_s: 0.1
   # The boundary rule (arrc_bt/safety/bounds.py), one for the validator, the gates and the monitor: bounds are
   # inclusive; a commanded point (a plan's xyz_mm, a gate's target) must lie in the box, faces included; a
   # realised point (a sampled trajectory point, the measured TCP) may sit this far past a face: the IK error
@@ -35,7 +40,7 @@ defaults:
   retreat_timeout_s: 60.0            # the emergency retreat's own bound
   speed_mm_s: 100.0
   hover_mm: 120.0
-  max_plan_steps: 24
+  max_plan_steps: 40                  # a pick-and-place is 8 steps: room for four objects in one plan
   max_replans: 2
   max_reprompts: 2                    # re-prompts of the planner after an invalid plan
   grip_force_sdk: 60.0                # CLOSE_GRIPPER force_sdk when a plan omits it (SDK units)

@@ -64,6 +64,15 @@ def test_batching_and_order_do_not_change_a_vector(encoders, kb_texts):
     assert float((alone * together).sum(axis=1).min()) >= embedding.MIN_COSINE
 
 
+def test_embedding_leaves_the_processs_floating_point_state_alone(encoders):
+    """The session runs on the caller's thread: a denormals-are-zero setting would leak into the whole process
+    (physics, numpy, every library that shares it)."""
+    onnx, _ = encoders
+    onnx.encode(["pick up the screwdriver"])
+    tiny = np.nextafter(np.float64(0.0), np.float64(1.0))           # the smallest subnormal
+    assert tiny * np.float64(1.0) > 0.0 and np.float32(1e-45) * np.float32(1.0) > 0.0
+
+
 def test_recall_at_5_on_the_labelled_set_is_that_of_the_reference(vectors, kb_texts):
     ids, _ = kb_texts
     recalls = {}

@@ -144,12 +144,66 @@ def test_monitor_flags_overspeed_of_tcp_and_joints():
     assert isinstance(v, Violation) and v.kind == "tcp_speed"
     assert v.value == pytest.approx(300.0, rel=0.01) and v.limit == LIM.max_tcp_speed_mm_s
     assert re.search(r"TCP speed (29[7-9]|30[0-3])\.\d mm/s exceeds max_tcp_speed_mm_s 150\.0", v.message)
-    q3 = q2.copy()
-    q3[5] += math.radians(2.0 * LIM.max_joint_speed_deg_s * DT)      # J6 at twice the cap, TCP stays put
-    v = m.update(2 * DT, q3)
-    assert v.kind == "joint_speed" and "J6 speed 60.0 deg/s" in v.message
-    kinds = [e["kind"] for e in m.report()["violations"]]
-    assert kinds == ["tcp_speed", "joint_speed"]
+    rest = int(LIM.speed_window_s / DT) + 2                          # still for longer than the window
+    for k in range(2, 2 + rest):
+        assert m.update(k * DT, q2) is None
+    onset, q3, first, v = (1 + rest) * DT, q2.copy(), None, None
+    for k in range(2 + rest, 2 + rest + 2 * rest):                   # J6 at twice the cap, the TCP stays put
+        q3 = q3.copy()
+        q3[5] += math.radians(2.0 * LIM.max_joint_speed_deg_s * DT)
+        v = m.update(k * DT, q3)
+        first = first if first is not None or v is None else k * DT
+    assert first is not None and first - onset <= LIM.speed_window_s + DT      # caught within the window
+    assert v.kind == "joint_speed" and "J6 speed 60.0 deg/s" in v.message       # a full window: the speed itself
+    eps = [(e["kind"], e["message"][:2]) for e in m.report()["violations"]]
+    assert eps == [("tcp_speed", "TC"), ("joint_speed", "J1"), ("joint_speed", "J6")]   # J1 swung for the jump
+
+
+def servo_stream(speed_mm_s, late=(), ticks=40):
+    """Readings of a TCP moving along y at ``speed_mm_s``, as a servo loop reports them: after each late tick
+    in ``late`` the arm has covered only 70 % of a step, and it catches the lag up on the next one (that step
+    reads 30 % over the speed: what the emulated cell showed)."""
+    y, out, q = 0.0, [], q_at((400.0, -100.0, 250.0))
+    for k in range(ticks):
+        y += speed_mm_s * DT * (0.7 if k in late else 1.3 if k - 1 in late else 1.0)
+        q = q_at((400.0, -100.0 + y, 250.0), seed=q)
+        out.append((k * DT, q))
+    return out
+
+
+def test_a_late_readings_catch_up_is_not_a_violation_but_a_sustained_overspeed_is():
+    single_step = replace(CONFIG, robot=replace(CONFIG.robot, limits=replace(LIM, speed_window_s=0.0)))
+    catch_ups = servo_stream(0.95 * LIM.max_tcp_speed_mm_s, late=(8, 17, 23, 31))
+    m, old = SafetyMonitor(CONFIG), SafetyMonitor(single_step)
+    assert [m.update(t, q) for t, q in catch_ups] == [None] * len(catch_ups)
+    assert m.report()["peak_tcp_speed_mm_s"] <= LIM.max_tcp_speed_mm_s * (1 + LIM.measurement_tolerance)
+    assert {v.kind for t, q in catch_ups if (v := old.update(t, q))} == {"tcp_speed"}   # one step would call it one
+    m = SafetyMonitor(CONFIG)
+    flagged = [t for t, q in servo_stream(1.2 * LIM.max_tcp_speed_mm_s, ticks=12) if m.update(t, q)]
+    assert flagged and flagged[0] <= DT        # over 1.2x from the first step: flagged at once, and on every tick
+    assert flagged == [k * DT for k in range(1, 12)]
+
+
+def test_the_monitors_tcp_position_is_the_kinematics_fk():
+    from arrc_bt.safety.monitor import TcpPosition
+
+    rng = np.random.default_rng(7)
+    lo, hi = kin.JOINT_LIMITS_RAD[:, 0], kin.JOINT_LIMITS_RAD[:, 1]
+    tcp = TcpPosition(OFFSET)
+    for q in rng.uniform(lo, hi, size=(300, 6)):
+        assert np.allclose(tcp(q), kin.fk(q, OFFSET)[:3, 3], atol=1e-9, rtol=0)
+    with pytest.raises(ValueError, match="finite"):
+        tcp([0.0, 0.0, math.nan, 0.0, 0.0, 0.0])
+
+
+def test_the_speed_window_is_checked_against_the_check_interval(tmp_path):
+    folder = tmp_path / "config"
+    shutil.copytree(CONFIG.root, folder)
+    text = (folder / "robot.yaml").read_text(encoding="utf-8")
+    assert "  speed_window_s: 0.1\n" in text
+    (folder / "robot.yaml").write_text(text.replace("  speed_window_s: 0.1\n", "  speed_window_s: 0.5\n"))
+    with pytest.raises(ConfigError, match=r"limits.speed_window_s: must be in \[0, check_interval_s 0.1\] s, got 0.5"):
+        load_config(folder)
 
 
 def test_speed_within_the_measurement_tolerance_is_not_a_violation():

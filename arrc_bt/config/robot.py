@@ -66,6 +66,7 @@ class Limits:
     check_interval_s: float
     max_single_move_mm: float
     measurement_tolerance: float
+    speed_window_s: float               # the monitor's speeds: distance over this much of its readings
     boundary_tolerance_mm: float        # a realised TCP may sit this far past a face (arrc_bt.safety.bounds)
 
     def check(self) -> list[tuple[str, str]]:
@@ -76,6 +77,9 @@ class Limits:
         )
         if not 0 <= self.measurement_tolerance < 0.5:
             problems.append(("measurement_tolerance", f"must be in [0, 0.5), got {self.measurement_tolerance}"))
+        if not 0 <= self.speed_window_s <= self.check_interval_s:     # detection stays within the check interval
+            problems.append(("speed_window_s", f"must be in [0, check_interval_s {self.check_interval_s}] s, got "
+                             f"{self.speed_window_s}"))
         if not 0.1 <= self.boundary_tolerance_mm <= 2.0:      # at least a path sample's IK error (safety.bounds)
             problems.append(("boundary_tolerance_mm", f"must be in [0.1, 2] mm, got {self.boundary_tolerance_mm}"))
         return problems + rated_problems(self)       # no cap above what the hardware is rated for

@@ -42,8 +42,9 @@ MODEL_FILES = ("config.json", "model.safetensors", "pytorch_model.bin", "tokeniz
 PROBES = ("pick up the screwdriver and place it on the tray", "x",
           "Descend slowly onto the bottle's neck, close the gripper gently, then lift it clear of the table.")
 MIN_COSINE = 0.99999
-#: Texts per inference batch: small batches keep the activations in cache on a small CPU.
-BATCH = 16
+#: Word pieces per inference batch (texts x the longest of them): a batch's activations then stay in a small
+#: CPU's cache; measured on 2 EPYC cores, 100 to 400 pieces cost ~10 % less per text than batches of 16.
+BATCH_TOKENS = 384
 
 
 class Encoder(Protocol):
@@ -165,7 +166,9 @@ class OnnxEncoder:
     """The exported graph under onnxruntime, with the model's tokenizer and the reference's pooling.
 
     Each inference runs on one thread (no spinning); bulk embedding runs batches side by side on
-    :func:`embed_threads` threads instead, which keeps every core busy on a model this small.
+    :func:`embed_threads` threads instead, which keeps every core busy on a model this small. All texts are
+    tokenised first (in one call), then batched by their word-piece counts: texts of the same length share
+    a batch, so almost nothing is padding.
     """
 
     kind = "onnx"
@@ -178,7 +181,7 @@ class OnnxEncoder:
         self.max_len, self.normalise = _pipeline(model_dir)
         self.tokenizer = Tokenizer.from_file(str(model_dir / "tokenizer.json"))
         self.tokenizer.enable_truncation(self.max_len)
-        self.tokenizer.enable_padding(pad_id=0, pad_token="[PAD]")     # to the longest text of each batch
+        self.tokenizer.no_padding()            # the file pads to a fixed 128; batches are padded below instead
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         opts.inter_op_num_threads = 1
@@ -187,10 +190,13 @@ class OnnxEncoder:
         self.session = ort.InferenceSession(str(onnx_file), opts, providers=["CPUExecutionProvider"])
         self._inputs = {i.name for i in self.session.get_inputs()}
 
-    def _batch(self, texts: Sequence[str]) -> np.ndarray:
-        enc = self.tokenizer.encode_batch(list(texts))
-        ids = np.array([e.ids for e in enc], dtype=np.int64)
-        mask = np.array([e.attention_mask for e in enc], dtype=np.int64)
+    def _batch(self, pieces: Sequence[list[int]]) -> np.ndarray:
+        """Embed tokenised texts: padded (id 0, masked out) to the longest, pooled over their own pieces."""
+        ids = np.zeros((len(pieces), max(map(len, pieces))), dtype=np.int64)
+        mask = np.zeros_like(ids)
+        for row, p in enumerate(pieces):
+            ids[row, :len(p)] = p
+            mask[row, :len(p)] = 1
         feed = {"input_ids": ids, "attention_mask": mask, "token_type_ids": np.zeros_like(ids)}
         tokens = self.session.run(None, {k: v for k, v in feed.items() if k in self._inputs})[0]
         m = mask[..., None].astype(np.float32)
@@ -203,18 +209,29 @@ class OnnxEncoder:
         texts = list(texts)
         if not texts:
             return np.zeros((0, 384), dtype=np.float32)
-        # Similar lengths share a batch, so little of each batch is padding.
-        order = sorted(range(len(texts)), key=lambda i: len(texts[i]))
-        batches = [[texts[i] for i in order[s:s + BATCH]] for s in range(0, len(order), BATCH)]
+        pieces = [e.ids for e in self.tokenizer.encode_batch(texts)]
+        batches = _by_length(pieces)
         workers = min(embed_threads(), len(batches))
         if workers > 1:
             with ThreadPoolExecutor(workers) as pool:
-                parts = list(pool.map(self._batch, batches))
+                parts = list(pool.map(lambda rows: self._batch([pieces[i] for i in rows]), batches))
         else:
-            parts = [self._batch(b) for b in batches]
+            parts = [self._batch([pieces[i] for i in rows]) for rows in batches]
         out = np.empty((len(texts), parts[0].shape[1]), dtype=np.float32)
-        out[order] = np.concatenate(parts)
+        out[[i for rows in batches for i in rows]] = np.concatenate(parts)
         return out
+
+
+def _by_length(pieces: Sequence[Sequence[int]], budget: int = BATCH_TOKENS) -> list[list[int]]:
+    """Indices of ``pieces`` in batches of similar lengths, each at most ``budget`` pieces once padded (a
+    longer text alone)."""
+    batches: list[list[int]] = []
+    for i in sorted(range(len(pieces)), key=lambda i: len(pieces[i])):
+        if batches and (len(batches[-1]) + 1) * len(pieces[i]) <= budget:
+            batches[-1].append(i)
+        else:
+            batches.append([i])
+    return batches
 
 
 # -------------------------------------------------------------------------------------------------- export

@@ -135,10 +135,12 @@ def _split_front_matter(text: str) -> tuple[str, str] | None:
     return m.group(1), m.group(2)
 
 
-class _FrontMatterLoader(yaml.SafeLoader):
+class _FrontMatterLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     """YAML with only true/false as booleans (as YAML 1.2): ``on``, ``yes``, ``no``, ``off`` stay words.
 
     ``placed: {object: $target, on: $destination}`` must keep its ``on`` key; YAML 1.1 would read it as True.
+    libyaml's parser when PyYAML has it (the resolver and constructor stay PyYAML's, so the values are the
+    same): the pure-Python scanner was most of an entry's parse, a tenth of what indexing it costs.
     """
 
 

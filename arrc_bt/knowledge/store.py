@@ -25,6 +25,7 @@ import json
 import os
 import time
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,8 @@ SCHEMA_VERSION = 3                     # bump when the stored metadata layout ch
 EMBEDDING_FUNCTION_NAME = "arrc_minilm_l6_v2"
 #: Entry fields stored as one JSON string (Chroma metadata values are flat scalars).
 EXTRA_FIELDS = ("params", "aliases", "task", "requires", "cues", "steps", "success", "recovery")
+#: Entries embedded and stored per step of an index (the store writes one while the model embeds the next).
+INDEX_CHUNK = 500
 #: Metadata keys that are hashes over the rest (the record's own, and its vector's), not part of what they hash.
 _SEALS = ("meta_sha", "emb_print")
 
@@ -445,12 +448,23 @@ def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | 
     if ch.refreshed:
         col.update(ids=[e.id for e in ch.refreshed], metadatas=[meta(e, have[e.id].vector) for e in ch.refreshed])
     changed = ch.added + ch.updated + ch.repaired
-    for start in range(0, len(changed), 1000):
-        batch = changed[start:start + 1000]
-        docs = [e.document() for e in batch]
-        vecs = embed(docs)
+
+    def write(batch: list[Entry], docs: list[str], vecs: list[list[float]]) -> None:
         col.upsert(ids=[e.id for e in batch], documents=docs, embeddings=vecs,
                    metadatas=[meta(e, v) for e, v in zip(batch, vecs)])
+
+    # Each chunk is stored while the next is embedded: the store's work (one thread) overlaps the model's.
+    with ThreadPoolExecutor(1) as writer:
+        pending: Future[None] | None = None
+        for start in range(0, len(changed), INDEX_CHUNK):
+            batch = changed[start:start + INDEX_CHUNK]
+            docs = [e.document() for e in batch]
+            vecs = embed(docs)
+            if pending is not None:
+                pending.result()
+            pending = writer.submit(write, batch, docs, vecs)
+        if pending is not None:
+            pending.result()
     return IndexReport(tuple(e.id for e in ch.added), tuple(e.id for e in ch.updated), tuple(ch.deleted),
                        len(entries) - len(changed) - len(ch.refreshed), len(entries), time.perf_counter() - t0,
                        col.name, _location(store, chroma_url), tuple((e.path, w) for e in entries for w in e.warnings),

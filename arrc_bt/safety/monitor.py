@@ -5,12 +5,18 @@
 and joint speeds within the caps (plus ``limits.measurement_tolerance``), gripper load within the force cap,
 gripper and arm faults, and the step/plan timeouts the tree asks about. A finding is a :class:`Violation`;
 the monitor also keeps the run's safety report (peaks, margins, violations, one entry per episode).
+
+Speeds are distance over a window of readings (``limits.speed_window_s``), not one step between two: a servo
+loop that holds for a late tick and then catches up moves the same distance over the window, while one step
+alone reads the catch-up as up to ~30 % over the commanded speed.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import operator
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -58,6 +64,79 @@ GRIPPER_KINDS = frozenset({"gripper_force", "gripper_fault"})
 RATE_KINDS = frozenset({"tcp_speed", "joint_speed", "gripper_force"})
 
 
+class TcpPosition:
+    """The TCP's position (mm) from joint angles: :func:`kinematics.fk`'s chain, position only, in plain floats.
+
+    The monitor needs the position every tick; ``kin.fk`` builds eighteen 4x4 numpy products for the whole pose,
+    which cost more than the tree's tick. This composes the same joint origins (from ``kin.UF850_JOINTS``) as
+    3x3 rotations and translations of Python floats. ``tests/test_safety.py`` holds it equal to ``kin.fk``.
+    """
+
+    def __init__(self, tcp_offset_mm: Vec3):
+        self.offset = tuple(float(v) for v in tcp_offset_mm)
+        self.origins = tuple((tuple(tuple(float(v) for v in row) for row in kin.rpy_to_matrix(j.origin_rpy)),
+                              tuple(float(v) * 1000.0 for v in j.origin_xyz_m)) for j in kin.UF850_JOINTS)
+
+    def __call__(self, q: Any) -> Vec3:
+        q = [float(v) for v in q]
+        if len(q) != 6 or not math.isfinite(sum(q)):
+            kin.fk(q, self.offset)                  # raises the kinematics' own error for a bad reading
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        x = y = z = 0.0
+        for qi, ((a, b, c), (tx, ty, tz)) in zip(q, self.origins):
+            x, y, z = (r00 * tx + r01 * ty + r02 * tz + x, r10 * tx + r11 * ty + r12 * tz + y,
+                       r20 * tx + r21 * ty + r22 * tz + z)
+            # R = R @ O: rows of R times the origin's columns
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+                r00 * a[0] + r01 * b[0] + r02 * c[0], r00 * a[1] + r01 * b[1] + r02 * c[1],
+                r00 * a[2] + r01 * b[2] + r02 * c[2], r10 * a[0] + r11 * b[0] + r12 * c[0],
+                r10 * a[1] + r11 * b[1] + r12 * c[1], r10 * a[2] + r11 * b[2] + r12 * c[2],
+                r20 * a[0] + r21 * b[0] + r22 * c[0], r20 * a[1] + r21 * b[1] + r22 * c[1],
+                r20 * a[2] + r21 * b[2] + r22 * c[2])
+            # R = R @ Rz(q): only the first two columns change
+            cq, sq = math.cos(qi), math.sin(qi)
+            r00, r01 = r00 * cq + r01 * sq, r01 * cq - r00 * sq
+            r10, r11 = r10 * cq + r11 * sq, r11 * cq - r10 * sq
+            r20, r21 = r20 * cq + r21 * sq, r21 * cq - r20 * sq
+        ox, oy, oz = self.offset
+        return (r00 * ox + r01 * oy + r02 * oz + x, r10 * ox + r11 * oy + r12 * oz + y,
+                r20 * ox + r21 * oy + r22 * oz + z)
+
+
+class SpeedWindow:
+    """TCP and joint speeds as distance over the last ``window_s`` of readings.
+
+    The window starts at the newest reading at least ``window_s`` old (or the oldest one while it fills), so
+    it spans at least ``window_s`` once filled: a sustained speed is measured as itself, a late reading's
+    catch-up is averaged with the hold before it. Distances are summed step by step (path length, not the
+    chord), so a curved path is not measured slower than it ran. ``window_s`` 0 is the single step.
+    """
+
+    def __init__(self, window_s: float):
+        self.window_s = window_s
+        self.steps: deque[tuple[float, float, list[float]]] = deque()   # (start time, TCP mm, joint travel rad)
+        self.tcp_mm = 0.0
+        self.joints_rad = [0.0] * 6
+
+    def add(self, start: float, now: float, p0: Vec3, p1: Vec3, q0: tuple[float, ...],
+            q1: tuple[float, ...]) -> tuple[float, list[float]]:
+        """Add the step from the reading at ``start`` to the one at ``now``; the window's TCP speed (mm/s) and
+        each joint's speed (rad/s)."""
+        d, dq = math.dist(p0, p1), list(map(abs, map(operator.sub, q1, q0)))
+        steps = self.steps
+        steps.append((start, d, dq))
+        self.tcp_mm += d
+        self.joints_rad = list(map(operator.add, self.joints_rad, dq))
+        while len(steps) > 1 and steps[1][0] <= now - self.window_s:
+            _, old_mm, old_rad = steps.popleft()
+            self.tcp_mm -= old_mm
+            self.joints_rad = list(map(operator.sub, self.joints_rad, old_rad))
+        if len(steps) == 1:       # a fresh sum: no rounding carried over from steps long gone
+            self.tcp_mm, self.joints_rad = d, dq
+        span = now - steps[0][0]
+        return max(self.tcp_mm, 0.0) / span, [max(v, 0.0) / span for v in self.joints_rad]
+
+
 @dataclass
 class _Episode:
     violation: Violation
@@ -70,7 +149,9 @@ class _Episode:
 class SafetyMonitor:
     """The runtime monitor: call :meth:`update` once per control tick with the measured state.
 
-    Speeds are finite differences between consecutive updates (so call it every tick, at the clock's time).
+    Speeds are distances over the last ``limits.speed_window_s`` of updates (so call it every tick, at the
+    clock's time): a sustained over-speed is flagged within the window plus one period of its onset, sooner the
+    larger it is; a late reading's catch-up, which the window averages with the hold before it, is not.
     ``limits.check_interval_s`` is an upper bound on the spacing of updates: a longer gap is logged and the
     longest one is in the report (it is not a violation: the arm may be at rest while a planner thinks).
     A violation is returned on every tick it holds; the report keeps one entry per episode (a run of
@@ -95,14 +176,19 @@ class SafetyMonitor:
     def __post_init__(self) -> None:
         if self.tcp_offset_mm is None:
             self.tcp_offset_mm = tuple(self.config.gripper.tcp_offset_mm)
-        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._tcp = TcpPosition(self.tcp_offset_mm)
+        ws = self.config.robot.limits.workspace_mm
+        self._box = (tuple(ws.x), tuple(ws.y), tuple(ws.z))
+        self._allowed_mm = bounds.allowance(self.config, realised=True)
+        self._speeds = SpeedWindow(self.config.robot.limits.speed_window_s)
+        self._prev: tuple[float, tuple[float, ...], Vec3] | None = None
         self._active: dict[str, _Episode] = {}
-        self._move_start: np.ndarray | None = None
+        self._move_start: Vec3 | None = None
 
     # -- inputs besides the per-tick state
     def begin_move(self, q: Any) -> None:
         """Mark the start of a motion: the TCP's distance from here is checked against the single-move cap."""
-        self._move_start = kin.fk(np.asarray(q, dtype=float), self.tcp_offset_mm)[:3, 3]
+        self._move_start = self._tcp(q)
 
     def end_move(self) -> None:
         self._move_start = None
@@ -129,11 +215,13 @@ class SafetyMonitor:
             gripper_state: the gripper's state, if a gripper is fitted.
             arm_fault: ``Arm.fault()``.
         """
-        q = np.asarray(q, dtype=float)
-        p = kin.fk(q, self.tcp_offset_mm)[:3, 3]
+        q = tuple(map(float, q))
+        prev = self._prev
+        p = prev[2] if prev is not None and q == prev[1] else self._tcp(q)     # at rest, the same reading
         found = self._faults(now, gripper_state, arm_fault) + self._fence(now, p) + self._rates(now, q, p)
         found += self._gripper_load(now, gripper_state)
-        self._prev = (now, q.copy(), p.copy())
+        if self._prev is None or now > self._prev[0]:     # a repeated time adds no step: the next one spans it
+            self._prev = (now, q, p)
         self.ticks += 1
         self._record(found, now)
         return found[0] if found else None
@@ -150,24 +238,27 @@ class SafetyMonitor:
             found.append(Violation("gripper_fault", 1.0, 0.0, now, f"gripper fault: {gripper_state.fault}"))
         return found
 
-    def _fence(self, now: float, p: np.ndarray) -> list[Violation]:
+    def _fence(self, now: float, p: Vec3) -> list[Violation]:
         """The geometric checks (workspace box, single move): on whatever the safety mode."""
         lim = self.config.robot.limits
         found = []
-        margin = float(lim.workspace_mm.margin(p))
+        (x0, x1), (y0, y1), (z0, z1) = self._box
+        x, y, z = p
+        margin = min(x - x0, x1 - x, y - y0, y1 - y, z - z0, z1 - z)
         self.min_workspace_margin_mm = min(self.min_workspace_margin_mm, margin)
-        breach = bounds.workspace_breach(p, self.config, realised=True)     # the one boundary rule
-        if breach is not None:
-            found.append(Violation("workspace", breach.value, breach.bound, now, breach.text("TCP")))
+        if not margin >= -self._allowed_mm:       # only then can the one boundary rule find a breach (or NaN)
+            breach = bounds.workspace_breach(p, self.config, realised=True)
+            if breach is not None:
+                found.append(Violation("workspace", breach.value, breach.bound, now, breach.text("TCP")))
         if self._move_start is not None:
-            d = float(np.linalg.norm(p - self._move_start))
+            d = math.dist(p, self._move_start)
             if d > lim.max_single_move_mm * self._tolerance:
                 found.append(Violation("single_move", d, lim.max_single_move_mm, now, f"single move {d:.1f} mm "
                                        f"exceeds max_single_move_mm {lim.max_single_move_mm:.1f}"))
         return found
 
-    def _rates(self, now: float, q: np.ndarray, p: np.ndarray) -> list[Violation]:
-        """TCP and joint speeds as finite differences from the previous update; peaks and the longest gap."""
+    def _rates(self, now: float, q: tuple[float, ...], p: Vec3) -> list[Violation]:
+        """TCP and joint speeds over the window (:class:`SpeedWindow`); peaks and the longest gap."""
         if self._prev is None or now <= self._prev[0]:
             return []
         lim = self.config.robot.limits
@@ -176,20 +267,20 @@ class SafetyMonitor:
             self.max_update_gap_s = dt
             if dt > lim.check_interval_s:
                 log.warning("safety monitor not updated for %.3f s (check_interval_s %.3f)", dt, lim.check_interval_s)
-        v_tcp = float(np.linalg.norm(p - self._prev[2])) / dt
-        qd = np.abs(q - self._prev[1]) / dt
-        v_joint = math.degrees(float(np.max(qd)))
+        v_tcp, qd = self._speeds.add(self._prev[0], now, self._prev[2], p, self._prev[1], q)
+        v_joint = math.degrees(max(qd))
         self.peak_tcp_speed_mm_s = max(self.peak_tcp_speed_mm_s, v_tcp)
         self.peak_joint_speed_deg_s = max(self.peak_joint_speed_deg_s, v_joint)
         if self.mode.caps_off:
             return []
         found = []
-        tol = f"(+{lim.measurement_tolerance:.0%} tolerance)"
         if v_tcp > lim.max_tcp_speed_mm_s * self._tolerance:
+            tol = f"(+{lim.measurement_tolerance:.0%} tolerance)"
             found.append(Violation("tcp_speed", v_tcp, lim.max_tcp_speed_mm_s, now, f"TCP speed {v_tcp:.1f} mm/s "
                                    f"exceeds max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s:.1f} {tol}"))
         if v_joint > lim.max_joint_speed_deg_s * self._tolerance:
-            j = int(np.argmax(qd)) + 1
+            tol = f"(+{lim.measurement_tolerance:.0%} tolerance)"
+            j = qd.index(max(qd)) + 1
             found.append(Violation("joint_speed", v_joint, lim.max_joint_speed_deg_s, now, f"J{j} speed "
                                    f"{v_joint:.1f} deg/s exceeds max_joint_speed_deg_s "
                                    f"{lim.max_joint_speed_deg_s:.1f} {tol}"))
@@ -237,7 +328,8 @@ class SafetyMonitor:
             "min_workspace_margin_mm": None if math.isinf(self.min_workspace_margin_mm)
             else round(float(self.min_workspace_margin_mm), 3),
             "caps": {"max_tcp_speed_mm_s": lim.max_tcp_speed_mm_s, "max_joint_speed_deg_s": lim.max_joint_speed_deg_s,
-                     "gripper_max_force": lim.gripper_max_force, "measurement_tolerance": lim.measurement_tolerance},
+                     "gripper_max_force": lim.gripper_max_force, "measurement_tolerance": lim.measurement_tolerance,
+                     "speed_window_s": lim.speed_window_s},
             "caps_off": self.mode.caps_off,
             "ticks": self.ticks,
             "max_update_gap_s": round(float(self.max_update_gap_s), 4),
