@@ -189,7 +189,7 @@ def _check_q(q: ArrayLike) -> np.ndarray:
     q = np.asarray(q, dtype=float).reshape(-1)
     if q.shape != (6,):
         raise ValueError(f"expected 6 joint angles, got shape {q.shape}")
-    if not np.all(np.isfinite(q)):
+    if not np.isfinite(q).all():
         raise ValueError(f"joint angles must be finite, got {q.tolist()}")
     return q
 
@@ -197,25 +197,69 @@ def _check_q(q: ArrayLike) -> np.ndarray:
 # ------------------------------------------------------------------------------------------- FK
 
 
+def _origin_floats(T: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """A joint origin as plain floats: its rotation's three columns, then its translation."""
+    return tuple(tuple(float(v) for v in col) for col in (T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3]))
+
+
+_ORIGIN_FLOATS = tuple(_origin_floats(T) for T in _ORIGINS)
+#: The last few configurations composed, and their frames (read-only). Within one tick the monitor, the
+#: executor and the trace ask for the pose of the same measured joints, between the executor's other poses.
+_RECENT: dict[bytes, np.ndarray] = {}
+_RECENT_MAX = 8
+
+
+def _compose(q: list[float]) -> np.ndarray:
+    """The six joint frames composed in Python floats: (6, 4, 4).
+
+    For one configuration, 4x4 numpy products (two per joint, each a call of a few microseconds) cost more
+    than the arithmetic itself; plain floats give the same frames about three times faster.
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px = py = pz = 0.0
+    out = []
+    for (a, b, z, t), qi in zip(_ORIGIN_FLOATS, q):
+        c, s = math.cos(qi), math.sin(qi)
+        # The joint's x and y axes in its parent frame (the origin's rotation times Rz(qi)); z is the origin's.
+        x0, x1, x2 = c * a[0] + s * b[0], c * a[1] + s * b[1], c * a[2] + s * b[2]
+        y0, y1, y2 = c * b[0] - s * a[0], c * b[1] - s * a[1], c * b[2] - s * a[2]
+        px, py, pz = (r00 * t[0] + r01 * t[1] + r02 * t[2] + px, r10 * t[0] + r11 * t[1] + r12 * t[2] + py,
+                      r20 * t[0] + r21 * t[1] + r22 * t[2] + pz)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+            r00 * x0 + r01 * x1 + r02 * x2, r00 * y0 + r01 * y1 + r02 * y2, r00 * z[0] + r01 * z[1] + r02 * z[2],
+            r10 * x0 + r11 * x1 + r12 * x2, r10 * y0 + r11 * y1 + r12 * y2, r10 * z[0] + r11 * z[1] + r12 * z[2],
+            r20 * x0 + r21 * x1 + r22 * x2, r20 * y0 + r21 * y1 + r22 * y2, r20 * z[0] + r21 * z[1] + r22 * z[2])
+        out.append((r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, 0.0, 0.0, 0.0, 1.0))
+    F = np.array(out).reshape(6, 4, 4)
+    F.setflags(write=False)
+    return F
+
+
+def frame_stack(q: ArrayLike) -> np.ndarray:
+    """:func:`frames` as one read-only (6, 4, 4) array, shared by callers asking for the same joints."""
+    q = _check_q(q)
+    key = q.tobytes()
+    F = _RECENT.get(key)
+    if F is None:
+        F = _compose(q.tolist())
+        if len(_RECENT) >= _RECENT_MAX:
+            _RECENT.clear()
+        _RECENT[key] = F
+    return F
+
+
 def frames(q: ArrayLike) -> list[np.ndarray]:
     """The frame of each joint after its rotation (= the frame of the link it moves), in mm.
 
     ``frames(q)[i][:3, 2]`` is joint i's rotation axis in the base frame; ``frames(q)[5]`` is the flange.
+    The arrays are the caller's own.
     """
-    q = _check_q(q)
-    out = []
-    T = np.eye(4)
-    Rz = np.eye(4)
-    for i in range(6):
-        Rz[:3, :3] = rot_z(q[i])
-        T = T @ _ORIGINS[i] @ Rz
-        out.append(T.copy())
-    return out
+    return list(frame_stack(q).copy())
 
 
 def fk(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
     """4x4 TCP pose (mm) in the base frame; with no offset, the flange."""
-    return frames(q)[5] @ _tool(tcp_offset_mm)
+    return frame_stack(q)[5] @ _tool(tcp_offset_mm)
 
 
 def fk_mdh(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
@@ -235,7 +279,7 @@ def fk_mdh(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarr
 
 def jacobian(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Geometric Jacobian at the TCP in the base frame: rows 0-2 linear (mm/rad), rows 3-5 angular (1)."""
-    fr = frames(q)
+    fr = frame_stack(q)
     p = (fr[5] @ _tool(tcp_offset_mm))[:3, 3]
     J = np.zeros((6, 6))
     for i, F in enumerate(fr):
@@ -315,7 +359,7 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
     every step is bounded by ``_MAX_STEP_RAD`` and clamped into the limits.
     """
     W = np.diag([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
-    e = _error(frames(q)[5] @ tool, target)
+    e = _error(frame_stack(q)[5] @ tool, target)
     cost = _weighted_norm(e)
     lam = 1e-2 * _ROT_WEIGHT_MM**2
     best_q, best_e = q.copy(), e
@@ -331,7 +375,7 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
             if m > _MAX_STEP_RAD:
                 dq *= _MAX_STEP_RAD / m
             q_new = np.clip(q + dq, lo, hi)
-            e_new = _error(frames(q_new)[5] @ tool, target)
+            e_new = _error(frame_stack(q_new)[5] @ tool, target)
             c_new = _weighted_norm(e_new)
             if c_new < cost:
                 q, e, cost = q_new, e_new, c_new
@@ -396,7 +440,7 @@ def ik(
     tool = _tool(tcp_offset_mm)
     q = np.clip(seed, lo, hi)
     if _out_of_reach(target, tool):
-        pos_err, rot_err = _errors(_error(frames(q)[5] @ tool, target))
+        pos_err, rot_err = _errors(_error(frame_stack(q)[5] @ tool, target))
         return IKResult(seed.copy(), False, pos_err, rot_err,
                         f"target out of reach: the wrist centre would be beyond {_MAX_SHOULDER_TO_WRIST_MM:.0f} mm "
                         f"from the shoulder (error from the seed {pos_err:.1f} mm / {rot_err:.1f} deg)")

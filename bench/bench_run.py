@@ -10,14 +10,16 @@ is the same command embedding with sentence-transformers (``ARRC_EMBEDDING=refer
 before the ONNX path); the two are run in alternation on the same warm store, so load on the machine lands
 on both. *Cold* is a fresh store (the 48 entries embedded first; the ONNX export itself is cached per user).
 Phases come from each run's ``summary.json``; the sim/wall ratio is simulated seconds per wall second of
-execution. CPU seconds (user + system of the child) are printed too: on a busy machine they show what the
-run itself costs.
+execution, sim/CPU the same per CPU second the execution stage cost the run's process (all its threads: what
+the twin would give on a machine to itself). CPU seconds (user + system of the child) are printed too: on a
+busy machine they show what the run itself costs.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import resource
@@ -31,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 ARRC = [sys.executable, "-m", "arrc_bt.cli"]
 INSTRUCTION = "pick up the screwdriver and place it on the tray"
-PHASES = ["startup_s", "planner_setup_s", "retrieval_s", "planning_s", "compile_s", "execution_s"]
+PHASES = ["startup_s", "planner_setup_s", "retrieval_s", "planning_s", "compile_s", "execution_s", "execution_cpu_s"]
 FIRST_TICK = re.compile(r"\btick\s+1\b")
 
 
@@ -60,7 +62,8 @@ def one_run(store: Path, record: Path, reference: bool = False) -> dict:
     summary = json.loads((record / "summary.json").read_text())
     row = {k: summary["timings_s"].get(k, 0.0) for k in PHASES}
     row.update(process=wall, first_tick=first, cpu=_child_cpu() - cpu0, sim_time_s=summary["sim_time_s"],
-               sim_per_wall=summary["sim_time_s"] / max(1e-9, summary["timings_s"]["execution_s"]))
+               sim_per_wall=summary["sim_time_s"] / max(1e-9, summary["timings_s"]["execution_s"]),
+               sim_per_cpu=summary["sim_time_s"] / row["execution_cpu_s"] if row["execution_cpu_s"] > 0 else math.nan)
     return row
 
 
@@ -87,6 +90,8 @@ def main() -> None:
           f"{cold['sim_time_s']:>12.2f}")
     print(f"{'sim/wall in exec':<18}{med['onnx']['sim_per_wall']:>12.2f}{med['reference']['sim_per_wall']:>15.2f}"
           f"{cold['sim_per_wall']:>12.2f}")
+    print(f"{'sim/CPU in exec':<18}{med['onnx']['sim_per_cpu']:>12.2f}{med['reference']['sim_per_cpu']:>15.2f}"
+          f"{cold['sim_per_cpu']:>12.2f}")
     print("targets: first tick <= 3 s, whole demo <= 9 s, the twin >= 15x real time")
     if args.json:
         Path(args.json).write_text(json.dumps({"onnx": med["onnx"], "reference": med["reference"], "cold": cold,

@@ -56,6 +56,9 @@ def _ok(met: bool) -> str:
 def rows(c: dict, k: dict, r: dict) -> list[tuple[str, str, str, str, str, str]]:
     """(what, figure, anchor, target, met, reproduce) for every figure."""
     on, ref, cold = r["onnx"], r["reference"], r["cold"]
+    # RESULTS.json from before bench_compile measured CPU time per tick: those figures show as nan, not met.
+    c = {key: float("nan") for key in ("runner_tick_cpu_us", "runner_share_cpu", "runner_monitor_cpu_us",
+                                       "runner_monitor_share_cpu")} | c
     run = "`.venv/bin/python bench/bench_run.py`"
     kb = "`.venv/bin/python bench/bench_kb.py`"
     comp = "`.venv/bin/python bench/bench_compile.py`"
@@ -71,6 +74,9 @@ def rows(c: dict, k: dict, r: dict) -> list[tuple[str, str, str, str, str, str]]
          f"(first tick {cold['first_tick']:.2f} s)", "", "", "", run),
         ("the twin during execution", f"{on['sim_per_wall']:.1f}× real time ({on['sim_time_s']:.1f} s simulated)",
          "", "≥ 15×", _ok(on["sim_per_wall"] >= 15.0), run),
+        ("  the same per CPU second of execution (independent of the machine's load)",
+         f"{on.get('sim_per_cpu', float('nan')):.1f}× ({on.get('execution_cpu_s', float('nan')):.1f} CPU-s)",
+         "", "", "", run),
         ("ONNX vs sentence-transformers, whole knowledge base", f"worst cosine {k['kb_worst_cosine']:.7f}", "",
          "≥ 0.99999", _ok(k["kb_worst_cosine"] >= 0.99999), kb),
         ("recall@5, labelled set (hybrid)", f"{k['recall5']:.3f}", f"{k['recall5_reference']:.3f} (torch queries)",
@@ -90,11 +96,13 @@ def rows(c: dict, k: dict, r: dict) -> list[tuple[str, str, str, str, str, str]]
         ("tick of the compiled 20-step tree", f"{c['tick_compiled_us']:.0f} µs",
          f"{c['tick_anchor_us']:.0f} µs (py_trees Timeout/Retry/EternalGuard)", "≤ 1.2×",
          _ok(c["tick_ratio"] <= 1.2) + f" ({c['tick_ratio']:.2f}×)", comp),
-        (f"tick loop, longest plan ({c['longest_steps']} steps): tree + snapshot detection",
-         f"{c['runner_tick_us']:.0f} µs = {c['runner_share'] * 100:.2f} % of {c['period_ms']:.1f} ms", "", "≤ 1 %",
-         _ok(c["runner_share"] <= 0.01), comp),
-        ("  the same with the safety monitor's check", f"{c['runner_monitor_us']:.0f} µs = "
-         f"{c['runner_monitor_share'] * 100:.2f} %", "", "", "", comp),
+        (f"tick loop, longest plan ({c['longest_steps']} steps): tree + snapshot detection, CPU per tick",
+         f"{c['runner_tick_cpu_us']:.0f} µs = {c['runner_share_cpu'] * 100:.2f} % of {c['period_ms']:.1f} ms "
+         f"(wall {c['runner_tick_us']:.0f} µs = {c['runner_share'] * 100:.2f} %)", "", "≤ 1 %",
+         _ok(c["runner_share_cpu"] <= 0.01), comp),
+        ("  the same with the safety monitor's check (the arm moving)", f"{c['runner_monitor_cpu_us']:.0f} µs = "
+         f"{c['runner_monitor_share_cpu'] * 100:.2f} % (wall {c['runner_monitor_us']:.0f} µs = "
+         f"{c['runner_monitor_share'] * 100:.2f} %)", "", "≤ 1 %", _ok(c["runner_monitor_share_cpu"] <= 0.01), comp),
     ]
 
 

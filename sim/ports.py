@@ -133,13 +133,11 @@ class SimArm:
         self._tau = [float(t) for t in max_torque_nm]
         self._period = float(control_period_s)
         self._dt = 1.0 / physics_hz
-        self._kp, self._kd = position_gain, velocity_gain
         self._max_err = float(max_following_error_rad)
+        self._gains = ([position_gain] * 6, [velocity_gain] * 6)
         self._fault: str | None = None
         q = self.joint_positions()
-        self._from = q.copy()        # interpolation start (the setpoint in force before the last command)
-        self._goal = q.copy()        # the last commanded setpoint
-        self._since = 0.0            # sim seconds since the last command
+        self._hold(q, q, 0.0)
 
     # --- the port
     def joint_positions(self) -> np.ndarray:
@@ -171,14 +169,14 @@ class SimArm:
             self._set_fault(f"speed limit: J{i + 1} setpoint jumps {step[i]:.4f} rad in {dt:.3f} s "
                             f"({step[i] / dt:.2f} rad/s > {self._vmax:.2f} rad/s)")
             return
-        self._from, self._goal, self._since = start, q.copy(), 0.0
+        self._hold(start, q, 0.0)
 
     def fault(self) -> str | None:
         return self._fault
 
     def stop(self) -> None:
         q = self.joint_positions()
-        self._from, self._goal, self._since = q.copy(), q.copy(), self._period
+        self._hold(q, q, self._period)
 
     # --- beyond the port
     def clear_fault(self) -> None:
@@ -195,29 +193,43 @@ class SimArm:
         self._fault = reason
         self.stop()
 
-    def _current_target(self) -> np.ndarray:
+    def _hold(self, start: np.ndarray, goal: np.ndarray, since: float) -> None:
+        """Interpolate from ``start`` (the setpoint in force before the last command) to ``goal`` (the last
+        commanded setpoint), ``since`` sim seconds after the command. Kept as floats too: :meth:`apply` runs
+        every physics step, where numpy's per-call cost on six numbers outweighs the arithmetic."""
+        self._from, self._goal, self._since = np.array(start, dtype=float), np.array(goal, dtype=float), since
+        self._from_f, self._goal_f = self._from.tolist(), self._goal.tolist()
+
+    def _target(self) -> list[float]:
         f = min(1.0, self._since / self._period) if self._period > 0 else 1.0
-        return self._from + (self._goal - self._from) * f
+        return [a + (b - a) * f for a, b in zip(self._from_f, self._goal_f)]
+
+    def _current_target(self) -> np.ndarray:
+        return np.array(self._target())
 
     def _reset(self, q: np.ndarray) -> None:
-        self._from, self._goal, self._since = q.copy(), q.copy(), self._period
+        self._hold(q, q, self._period)
 
-    def apply(self) -> None:
-        """Before one physics step: check the following error, send the interpolated target to the motors."""
+    def apply(self, states: Sequence[Sequence[float]] | None = None) -> None:
+        """Before one physics step: check the following error, send the interpolated target to the motors.
+
+        ``states``: the six joints' ``getJointStates`` of this step, when the caller has read them already.
+        """
         if self._fault is None:
-            err = np.abs(self.joint_positions() - self._current_target())
-            i = int(np.argmax(err))
+            if states is None:
+                states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
+            err = [abs(st[0] - t) for st, t in zip(states, self._target())]
+            i = max(range(6), key=err.__getitem__)
             if err[i] > self._max_err:
                 self._set_fault(f"collision: J{i + 1} is {math.degrees(err[i]):.1f} deg behind its setpoint "
                                 f"(limit {math.degrees(self._max_err):.1f} deg); the arm is blocked")
         self._since += self._dt
-        target = self._current_target()
+        target = self._target()
         moving = self._since < self._period
-        vel = (self._goal - self._from) / self._period if moving else np.zeros(6)
+        vel = [(b - a) / self._period for a, b in zip(self._from_f, self._goal_f)] if moving else [0.0] * 6
         pb.setJointMotorControlArray(
-            self._b, self._j, pb.POSITION_CONTROL, targetPositions=target.tolist(),
-            targetVelocities=vel.tolist(), forces=self._tau, positionGains=[self._kp] * 6,
-            velocityGains=[self._kd] * 6, physicsClientId=self._c)
+            self._b, self._j, pb.POSITION_CONTROL, targetPositions=target, targetVelocities=vel, forces=self._tau,
+            positionGains=self._gains[0], velocityGains=self._gains[1], physicsClientId=self._c)
 
 
 # -------------------------------------------------------------------------------------------- gripper
@@ -303,8 +315,12 @@ class SimGripper:
         self._target_mm = self._setpoint_mm = w
         self._load = 0.0
 
-    def apply(self) -> None:
-        """Before one physics step: ramp the goal width, drive both fingers, update the load reading."""
+    def apply(self, states: Sequence[Sequence[float]] | None = None) -> None:
+        """Before one physics step: ramp the goal width, drive both fingers, update the load reading.
+
+        ``states``: the two fingers' ``getJointStates`` of this step, when the caller has read them already
+        (the motor force they report is the last step's either way).
+        """
         step = self._speed_mm_s * self._dt
         d = self._target_mm - self._setpoint_mm
         self._setpoint_mm = self._target_mm if abs(d) <= step else self._setpoint_mm + math.copysign(step, d)
@@ -313,7 +329,8 @@ class SimGripper:
             self._b, self._f, pb.POSITION_CONTROL, targetPositions=[half_m, half_m],
             forces=[self._force_n, self._force_n], positionGains=[0.2, 0.2], velocityGains=[1.0, 1.0],
             physicsClientId=self._c)
-        states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+        if states is None:
+            states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
         applied = 0.5 * (abs(states[0][3]) + abs(states[1][3])) / self._cfg.sdk_force_to_n
         a = self._dt / (self._LOAD_TAU_S + self._dt)
         self._load += a * (applied - self._load)

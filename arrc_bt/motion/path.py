@@ -15,10 +15,9 @@ Vec3 = tuple[float, float, float]
 
 def jacobian(q: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
     """:func:`arrc_bt.kinematics.jacobian`, vectorised (the planners call it thousands of times per move)."""
-    fr = kin.frames(q)
-    F = np.stack(fr)
+    F = kin.frame_stack(q)
     z = F[:, :3, 2]
-    p = fr[5][:3, :3] @ np.asarray(tcp_offset_mm, dtype=float) + fr[5][:3, 3]
+    p = F[5, :3, :3] @ np.asarray(tcp_offset_mm, dtype=float) + F[5, :3, 3]
     r = p - F[:, :3, 3]
     J = np.empty((6, 6))
     J[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
@@ -108,6 +107,9 @@ class LinePath:
                                   limit="singularity")
             ms[k] = np.linalg.solve(J, self.twist)
         self.s_grid, self.q_grid, self.m_grid, self.h = s, qs, ms, s[1] - s[0]
+        # The Hermite cubic of each interval as power coefficients in u (one multiply-add per power per tick).
+        hm0, hm1, dq = self.h * ms[:-1], self.h * ms[1:], qs[1:] - qs[:-1]
+        self._coef = (qs[:-1], hm0, 3 * dq - 2 * hm0 - hm1, hm0 + hm1 - 2 * dq)
         # Interpolation check at the midpoints, where a cubic's error peaks.
         mid = (s[:-1] + s[1:]) / 2.0
         qm = self.q(mid)
@@ -135,13 +137,16 @@ class LinePath:
 
     def q(self, s: Any) -> np.ndarray:
         """Joints (rad) at path position(s) ``s``: shape (6,) for a scalar, (n, 6) for an array."""
-        scalar = np.ndim(s) == 0
+        a, b, c, d = self._coef
+        if np.ndim(s) == 0:
+            # One sample per control tick: the interval and its parameter in plain floats.
+            x = min(max(float(s), 0.0), self.S) / self.h
+            k = min(int(x), len(a) - 1)
+            u = x - k
+            return ((d[k] * u + c[k]) * u + b[k]) * u + a[k]
         k, u = self._seg(np.atleast_1d(s))
         u = u[:, None]
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        out = (h00 * self.q_grid[k] + h10 * self.h * self.m_grid[k]
-               + h01 * self.q_grid[k + 1] + h11 * self.h * self.m_grid[k + 1])
-        return out[0] if scalar else out
+        return ((d[k] * u + c[k]) * u + b[k]) * u + a[k]
 
     def dq(self, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """First and second derivatives dq/ds (rad/mm) and d2q/ds2 at path positions ``s`` (arrays)."""

@@ -1,0 +1,107 @@
+"""The twin's fast paths compute what the plain definitions compute (speed itself is measured in bench/).
+
+- Forward kinematics composed in floats and shared between callers of the same joints equals the chain of
+  4x4 products it replaced, and what a caller gets is its own to change.
+- A straight path's joints from power coefficients equal its cubic Hermite interpolant, per tick and in bulk.
+- The arm and gripper controllers, given the joint states their robot read in one call, send the same
+  motor commands as when each reads its own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from arrc_bt import kinematics as kin
+
+
+def _frames_by_products(q: np.ndarray) -> list[np.ndarray]:
+    out, T = [], np.eye(4)
+    for j, qi in zip(kin.UF850_JOINTS, q):
+        origin = np.eye(4)
+        origin[:3, :3] = kin.rpy_to_matrix(j.origin_rpy)
+        origin[:3, 3] = np.asarray(j.origin_xyz_m) * 1000.0
+        Rz = np.eye(4)
+        Rz[:3, :3] = kin.rot_z(qi)
+        T = T @ origin @ Rz
+        out.append(T)
+    return out
+
+
+def test_fk_equals_the_chain_of_joint_transforms_and_callers_own_their_frames():
+    rng = np.random.default_rng(7)
+    offset = (3.0, -2.0, 172.0)
+    for q in rng.uniform(kin.JOINT_LIMITS_RAD[:, 0], kin.JOINT_LIMITS_RAD[:, 1], size=(300, 6)):
+        ref = _frames_by_products(q)
+        got = kin.frames(q)
+        assert max(float(np.abs(a - b).max()) for a, b in zip(got, ref)) < 1e-9
+        tool = np.eye(4)
+        tool[:3, 3] = offset
+        assert np.abs(kin.fk(q, offset) - ref[5] @ tool).max() < 1e-9
+        # Asked again for the same joints (served from the shared result): a caller's change to its copy and
+        # to the pose it got must not reach anyone else.
+        got[5][:3, 3] += 1000.0
+        pose = kin.fk(q)
+        pose[:3, 3] += 1000.0
+        assert np.abs(kin.frames(q)[5] - ref[5]).max() < 1e-9
+        assert np.abs(kin.fk(q) - ref[5]).max() < 1e-9
+    with pytest.raises(ValueError, match="finite"):
+        kin.fk([0.0, 0.0, math.nan, 0.0, 0.0, 0.0])
+
+
+def test_straight_path_joints_per_tick_equal_the_hermite_interpolant():
+    from arrc_bt.motion.path import LinePath
+
+    q0 = np.radians([5.0, -20.0, -60.0, 10.0, 80.0, -15.0])
+    offset = (0.0, 0.0, 172.0)
+    T0 = kin.fk(q0, offset)
+    T1 = T0 @ kin.pose((90.0, -140.0, 60.0), (0.0, 0.0, 25.0))
+    path = LinePath(T0, T1, q0, offset, 100.0)
+    s = np.concatenate([[-3.0, 0.0], np.random.default_rng(3).uniform(0.0, path.S, 200), [path.S, path.S + 4.0]])
+    k = np.minimum((np.clip(s, 0.0, path.S) / path.h).astype(int), len(path.s_grid) - 2)
+    u = ((np.clip(s, 0.0, path.S) - path.s_grid[k]) / path.h)[:, None]
+    hermite = ((2 * u**3 - 3 * u**2 + 1) * path.q_grid[k] + (u**3 - 2 * u**2 + u) * path.h * path.m_grid[k]
+               + (-2 * u**3 + 3 * u**2) * path.q_grid[k + 1] + (u**3 - u**2) * path.h * path.m_grid[k + 1])
+    assert np.abs(path.q(s) - hermite).max() < 1e-12
+    assert max(float(np.abs(path.q(float(x)) - h).max()) for x, h in zip(s, hermite)) < 1e-12
+    assert np.abs(path.q(0.0) - q0).max() < 1e-12
+    assert np.abs(kin.fk(path.q(path.S), offset)[:3, 3] - T1[:3, 3]).max() < 0.06
+
+
+def test_controllers_given_the_states_read_once_command_what_they_would_read_themselves(monkeypatch):
+    pb = pytest.importorskip("pybullet")
+    from arrc_bt.config import load_config
+    from arrc_bt.sim.robot import load_robot
+
+    cfg = load_config()
+    sent: dict[int, list] = {}
+    real = pb.setJointMotorControlArray
+
+    def record(*args, **kw):
+        sent.setdefault(kw["physicsClientId"], []).append((args[1:], kw))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(pb, "setJointMotorControlArray", record)
+    clients = [pb.connect(pb.DIRECT) for _ in range(2)]
+    try:
+        robots = [load_robot(c, cfg) for c in clients]
+        home = np.radians(cfg.robot.poses.home_joints_deg)
+        for robot in robots:
+            robot.arm.command_joints(home + np.radians([2.0, -1.0, 1.5, 0.0, 1.0, -2.0]))
+            robot.gripper.command(40.0, 1000, 200)
+        for _ in range(12):
+            robots[0].apply_controls()                      # one read of all eight joints
+            robots[1].arm.apply()                           # each port reading its own
+            robots[1].gripper.apply()
+            for c in clients:
+                pb.stepSimulation(physicsClientId=c)
+        a, b = ([(args, {k: v for k, v in kw.items() if k != "physicsClientId"}) for args, kw in sent[c]]
+                for c in clients)
+        assert len(a) == 24 and a == b
+        assert robots[0].gripper.state() == robots[1].gripper.state()
+        assert np.array_equal(robots[0].arm.joint_positions(), robots[1].arm.joint_positions())
+    finally:
+        for c in clients:
+            pb.disconnect(physicsClientId=c)
