@@ -34,7 +34,35 @@ if TYPE_CHECKING:
     from arrc_bt.safety import GraspMonitor, SafetyMode, SafetyMonitor, ToolEnvelope
     from arrc_bt.world import ObjectEstimate, WorldModel
 
-__all__ = ["CellExecutor"]
+__all__ = ["CONTACT_KINDS", "CellExecutor"]
+
+#: How many of an object's grasps (best first) are tried for one whose descent clears the neighbours.
+_GRASP_OPTIONS = 8
+
+
+def _flip(T: np.ndarray) -> np.ndarray:
+    """The same grasp with the jaws turned half a turn (a parallel gripper is symmetric)."""
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
+    return out
+
+
+def _yaw_deg(T: np.ndarray) -> float:
+    return math.degrees(math.atan2(T[1, 0], T[0, 0]))
+
+
+#: The actions whose moves mean to touch their target (the object grasped, or placed onto): the swept-volume
+#: check leaves that object out while they run.
+CONTACT_KINDS = frozenset({"DESCEND_TO_GRASP", "CLOSE_GRIPPER", "PLACE_ON"})
+
+
+def _unseen_near(hm: Any, xy_path: np.ndarray, reach_mm: float) -> bool:
+    """Whether the height map has not seen some of the table within ``reach_mm`` of the polyline."""
+    from arrc_bt.safety.collision import _distance_to_path
+
+    gx, gy = hm.cell_centres()
+    near = _distance_to_path(np.c_[gx.ravel(), gy.ravel()], xy_path) <= reach_mm
+    return bool(np.any(~hm.known.ravel()[near]))
 
 
 class CellExecutor:
@@ -75,6 +103,9 @@ class CellExecutor:
         self.coverage: Any = None    # the scans' arrc_bt.coverage.CoverageMap, built by the first scan of the run
         self.grasp_choice: dict[str, np.ndarray] = {}   # label -> grasp in the object frame a regrasp chose
         self.placed: dict[str, np.ndarray] = {}         # label -> its frame where PLACE_ON set it down this run
+        self.current: tuple[str, Step | None] | None = None   # the kind and step of the action running now
+        self._tool_cache: tuple[Any, Any] | None = None        # the swept-volume tool model at the last opening
+        self._obstacles_cache: tuple[Any, Any] | None = None   # the known world as of the last check, and its key
 
     # ---------------------------------------------------------------------------------- factory and gate
 
@@ -86,7 +117,12 @@ class CellExecutor:
         if script is None:           # only an action with variants may have none: the compiler runs those
             raise KeyError(f"action {kind!r} has no script of its own: compile its step, which runs its variants "
                            "(a fallback of their kinds) instead of asking the factory for it")
-        return ScriptAction(kind, lambda: script(self, step), self.hold)
+        return ScriptAction(kind, lambda: self._begin(kind, step, script), self.hold)
+
+    def _begin(self, kind: str, step: Step | None, script: Callable[[CellExecutor, Any], Script]) -> Script:
+        """Note which action runs (the swept-volume check leaves out what its step means to touch), then run it."""
+        self.current = (kind, step)
+        return script(self, step)
 
     def precheck(self, step: Step) -> str | None:
         fault = self.cell.arm.fault()
@@ -189,12 +225,12 @@ class CellExecutor:
         """Reach ``goal`` from above: rise to a clear height, travel level, then go straight down.
 
         The clear height keeps the fingers, and a held object hanging below them, ``travel_clearance_mm`` above
-        the top of every object the world model knows (stale ones included: being cautious is cheap). A
-        diagonal move toward a low target could sweep the wrist or the load through a tall neighbour;
-        this path cannot.
+        the top of everything known near the path (:meth:`clear_height`). A diagonal move toward a low target
+        could sweep the wrist or the load through a tall neighbour; this path cannot, and every leg of it
+        passes the swept-volume check before it starts.
         """
         here = self.tcp()
-        travel_z = max(here[2, 3], goal[2, 3], self.clear_height())
+        travel_z = max(here[2, 3], goal[2, 3], self.clear_height(np.array([here[:2, 3], goal[:2, 3]])))
         level = self.settings.min_rise_mm
         if travel_z > here[2, 3] + level:
             up = here.copy()
@@ -222,17 +258,46 @@ class CellExecutor:
             label = what if legs == 1 else f"{what} ({i}/{legs})"
             yield from self.move(self.gated_line(leg, speed), label)
 
-    def clear_height(self) -> float:
-        """TCP height at which nothing worn or carried can touch an object on the table; capped below the ceiling.
+    def clear_height(self, xy_path: np.ndarray | None = None) -> float:
+        """TCP height at which nothing worn or carried can touch what stands near ``xy_path`` (a polyline of TCP
+        x/y; None: anywhere on the table); capped below the ceiling.
 
-        Objects not (yet) observed count too: a scan that stopped once it saw its target has not mapped
-        the table, so the tallest object in the library bounds what may stand anywhere.
+        What stands there is the highest of: the tagged objects and the height map's obstacles within the tool's
+        reach of the path (:meth:`Obstacles.clear_top <arrc_bt.safety.collision.Obstacles.clear_top>`), and,
+        where the map has not seen the path, the tallest object of the library (a scan that stopped once it saw
+        its target has not mapped the table). When even the ceiling does not clear it, the swept-volume check
+        of the travel refuses it, naming the obstacle.
         """
-        tops = [row["position_mm"][2] for row in self.world.summary(self.now())]
         tallest = max((spec.height_mm() for spec in self.objects.objects.values()), default=0.0)
-        tops.append(self.floor_z_mm + tallest)
+        reach = self._tool_reach_mm()
+        hm = self.world.height_map
+        if xy_path is None or hm is None:
+            tops = [row["position_mm"][2] for row in self.world.summary(self.now())]
+            tops.append(self.floor_z_mm + tallest)
+        else:
+            tops = [self.obstacles().clear_top(np.asarray(xy_path, dtype=float), reach)]
+            if _unseen_near(hm, np.asarray(xy_path, dtype=float), reach):
+                tops.append(self.floor_z_mm + tallest)
         clearance = self.settings.travel_clearance_mm
         return min(max(tops) + clearance + self.held_below_mm(), self.ceiling_z_mm)
+
+    def _tool_reach_mm(self) -> float:
+        """How far from the TCP axis the gripper, its camera and a held object reach (x/y)."""
+        geo = self.config.gripper.geometry
+        mount = self.config.camera.hand_eye.xyz_mm
+        body = math.hypot(geo.body_size_mm[0] / 2, geo.body_size_mm[1] / 2)
+        camera = math.hypot(abs(mount[0]) + geo.camera_size_mm[0] / 2, geo.camera_size_mm[1] / 2)
+        held, h = 0.0, self.state.held
+        if h is not None and h.label in self.objects:
+            spec = self.spec(h.label)
+            if h.in_tcp is not None:                 # its corners as the grasp holds them, from the TCP axis
+                corners = np.concatenate([p.corners_mm() for p in spec.all_parts()]) @ h.in_tcp[:3, :3].T \
+                    + h.in_tcp[:3, 3]
+                held = float(np.max(np.hypot(corners[:, 0], corners[:, 1])))
+            else:                                    # not known how it sits: its whole length either way
+                lo, hi = spec.bounds_mm()
+                held = float(np.linalg.norm(hi[:2] - lo[:2]))
+        return max(body, camera, held)
 
     @property
     def ceiling_z_mm(self) -> float:
@@ -252,6 +317,7 @@ class CellExecutor:
         frame = self.cell.camera.capture()
         self.frames += 1
         observations = self.perception.observe(frame)
+        self._map_depth(frame)
         if self.held:
             observations = [o for o in observations if o.label != self.held]
         self.world.update(observations)
@@ -307,10 +373,60 @@ class CellExecutor:
     def grasp_pose(self, label: str, est: ObjectEstimate) -> np.ndarray:
         """The top-down grasp of ``label``: of the two jaw yaws 180° apart (a parallel gripper is
         symmetric), the one that puts the eye-in-hand camera over the tag, so the look from the hover
-        pose can confirm the object; when both see it as well, the one nearer the current yaw."""
-        T = self.object_pose(label, est) @ self.grasp_in_object(label)
-        flipped = T.copy()
-        flipped[:3, :3] = T[:3, :3] @ kin.rot_z(math.pi)
+        pose can confirm the object; when both see it as well, the one nearer the current yaw.
+
+        Only grasps whose straight descent clears the neighbours (:meth:`descent_clears`) are chosen from, the
+        best of the object's grasps first; when none clears, the best is kept and the descent's swept-volume
+        check refuses it, naming what is in the way.
+        """
+        T_obj = self.object_pose(label, est)
+        options = [T_obj @ g for g in self._grasp_options(label)]
+        pairs = [(T, _flip(T)) for T in options]
+        for T, flipped in pairs:
+            clear = [G for G in (T, flipped) if self.descent_clears(label, G, T_obj)]
+            if len(clear) == 2:
+                return self._prefer(T, flipped, est)
+            if clear:
+                if T is not options[0]:
+                    self.context.events.emit("grasp_clears", target=label, yaw_deg=round(_yaw_deg(clear[0]), 1))
+                return clear[0]
+        T, flipped = pairs[0]
+        return self._prefer(T, flipped, est)
+
+    def _grasp_options(self, label: str) -> list[np.ndarray]:
+        """The grasps of ``label`` to choose from (object frame): a regrasp's choice alone, else the feasible ones
+        from its shape, best first (at most ``_GRASP_OPTIONS``)."""
+        from arrc_bt import grasping
+
+        if label in self.grasp_choice:
+            return [self.grasp_choice[label]]
+        best = self.grasp_in_object(label)
+        rest = [g.in_object for g in grasping.grasps(self.spec(label), self.config) if g.feasible]
+        return [best, *[G for G in rest if not np.allclose(G, best)][:_GRASP_OPTIONS - 1]]
+
+    def descent_clears(self, label: str, grasp: np.ndarray, T_obj: np.ndarray) -> bool:
+        """Whether the gripper, jaws open as this grasp needs, can come straight down onto ``grasp`` from above
+        the object's top without touching a neighbour (the table, tagged objects, the height map; ``label``
+        itself left out)."""
+        from arrc_bt import grasping
+        from arrc_bt.safety.collision import tool_contact
+
+        world = self.obstacles(contact={label})
+        if not world.solids and world.obstacle_grid() is None:
+            return True
+        need = grasping.check(self.spec(label), np.linalg.inv(T_obj) @ grasp, self.config).opening_mm
+        width = min(self.config.gripper.stroke_mm[1],
+                    max(float(self.cell.gripper.state().width_mm), need + self.settings.jaw_margin_mm))
+        rise = self.spec(label).height_mm() + self.config.gripper.finger_below_tcp_mm
+        poses = []
+        for dz in np.linspace(rise, 0.0, max(2, math.ceil(rise / 8.0) + 1)):
+            P = grasp.copy()
+            P[2, 3] += dz
+            poses.append(P)
+        return tool_contact(np.array(poses), self._tool_at(width), world) is None
+
+    def _prefer(self, T: np.ndarray, flipped: np.ndarray, est: ObjectEstimate) -> np.ndarray:
+        """Of two symmetric grasps, the one with the camera over the tag, else the one nearer the current yaw."""
         here = self.tcp()
 
         def camera_to_tag(G: np.ndarray) -> float:
@@ -376,7 +492,7 @@ class CellExecutor:
             if np.linalg.norm(goal[:3, 3] - here[:3, 3]) < near_mm and turn < near_rad:
                 return HoldTrajectory(q, self.offset)   # already there: servo settling, not a move
             return gate_linear(q, goal, self.config, speed, self.offset, envelope=self.envelope(),
-                               floor_z_mm=self.floor_z_mm, mode=self.mode)
+                               floor_z_mm=self.floor_z_mm, mode=self.mode, swept=self.swept())
 
         return plan
 
@@ -384,7 +500,99 @@ class CellExecutor:
         from arrc_bt.safety import gate_joint
 
         return lambda q: gate_joint(q, np.asarray(q_goal, dtype=float), self.config, speed_deg_s, self.offset,
-                                    envelope=self.envelope(), floor_z_mm=self.floor_z_mm, mode=self.mode)
+                                    envelope=self.envelope(), floor_z_mm=self.floor_z_mm, mode=self.mode,
+                                    swept=self.swept())
+
+    # --------------------------------------------------------------------------- collision awareness
+
+    def swept(self) -> Callable[[Any], None]:
+        """The swept-volume check of a planned trajectory against the known world, as things stand now."""
+        from arrc_bt.safety.collision import check_swept
+
+        return lambda traj: check_swept(traj, self.offset, self.tool(), self.obstacles())
+
+    def tool(self) -> Any:
+        """The gripper at its jaw opening, with the held object where the grasp put it
+        (:class:`~arrc_bt.safety.collision.ToolModel`)."""
+        held = self.state.held
+        hold = None
+        if held is not None and held.in_tcp is not None and held.label in self.objects:
+            hold = (held.label, self.spec(held.label), held.in_tcp)
+        return self._tool_at(float(self.cell.gripper.state().width_mm), hold)
+
+    def _tool_at(self, width_mm: float, hold: Any = None) -> Any:
+        from arrc_bt.safety.collision import ToolModel
+
+        width = round(width_mm, 1)
+        key = (width, None if hold is None else (hold[0], hold[2].tobytes()))
+        if self._tool_cache is None or self._tool_cache[0] != key:
+            self._tool_cache = (key, ToolModel.build(self.config, width, hold))
+        return self._tool_cache[1]
+
+    def contact_labels(self) -> set[str]:
+        """The objects the running step means to touch: what it grasps, or places onto."""
+        if self.current is None:
+            return set()
+        kind, step = self.current
+        if kind not in CONTACT_KINDS:
+            return set()
+        target = step.target if step is not None else None
+        return {label for label in (target, self.state.grasping) if label}
+
+    def obstacles(self, contact: set[str] | None = None) -> Any:
+        """The known world a move is checked against (:class:`~arrc_bt.safety.collision.Obstacles`): the table,
+        the tagged objects at their estimates (stale ones too) and where this run placed objects, the height map's
+        cells these do not account for; the held object and the step's contact objects are not obstacles."""
+        from arrc_bt.manipulation import manipulation
+        from arrc_bt.safety.collision import Obstacles
+
+        contact, held = (self.contact_labels() if contact is None else contact), self.held
+        now = self.now()
+        poses = {label: T for label, T in self.placed.items() if label != held}
+        for label in self.world.labels():
+            est = self.world.estimate(label, now)
+            if est is not None and label in self.objects and self.objects[label].tag is not None:
+                poses[label] = self.object_pose(label, est)
+        picked = self.state.target(held).pose if held else None
+        hm = self.world.height_map
+        key = (tuple(sorted(contact)), held, None if picked is None else picked.tobytes(),
+               tuple((label, T.tobytes()) for label, T in sorted(poses.items(), key=lambda kv: kv[0])),
+               None if hm is None else (id(hm), hm.frames, hm.scans))
+        if self._obstacles_cache is not None and self._obstacles_cache[0] == key:
+            return self._obstacles_cache[1]
+        t = self.objects.table
+        (cx, cy), (sx, sy) = t.center_xy_mm, t.size_mm[:2]
+        world = Obstacles(float(t.top_z_mm), ((cx - sx / 2, cy - sy / 2), (cx + sx / 2, cy + sy / 2)),
+                          manipulation(self.config).collision, height_map=hm)
+        for label, T in poses.items():
+            if label in self.objects:
+                world.add_object(label, self.objects[label], T, solid=label not in contact)
+        if held and picked is not None and held in self.objects:
+            world.add_object(held, self.objects[held], picked, solid=False)   # its old place is no obstacle
+        self._obstacles_cache = (key, world)
+        return world
+
+    def height_map(self) -> Any:
+        """The run's height map (:class:`arrc_bt.height_map.HeightMap`, kept on the world model), made when first
+        asked for."""
+        from arrc_bt.height_map import HeightMap
+
+        if self.world.height_map is None:
+            t = self.objects.table
+            self.world.height_map = HeightMap.for_table(self.config, t.center_xy_mm, t.size_mm[:2], t.top_z_mm)
+        return self.world.height_map
+
+    def begin_scan(self) -> None:
+        """A scan starts: its looks replace what earlier scans mapped (the arm may have moved things since)."""
+        self.height_map().begin_scan()
+
+    def _map_depth(self, frame: Any) -> None:
+        """Add a look's depth to the run's height map."""
+        if getattr(frame, "depth_m", None) is None:
+            return
+        q = self.q() if frame.joints is None else np.asarray(frame.joints, dtype=float)
+        T_tcp = kin.fk(q, self.offset)
+        self.height_map().add_frame(frame, T_tcp @ self.tcp_cam, T_tcp, self.tool().boxes)
 
     def new_grasp_monitor(self) -> GraspMonitor:
         """A grasp monitor with this cell's thresholds (config ``gripper.grasp_monitor``)."""

@@ -7,12 +7,18 @@ folder.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from pathlib import Path
 
 from arrc_bt.config import Config, ConfigError, load_dataclass
+from arrc_bt.config.gripper import GripperGeometry
 from arrc_bt.config.loader import _non_negative, _positive
+
+#: The finger and body sizes live in ``config/gripper/gripper_config.yaml`` (``geometry:``); the name is kept
+#: for the modules that read them through :func:`manipulation`.
+FingerGeometry = GripperGeometry
 
 FILE = "manipulation.yaml"
 
@@ -35,29 +41,6 @@ class CoverageSettings:
         if not 0 < self.enough_fraction <= 1:
             problems.append(("enough_fraction", f"must be in (0, 1], got {self.enough_fraction}"))
         return problems
-
-
-@dataclass(frozen=True)
-class FingerGeometry:
-    """The fingers and gripper body in the TCP frame (jaws close along y)."""
-
-    pad_width_mm: float
-    plate_thickness_mm: float
-    pad_thickness_mm: float
-    body_size_mm: tuple[float, float, float]
-    camera_size_mm: tuple[float, float, float]
-
-    def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "pad_width_mm", "plate_thickness_mm", "pad_thickness_mm")
-        for key in ("body_size_mm", "camera_size_mm"):
-            if not all(v > 0 for v in getattr(self, key)):
-                problems.append((key, f"every size must be > 0, got {list(getattr(self, key))}"))
-        return problems
-
-    @property
-    def finger_thickness_mm(self) -> float:
-        """Pad and plate together: how far a finger reaches outside its jaw face."""
-        return self.pad_thickness_mm + self.plate_thickness_mm
 
 
 @dataclass(frozen=True)
@@ -101,11 +84,53 @@ class PlacementSettings:
 
 
 @dataclass(frozen=True)
+class HeightMapSettings:
+    """The depth height map of the reachable table (:mod:`arrc_bt.height_map`)."""
+
+    cell_mm: float
+    pixel_stride: int
+    table_band_mm: float
+    min_points: int
+    max_range_mm: float
+    arm_clearance_mm: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "cell_mm", "pixel_stride", "min_points", "max_range_mm")
+        return problems + _non_negative(self, "table_band_mm", "arm_clearance_mm")
+
+
+@dataclass(frozen=True)
+class CollisionSettings:
+    """The swept-volume check before every move (:mod:`arrc_bt.safety.collision`)."""
+
+    margin_mm: float
+    surface_step_mm: float
+    path_step_mm: float
+    max_samples: int
+    link_radius_mm: float
+    start_contact_slack_mm: float
+    contact_pad_mm: float
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "surface_step_mm", "path_step_mm", "max_samples")
+        return problems + _non_negative(self, "margin_mm", "link_radius_mm", "start_contact_slack_mm",
+                                        "contact_pad_mm")
+
+
+@dataclass(frozen=True)
 class ManipulationConfig:
     coverage: CoverageSettings
-    fingers: FingerGeometry
     grasping: GraspSettings
     placement: PlacementSettings
+    height_map: HeightMapSettings
+    collision: CollisionSettings
+    fingers: GripperGeometry | None = None     # set from the gripper config by :func:`manipulation`, never the file
+
+    def check(self) -> list[tuple[str, str]]:
+        if self.fingers is not None:
+            return [("fingers", "the finger and body sizes moved to gripper/gripper_config.yaml (geometry:); "
+                                "remove them here")]
+        return []
 
 
 def manipulation(config: Config) -> ManipulationConfig:
@@ -120,7 +145,12 @@ def manipulation(config: Config) -> ManipulationConfig:
         from arrc_bt import defaults
 
         path = defaults.config_dir() / FILE
-    return _load(path)
+    return _with_fingers(_load(path), config.gripper.geometry)
+
+
+@functools.lru_cache(maxsize=8)
+def _with_fingers(settings: ManipulationConfig, fingers: GripperGeometry) -> ManipulationConfig:
+    return dataclasses.replace(settings, fingers=fingers)
 
 
 @functools.lru_cache(maxsize=8)

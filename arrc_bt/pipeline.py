@@ -194,6 +194,7 @@ class Session:
             "instruction": options.instruction,
             "plan_file": str(options.plan_file) if options.plan_file else None,
             "backend": cell.backend,
+            "cell": facts() if callable(facts := getattr(cell, "connect_facts", None)) else None,   # hardware
             "scene": options.scene,
             "seed": options.seed,
             "config_dir": str(config.root),
@@ -221,9 +222,19 @@ class Session:
             "ground_truth": _truth_json(cell),
             "planning": state.planning.to_json(),
             "caps_beyond_table_i": beyond_table_i(config.limits),
+            "height_map": self._save_height_map(),
         }
         self.record.finish(summary)
         return summary
+
+    def _save_height_map(self) -> dict[str, Any] | None:
+        """What the arm believed stands on the table (``height_map.npz``/``.png``), for a reviewer; None unscanned."""
+        world = self.context.world
+        height_map = getattr(world, "height_map", None)
+        if height_map is None or not height_map.frames:
+            return None
+        files = height_map.save(self.record.folder)
+        return {**height_map.summary(), "files": [f.name for f in files]}
 
     def close(self) -> None:
         self.cell.close()
@@ -366,11 +377,13 @@ def _execute(session: Session, plan: Plan, planning: Any, say: Callable[[str], N
         video = sim_tools().video_recorder(session.cell, session.options.video)
     try:
         runner = session.runner(task, say, observers=[*([video] if video is not None else ()), *watchers])
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         result = runner.run(max_ticks=session.max_ticks())
         if result.status == "INTERRUPTED" and session.stop.is_set() and session.retreat_on_stop:
             _retreat_after_stop(session, runner)
         session.timings["execution_s"] = time.perf_counter() - t
+        # What execution cost this process (all its threads): on a busy machine wall time says more about the load.
+        session.timings["execution_cpu_s"] = time.process_time() - cpu
         return result
     finally:
         if video is not None:

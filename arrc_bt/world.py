@@ -161,6 +161,9 @@ class WorldModel:
         self.tcp_offset_mm = tuple(float(v) for v in tcp_offset_mm)
         self.ik_seed = np.zeros(6) if ik_seed is None else np.asarray(ik_seed, dtype=float)
         self._tracks: dict[str, _Track] = {}
+        #: the depth height map of the table (:class:`arrc_bt.height_map.HeightMap`), built by the looks of a run
+        #: (None until the first): what untagged things stand where
+        self.height_map: Any = None
 
     @classmethod
     def from_config(cls, config: Config, options: WorldOptions | None = None) -> WorldModel:

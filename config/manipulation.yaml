@@ -13,15 +13,6 @@ coverage:
   extra_views: 6                      # top-down views added at the sweep height until the table is covered
   edge_pad_mm: 30.0                   # extra views keep their camera centre this far inside the workspace x/y
 
-# The fingers and the gripper body, as the gripper model has them (TCP frame: jaws close along y, x across
-# the finger's width, z along the tool towards the object).
-fingers:
-  pad_width_mm: 24.0                  # a pad's (and finger plate's) width along the TCP x
-  plate_thickness_mm: 8.0             # finger plate behind the pad, along y
-  pad_thickness_mm: 4.0               # the pad, between the plate and the jaw face
-  body_size_mm: [70.0, 130.0, 85.0]   # the gripper body under the flange: TCP x, y, and its height along z
-  camera_size_mm: [30.0, 95.0, 30.0]  # the camera housing on the flange, TCP x, y, z (mount from camera.yaml)
-
 # Grasps from geometry: how a top-down grasp is chosen from an object's parts and its observed pose.
 grasping:
   descent_clearance_mm: 4.0           # each open finger passes at least this far outside the object
@@ -42,3 +33,27 @@ placement:
   cell_mm: 5.0                        # grid over the destination's free area
   gap_mm: 15.0                        # a placed object keeps this far from what is already there (walls too)
   stack_support_fraction: 0.6         # stacking: at least this much of the footprint must rest on the surface
+
+# The height map (arrc_bt/height_map.py): the highest thing seen in each cell of the reachable table, from the
+# eye-in-hand depth of every look. Points within table_band_mm of the table top are the table; points on the
+# gripper (inside its geometry grown by arm_clearance_mm) are dropped. A cell's height in one frame is its
+# min_points-th highest point, so one flying pixel cannot raise it; a cell no frame has seen stays unknown.
+height_map:
+  cell_mm: 5.0
+  pixel_stride: 2                     # every 2nd pixel of every 2nd row (0.65 mm apart at 400 mm: ~10 points a cell)
+  table_band_mm: 6.0
+  min_points: 3
+  max_range_mm: 900.0                 # depth beyond this is too coarse to map
+  arm_clearance_mm: 10.0
+
+# The swept-volume check before every move (arrc_bt/safety/collision.py): the gripper body, both fingers at the
+# jaw opening, the camera housing, the held object and the wrist and forearm, sampled along the planned path,
+# against the table, tagged objects at their observed poses and the height map.
+collision:
+  margin_mm: 3.0                      # a sample this close to an obstacle counts as touching it
+  surface_step_mm: 8.0                # the tool's surfaces are sampled this densely
+  path_step_mm: 8.0                   # the path is sampled about this far apart (travel of the tool point moving most) ...
+  max_samples: 160                    # ... with at most this many samples a move
+  link_radius_mm: 48.0                # the wrist and forearm as tubes this thick (the twin's wrist link radius)
+  start_contact_slack_mm: 1.0         # a move that starts touching something may leave it, never press deeper than this
+  contact_pad_mm: 12.0                # around an object the step means to touch (grasped, placed on), the map is not an obstacle

@@ -20,13 +20,15 @@ Frames and link indices (looked up by name, exposed on :class:`SimRobot`)
   along the flange/TCP y axis; each joint position is that finger's half of the jaw width (m), so jaw
   width = sum of the two. **The jaws close along the TCP y axis**: with ``kinematics.down_pose(xyz, yaw)``
   the fingers close along the base-frame direction ``(-sin yaw, cos yaw, 0)``.
-- Gripper body (``gripper_base``): a 70 x 130 x 85 mm box on the flange (0.45 kg, a Dynamixel and its
-  housing); it leaves the eye-in-hand camera's mount (+70 mm on flange x) clear.
+- Gripper body (``gripper_base``): a box on the flange (0.45 kg, a Dynamixel and its housing; 70 x 130 x 85 mm
+  as shipped); it leaves the eye-in-hand camera's mount (+70 mm on flange x) clear.
 
 Fingers and pads
 ----------------
-Each finger is an aluminium-like plate (24 mm wide along flange x, 8 mm thick) ending 2 mm past a rubber
-pad 24 mm x 24 mm (x by z) and 4 mm thick whose inner face is the finger joint's frame. The pads carry
+Every size is ``config/gripper/gripper_config.yaml`` ``geometry`` (the one source: the grasp choice and the
+swept-volume check read the same numbers). Each finger is an aluminium-like plate (24 mm wide along flange x,
+8 mm thick as shipped) ending at ``finger_below_tcp_mm`` past the TCP, behind a square rubber pad (24 mm, 4 mm
+thick) whose inner face is the finger joint's frame. The pads carry
 high lateral friction (:data:`PAD_LATERAL_FRICTION`; PyBullet multiplies the two bodies' coefficients,
 so against an object with friction 0.6 the pair has 0.6 x 2.0 = 1.2), spinning and rolling friction (so a
 two-point grasp resists twisting about the finger axis) and a friction anchor (no creep under sustained
@@ -66,6 +68,7 @@ import pybullet as pb
 
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
+from arrc_bt.config.gripper import GripperGeometry
 from arrc_bt.sim.ports import PHYSICS_HZ, SimArm, SimGripper
 
 #: Rated joint speed of the UF850 (URDF velocity limit; the published spec says 180 deg/s).
@@ -80,12 +83,8 @@ LINK_RADIUS_M = (0.07, 0.065, 0.055, 0.048, 0.042, 0.042, 0.038)
 #: Housing cylinder length (m) along each joint axis.
 HOUSING_LENGTH_M = (0.12, 0.15, 0.13, 0.10, 0.10, 0.06)
 
-GRIPPER_BODY_M = (0.07, 0.13, 0.085)      # x, y, z box on the flange
 GRIPPER_BODY_MASS_KG = 0.45
 FINGER_MASS_KG = 0.05
-FINGER_PLATE = (0.024, 0.008)             # width along flange x, thickness along y (m)
-PAD_SIZE = (0.024, 0.004, 0.024)          # x, y (thickness), z (height) (m)
-FINGER_TIP_PAST_PAD_M = 0.002
 
 #: The coupling between the fingers is far stiffer than any grip force.
 FINGER_COUPLING_MAX_FORCE_N = 1000.0
@@ -144,9 +143,13 @@ class SimRobot:
             self.gripper._reset(gripper_width_mm)
 
     def apply_controls(self) -> None:
-        """Send this physics step's motor commands (arm interpolation, gripper ramp). Call before each step."""
-        self.arm.apply()
-        self.gripper.apply()
+        """Send this physics step's motor commands (arm interpolation, gripper ramp). Call before each step.
+
+        The eight joints are read in one call (this runs 240 times per simulated second).
+        """
+        states = pb.getJointStates(self.body_id, (*self.arm_joints, *self.finger_links), physicsClientId=self.client)
+        self.arm.apply(states[:6])
+        self.gripper.apply(states[6:])
 
     def link_pose_mm(self, link: int) -> np.ndarray:
         """4x4 pose (mm) of a link's URDF frame in the world (= robot base frame when the base is at 0)."""
@@ -248,10 +251,10 @@ def _arm_link(i: int) -> str:
     return f'<link name="{name}">{inertial}{"".join(parts)}</link>'
 
 
-def _finger_link(name: str, tip_z: float, top_z: float) -> str:
+def _finger_link(name: str, tip_z: float, top_z: float, geometry: GripperGeometry) -> str:
     """A finger in its joint frame: origin at the centre of the pad's inner face, +y away from the centre."""
-    pw, pt, ph = PAD_SIZE
-    fw, ft = FINGER_PLATE
+    pw = ph = geometry.pad_width_mm / 1000.0
+    pt, fw, ft = geometry.pad_thickness_mm / 1000.0, pw, geometry.plate_thickness_mm / 1000.0
     dark, black = "0.25 0.25 0.28 1", "0.05 0.05 0.05 1"
     pad = _geom(_box((pw, pt, ph)), (0, pt / 2, 0), (0, 0, 0), black)
     plate_len = tip_z - top_z
@@ -262,12 +265,13 @@ def _finger_link(name: str, tip_z: float, top_z: float) -> str:
 
 
 def urdf_text(tcp_offset_mm: Sequence[float], stroke_mm: Sequence[float], max_jaw_speed_mm_s: float,
-              max_finger_force_n: float) -> str:
+              max_finger_force_n: float, geometry: GripperGeometry, finger_below_tcp_mm: float) -> str:
     """The robot's URDF: UF850 from the kinematics table, gripper body, two fingers and the TCP frame."""
     tcp = np.asarray(tcp_offset_mm, dtype=float) / 1000.0
-    gx, gy, gz = GRIPPER_BODY_M
-    pad_h = PAD_SIZE[2]
-    tip_z = pad_h / 2 + FINGER_TIP_PAST_PAD_M          # finger frame z (tool direction) of the tip
+    body_m = tuple(v / 1000.0 for v in geometry.body_size_mm)
+    gx, gy, gz = body_m
+    pad_h = geometry.pad_width_mm / 1000.0
+    tip_z = finger_below_tcp_mm / 1000.0               # finger frame z (tool direction) of the tip
     top_z = gz - tcp[2]                               # the gripper body's bottom face, in the finger frame
     if top_z >= -pad_h / 2:
         raise ValueError(f"tcp_offset_mm z = {tcp_offset_mm[2]} mm is too short for the gripper body "
@@ -281,7 +285,7 @@ def urdf_text(tcp_offset_mm: Sequence[float], stroke_mm: Sequence[float], max_ja
             f'<origin xyz="{_f(j.origin_xyz_m)}" rpy="{_f(j.origin_rpy)}"/><axis xyz="0 0 1"/>'
             f'<limit lower="{j.lower:.9g}" upper="{j.upper:.9g}" effort="{JOINT_MAX_TORQUE_NM[i]}" '
             f'velocity="{JOINT_MAX_VELOCITY_RAD_S}"/><dynamics damping="{JOINT_DAMPING}" friction="0"/></joint>')
-    body = _geom(_box(GRIPPER_BODY_M), (0, 0, gz / 2), (0, 0, 0), "0.2 0.2 0.22 1")
+    body = _geom(_box(body_m), (0, 0, gz / 2), (0, 0, 0), "0.2 0.2 0.22 1")
     lo, hi = np.array([-gx / 2, -gy / 2, 0.0]), np.array([gx / 2, gy / 2, gz])
     parts.append(f'<link name="gripper_base">{_inertial(GRIPPER_BODY_MASS_KG, lo, hi)}{body}</link>')
     parts.append('<joint name="gripper_mount" type="fixed"><parent link="link6"/><child link="gripper_base"/>'
@@ -289,7 +293,7 @@ def urdf_text(tcp_offset_mm: Sequence[float], stroke_mm: Sequence[float], max_ja
     half_open = stroke_mm[1] / 2000.0
     half_closed = stroke_mm[0] / 2000.0
     for name, yaw in (("finger_left", 0.0), ("finger_right", math.pi)):
-        parts.append(_finger_link(name, tip_z, top_z))
+        parts.append(_finger_link(name, tip_z, top_z, geometry))
         parts.append(
             f'<joint name="{name}_joint" type="prismatic"><parent link="gripper_base"/><child link="{name}"/>'
             f'<origin xyz="{_f(tcp)}" rpy="0 0 {yaw:.9g}"/><axis xyz="0 1 0"/>'
@@ -324,7 +328,7 @@ def load_robot(client: int, config: Config, base_xyz_m: Sequence[float] = (0.0, 
     g = config.gripper
     lim = config.robot.limits
     text = urdf_text(g.tcp_offset_mm, g.stroke_mm, lim.gripper_max_speed * g.sdk_speed_to_mm_s,
-                     lim.gripper_max_force * g.sdk_force_to_n)
+                     lim.gripper_max_force * g.sdk_force_to_n, g.geometry, g.finger_below_tcp_mm)
     tmpdir = Path(tempfile.mkdtemp(prefix="arrc_uf850_"))
     path = tmpdir / f"uf850_{uuid.uuid4().hex}.urdf"
     path.write_text(text, encoding="utf-8")

@@ -85,6 +85,7 @@ def look_around(ex: CellExecutor, step: Step, views: list[View], dwell_s: float,
     while they last); a failure if the step's target never is."""
     needed = needed_labels(ex, step)
     cover = coverage(ex, needed)
+    ex.begin_scan()
     taken = 0
 
     def found(label: str) -> bool:
@@ -103,6 +104,7 @@ def look_around(ex: CellExecutor, step: Step, views: list[View], dwell_s: float,
     missing = [label for label in needed if not found(label)]
     ex.context.events.emit("scan_coverage", scan=what, looks=taken, needed=needed, missing=missing,
                            **cover.to_json())
+    ex.context.events.emit("height_map", scan=what, **ex.height_map().summary())
     if not ex.seen(step.target):                    # no target: any tagged object
         label = f"'{step.target}'" if step.target else "any tagged object"
         raise ActionFailed(f"{label} not seen by the {what} ({taken} views, {100 * cover.fraction:.0f} % of the "

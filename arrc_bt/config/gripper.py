@@ -1,5 +1,8 @@
-"""``config/gripper/gripper_config.yaml``: the gripper's stroke and SDK scales, its servo, and the grasp
-monitor's detection thresholds.
+"""``config/gripper/gripper_config.yaml``: the gripper's stroke and SDK scales, its body and finger geometry, its
+servo, and the grasp monitor's detection thresholds.
+
+The geometry (:class:`GripperGeometry`) is the one source of the finger, pad, body and camera-housing sizes:
+the twin's URDF is built from it, grasps are chosen with it and every move's swept volume is checked with it.
 
 The grasp monitor's slip and empty thresholds are checked against the stroke they are measured on.
 """
@@ -44,6 +47,35 @@ class GraspMonitorSettings:
             problems.append(("timeout_s", f"{self.timeout_s} must exceed settle_s {self.settle_s}"))
         return problems
 
+
+
+@dataclass(frozen=True)
+class GripperGeometry:
+    """The fingers, the gripper body and the camera housing in the TCP frame (``geometry:``).
+
+    The TCP frame: the jaws close along y, x runs across a finger's width, z points along the tool towards the
+    object; the TCP sits midway between the pads at their centre height. The body hangs from the flange (its
+    bottom ``tcp_offset_mm[2] - body_size_mm[2]`` above the TCP); the finger plates run from that bottom to
+    ``finger_below_tcp_mm`` past the TCP.
+    """
+
+    pad_width_mm: float
+    plate_thickness_mm: float
+    pad_thickness_mm: float
+    body_size_mm: tuple[float, float, float]
+    camera_size_mm: tuple[float, float, float]
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _positive(self, "pad_width_mm", "plate_thickness_mm", "pad_thickness_mm")
+        for key in ("body_size_mm", "camera_size_mm"):
+            if not all(v > 0 for v in getattr(self, key)):
+                problems.append((key, f"every size must be > 0, got {list(getattr(self, key))}"))
+        return problems
+
+    @property
+    def finger_thickness_mm(self) -> float:
+        """Pad and plate together: how far a finger reaches outside its jaw face."""
+        return self.pad_thickness_mm + self.plate_thickness_mm
 
 
 #: The only rates dynamixel-sdk's ``PortHandler.setBaudRate`` accepts (it has no custom baud rate).
@@ -108,6 +140,7 @@ class GripperConfig:
     sdk_speed_to_mm_s: float
     sdk_force_to_n: float
     grasp_min_load: float
+    geometry: GripperGeometry
     servo: ServoConfig
     grasp_monitor: GraspMonitorSettings
 
@@ -119,6 +152,14 @@ class GripperConfig:
         problems = _positive(self, "sdk_speed_to_mm_s", "sdk_force_to_n", "grasp_min_load")
         problems += _non_negative(self, "finger_below_tcp_mm")
         lo, hi = self.stroke_mm
+        pad_half = self.geometry.pad_width_mm / 2.0
+        if self.finger_below_tcp_mm < pad_half:
+            problems.append(("finger_below_tcp_mm", f"{self.finger_below_tcp_mm} is less than half the pad "
+                                                    f"height ({pad_half:g} mm): the tips end past the pads"))
+        if self.tcp_offset_mm[2] - self.geometry.body_size_mm[2] <= pad_half:
+            problems.append(("geometry.body_size_mm", f"the body ({self.geometry.body_size_mm[2]:g} mm) leaves no "
+                                                      f"room for the pads under it at tcp_offset_mm z "
+                                                      f"{self.tcp_offset_mm[2]:g}"))
         if not 0 <= lo < hi:
             problems.append(("stroke_mm", f"needs 0 <= closed < open, got [{lo}, {hi}]"))
         if self.servo.overload_load <= self.grasp_min_load:

@@ -21,7 +21,10 @@ respect the caps by construction, and this package
 4. checks **gripper commands** (:func:`check_gripper_command`: refused, never clamped) and classifies grasp
    outcomes tick by tick (:class:`GraspMonitor`) (:mod:`~arrc_bt.safety.grasp`).
 
-The fingers and a held object are fenced too (:class:`ToolEnvelope`, in :mod:`~arrc_bt.safety.gates`).
+The fingers and a held object are fenced too (:class:`ToolEnvelope`, in :mod:`~arrc_bt.safety.gates`), and every
+move's **swept volume** (gripper body, fingers, camera, held object, wrist and forearm) is checked before it starts
+against the table, the tagged objects and the depth height map (:func:`check_swept`, in
+:mod:`~arrc_bt.safety.collision`; the gates take it as their ``swept`` hook).
 **Safety caps off** (:class:`SafetyMode`, in :mod:`~arrc_bt.safety.modes`) is an evaluation ablation for
 simulation only: it loosens the rate caps to the hardware's published figures and never the geometric fence.
 
@@ -45,6 +48,7 @@ Example (runs as is)::
     print(monitor.report()["peak_tcp_speed_mm_s"])
 """
 
+from arrc_bt.safety.collision import Obstacles, ToolModel, check_swept
 from arrc_bt.safety.gates import (
     FENCE_STEP_MM,
     SAMPLE_TOL_MM,
@@ -66,8 +70,9 @@ from arrc_bt.safety.retreat import EmergencyResponse, emergency_response, plan_r
 
 __all__ = [
     "FENCE_STEP_MM", "GRIPPER_KINDS", "NORMAL", "RATE_KINDS", "SAMPLE_TOL_MM", "UF850_SPEC",
-    "EmergencyResponse", "GraspMonitor", "GraspOutcome", "HardwareSpec", "Refusal", "SafetyMode", "SafetyModeError",
-    "SafetyMonitor", "ToolEnvelope", "Violation",
-    "check_gripper_command", "check_pose", "check_single_move", "check_tcp_in_workspace", "check_trajectory",
+    "EmergencyResponse", "GraspMonitor", "GraspOutcome", "HardwareSpec", "Obstacles", "Refusal", "SafetyMode",
+    "SafetyModeError", "SafetyMonitor", "ToolEnvelope", "ToolModel", "Violation",
+    "check_gripper_command", "check_pose", "check_single_move", "check_swept", "check_tcp_in_workspace",
+    "check_trajectory",
     "emergency_response", "gate_joint", "gate_linear", "gate_release", "gate_retarget", "plan_retreat",
 ]

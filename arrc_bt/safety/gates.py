@@ -24,7 +24,7 @@ than a placement may release from, never fall to the floor.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -40,6 +40,9 @@ if TYPE_CHECKING:
     from arrc_bt.safety.support import Landing, Support
 
 Vec3 = tuple[float, float, float]
+#: A check of a planned trajectory that raises :class:`Refusal` (the swept-volume check:
+#: :func:`arrc_bt.safety.collision.check_swept`).
+Swept = Callable[[Trajectory], None]
 
 
 class Refusal(MotionError):
@@ -157,12 +160,14 @@ def _check_target(q0: np.ndarray, goal_T: np.ndarray, config: Config, offset: Ve
 
 def gate_linear(q_start: Any, goal_T: np.ndarray, config: Config, speed_mm_s: float | None = None,
                 tcp_offset_mm: Vec3 | None = None, envelope: ToolEnvelope | None = None,
-                floor_z_mm: float | None = None, mode: SafetyMode | None = None) -> Trajectory:
+                floor_z_mm: float | None = None, mode: SafetyMode | None = None,
+                swept: Swept | None = None) -> Trajectory:
     """Check a straight-line move and plan it; the returned trajectory is safe to follow.
 
     Order: target in the box (and envelope above the floor), single-move distance, IK at the target from the
-    start configuration, then the full path plan (IK along the path, joint caps) and a sampled fence check of
-    the planned joints.
+    start configuration, then the full path plan (IK along the path, joint caps), a sampled fence check of
+    the planned joints and, when given, ``swept(traj)``: the swept-volume check against the known world
+    (:mod:`arrc_bt.safety.collision`), which raises a :class:`Refusal` naming what is in the way.
 
     Raises:
         Refusal: naming the limit and the value; nothing has moved.
@@ -180,12 +185,15 @@ def gate_linear(q_start: Any, goal_T: np.ndarray, config: Config, speed_mm_s: fl
     except MotionError as err:
         raise _refusal_from(err) from None
     check_trajectory(traj, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
+    if swept is not None:
+        swept(traj)
     return traj
 
 
 def gate_retarget(traj: Trajectory, t: float, goal_T: np.ndarray, config: Config, speed_mm_s: float | None = None,
                   tcp_offset_mm: Vec3 | None = None, envelope: ToolEnvelope | None = None,
-                  floor_z_mm: float | None = None, mode: SafetyMode | None = None) -> Trajectory:
+                  floor_z_mm: float | None = None, mode: SafetyMode | None = None,
+                  swept: Swept | None = None) -> Trajectory:
     """:func:`gate_linear` for a new goal while ``traj`` runs (``t`` seconds in): the same checks, from the
     state at ``t``, and the result (:func:`arrc_bt.motion.retarget`) starts at that instant.
 
@@ -202,12 +210,15 @@ def gate_retarget(traj: Trajectory, t: float, goal_T: np.ndarray, config: Config
     except MotionError as err:
         raise _refusal_from(err) from None
     check_trajectory(new, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
+    if swept is not None:
+        swept(new)
     return new
 
 
 def gate_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | None = None,
                tcp_offset_mm: Vec3 | None = None, envelope: ToolEnvelope | None = None,
-               floor_z_mm: float | None = None, mode: SafetyMode | None = None) -> Trajectory:
+               floor_z_mm: float | None = None, mode: SafetyMode | None = None,
+               swept: Swept | None = None) -> Trajectory:
     """Check a joint move (arc-scan view, go home) and plan it.
 
     The single-move distance is the straight distance between the start and goal TCP positions; the whole
@@ -231,6 +242,8 @@ def gate_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | N
     except MotionError as err:
         raise _refusal_from(err) from None
     check_trajectory(traj, config, offset, envelope, floor_z_mm, _fence_dt(mode, config))
+    if swept is not None:
+        swept(traj)
     return traj
 
 

@@ -6,6 +6,15 @@ finger_below_tcp_mm: 14.0             # the finger tips reach this far past the 
 sdk_speed_to_mm_s: 0.5                # jaw speed (mm/s) per SDK speed unit
 sdk_force_to_n: 0.4                   # grip force (N) per SDK force unit
 grasp_min_load: 5.0                   # load (SDK units) that means something is held
+# The fingers, the gripper body and the camera housing (TCP frame: jaws close along y, x across a finger's width,
+# z along the tool towards the object). The one source of these sizes: the twin's URDF, the grasp choice and the
+# swept-volume check all read them here.
+geometry:
+  pad_width_mm: 24.0                  # a pad (square: also its height along z) and its finger plate, along x
+  plate_thickness_mm: 8.0             # finger plate behind the pad, along y
+  pad_thickness_mm: 4.0               # the pad, between the plate and the jaw face
+  body_size_mm: [70.0, 130.0, 85.0]   # the gripper body under the flange: x, y, and its height along z
+  camera_size_mm: [30.0, 95.0, 30.0]  # the camera housing, centred on the camera mount (camera.yaml hand_eye)
 # The Dynamixel (Protocol 2.0) servo that drives the jaws (arrc_bt/hardware/dynamixel.py). Register values are in
 # the servo's raw units; config/gripper/servo_models.yaml says which registers each model has and their units.
 servo:
