@@ -24,7 +24,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -33,7 +33,7 @@ import numpy as np
 
 from arrc_bt import tags
 from arrc_bt.config import ConfigError, load_dataclass, read_yaml
-from arrc_bt.kinematics import pose, rot_z
+from arrc_bt.kinematics import pose, rot_z, xyz_rpy
 
 SHAPES = ("box", "cylinder", "compound")
 PRIMITIVES = ("box", "cylinder")
@@ -308,6 +308,23 @@ class ObjectSpec:
         T_part_tag[:3, 3] = centre
         return part.transform() @ T_part_tag
 
+    def resting(self, rpy_deg: XYZ) -> ObjectSpec:
+        """The same object set down turned by ``rpy_deg`` (a bottle lying on its side: ``[90, 0, 0]``): its parts
+        turned and moved so the frame is again at the footprint's centre on the resting surface. The grasp hint
+        is dropped (it was measured for the upright pose: grasps come from the shape, :mod:`arrc_bt.grasping`);
+        the tag stays on its face, wherever that now faces."""
+        R = pose((0.0, 0.0, 0.0), rpy_deg)
+        turned = [R @ p.transform() for p in self.all_parts()]
+        corners = np.concatenate([(R[:3, :3] @ p.corners_mm().T).T for p in self.all_parts()])
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        shift = np.array([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
+        parts = []
+        for p, T in zip(self.all_parts(), turned):
+            xyz, rpy = xyz_rpy(T)
+            parts.append(replace(p, xyz_mm=tuple(float(v) for v in xyz + shift),
+                                             rpy_deg=tuple(float(v) for v in rpy)))
+        return replace(self, shape="compound", size_mm=(), parts=tuple(parts), grasp=None)
+
     def grasp_in_object(self) -> np.ndarray:
         """4x4 TCP pose (mm) of the grasp in the object frame, pointing down (roll 180°).
 
@@ -411,14 +428,31 @@ class ObjectLibrary:
         return None
 
 
+#: Checked libraries by (path as given, modification time, size): a run asks for the same file several times
+#: (the session, the scene, the plan checks), and the library is immutable.
+_LOADED: dict[tuple[str, int, int], ObjectLibrary] = {}
+
+
 def load_objects(path: str | Path) -> ObjectLibrary:
-    """Load and check an objects file.
+    """Load and check an objects file (parsed again only when the file changes).
 
     Raises:
         ConfigError: with the file and key of every problem (unknown key or shape, bad size, reused tag id,
             a tag that does not fit its face, a grasp below the workspace floor).
     """
     path = Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        return _load_objects(path)                  # reading it says what is wrong
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    lib = _LOADED.get(key)
+    if lib is None:
+        lib = _LOADED[key] = _load_objects(path)
+    return lib
+
+
+def _load_objects(path: Path) -> ObjectLibrary:
     data = read_yaml(path)
     lib = load_dataclass(ObjectsFile, path, data)
     problems: list[tuple[str, str]] = []

@@ -103,3 +103,34 @@ def _gap(grid: np.ndarray, edge: np.ndarray, corners: np.ndarray, occ: Occupant)
     oc = occ.corners()[None, :, :] - grid[:, None, :]                       # (M, 4, 2)
     within = ((oc >= lo) & (oc <= hi)).all(axis=-1).any(axis=1)
     return np.where(within, np.minimum(held_to_occ, -1.0), held_to_occ)
+
+
+def depth_occupants(cells_xy: np.ndarray, cell_mm: float, min_cells: int = 2) -> list[Occupant]:
+    """What the depth height map sees standing in the container, as rectangles: the occupied cells (their
+    centres, container frame) grouped into 8-connected clusters, each cluster's bounding rectangle grown by half
+    a cell. Things with no tag (a sponge put in the tray, an object whose tag is hidden) take space too; a
+    cluster smaller than ``min_cells`` is a flying pixel's, not an object's."""
+    if len(cells_xy) == 0:
+        return []
+    idx = np.round((cells_xy - cells_xy.min(axis=0)) / cell_mm).astype(int)
+    todo = {tuple(map(int, p)): k for k, p in enumerate(idx)}
+    out = []
+    while todo:
+        seed, _ = todo.popitem()
+        group, stack = [seed], [seed]
+        while stack:
+            i, j = stack.pop()
+            for di in (-1, 0, 1):
+                for dj in (-1, 0, 1):
+                    if (i + di, j + dj) in todo:
+                        todo.pop((i + di, j + dj))
+                        group.append((i + di, j + dj))
+                        stack.append((i + di, j + dj))
+        if len(group) < min_cells:
+            continue
+        g = np.asarray(group, float) * cell_mm + cells_xy.min(axis=0)
+        lo, hi = g.min(axis=0) - cell_mm / 2, g.max(axis=0) + cell_mm / 2
+        centre = (lo + hi) / 2
+        out.append(Occupant(f"something seen in depth at ({centre[0]:.0f}, {centre[1]:.0f}) mm in the container",
+                            centre, np.eye(2), (hi - lo) / 2))
+    return out

@@ -124,7 +124,7 @@ class PlacedObject:
         for part in self.spec.all_parts():
             pts = part.corners_mm()
             xy = pts[:, :2] @ self._R().T + np.asarray(self.xy_mm)
-            out.append((_hull(xy), float(pts[:, 2].min()), float(pts[:, 2].max())))
+            out.append((convex_hull(xy), float(pts[:, 2].min()), float(pts[:, 2].max())))
         return out
 
     def T_world_object(self, table_top_z_mm: float) -> np.ndarray:
@@ -155,18 +155,14 @@ class Layout:
 
 def _gap(a: np.ndarray, b: np.ndarray) -> float:
     """Separation (mm) of two convex polygons by the separating-axis test; negative when they overlap."""
-    best = -math.inf
-    for poly in (a, b):
-        for i in range(len(poly)):
-            e = poly[(i + 1) % len(poly)] - poly[i]
-            n = np.array([-e[1], e[0]])
-            n /= np.linalg.norm(n)
-            pa, pb = a @ n, b @ n
-            best = max(best, pb.min() - pa.max(), pa.min() - pb.max())
-    return best
+    edges = np.concatenate([np.roll(a, -1, axis=0) - a, np.roll(b, -1, axis=0) - b])
+    normals = np.c_[-edges[:, 1], edges[:, 0]]
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    pa, pb = a @ normals.T, b @ normals.T                    # every vertex on every edge normal at once
+    return float(np.maximum(pb.min(axis=0) - pa.max(axis=0), pa.min(axis=0) - pb.max(axis=0)).max())
 
 
-def _hull(pts: np.ndarray) -> np.ndarray:
+def convex_hull(pts: np.ndarray) -> np.ndarray:
     """Convex hull of 2-D points (monotone chain), counter-clockwise."""
     p = sorted({(round(float(x), 6), round(float(y), 6)) for x, y in pts})
     if len(p) <= 2:

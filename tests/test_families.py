@@ -57,3 +57,46 @@ def test_the_shelf_family_always_has_an_occluder_and_dense_clutter():
     for layout in _layouts("family_shelf_clutter"):
         assert "shelf" in layout.labels()
         assert len(layout.objects) >= 2 + 3 + 4
+
+
+@pytest.mark.parametrize("corner", [(620.0, -290.0, 120.0), (180.0, -290.0, 60.0)])
+def test_go_home_from_a_far_corner_is_split_into_legs_within_the_single_move_limit(corner):
+    """The eval saw GO_HOME refused as one 401-429 mm move from the family scenes' far corners: from there it is
+    sent as several gated legs, each within the limit of its own start, and it ends at home."""
+    from arrc_bt import kinematics as kin
+    from arrc_bt.actions import REGISTRY
+    from arrc_bt.context import TaskContext
+    from arrc_bt.executor import CellExecutor
+    from arrc_bt.lifecycle import Progress
+    from arrc_bt.objects import load_objects
+    from arrc_bt.plan import validate
+    from arrc_bt.safety import SafetyMode
+    from arrc_bt.scripted import ScriptedPerception, scripted_cell
+    from arrc_bt.world import WorldModel
+
+    cell, scene = scripted_cell(CONFIG)
+    offset = CONFIG.gripper.tcp_offset_mm
+    home = np.radians(CONFIG.robot.poses.home_joints_deg)
+    solution = kin.ik(kin.down_pose(corner, 0.0), home, offset)
+    assert solution.ok
+    cell.arm.q = np.asarray(solution.q, float)
+    assert np.linalg.norm(kin.fk(cell.arm.q, offset)[:3, 3] - kin.fk(home, offset)[:3, 3]) > \
+        CONFIG.limits.max_single_move_mm
+    context = TaskContext.create(cell.clock, world=WorldModel.from_config(CONFIG))
+    ex = CellExecutor(cell, CONFIG, context, ScriptedPerception(scene), load_objects(CONFIG.objects_file),
+                      SafetyMode.for_cell(cell), actions=REGISTRY)
+    step = validate({"goal": "home", "steps": [{"action": "GO_HOME", "params": {}}]}, CONFIG).steps[0]
+    starts = []
+    context.events.subscribe(lambda e: starts.append(kin.fk(ex.q(), offset)[:3, 3]) if e["event"] == "move" else None)
+    action = ex("GO_HOME", step)
+    action.start(ex.now())
+    for _ in range(int(120.0 / ex.period)):
+        progress = action.step(ex.now())
+        if progress != Progress.RUNNING:
+            break
+        cell.advance(ex.period)
+    assert progress == Progress.SUCCESS, [f.reason for f in context.failures]
+    assert np.allclose(ex.q(), home, atol=math.radians(0.5))
+    ends = [*starts[1:], kin.fk(ex.q(), offset)[:3, 3]]
+    assert len(starts) >= 2
+    assert all(np.linalg.norm(b - a) <= CONFIG.limits.max_single_move_mm for a, b in zip(starts, ends))

@@ -147,3 +147,27 @@ def test_a_slip_while_placing_is_blamed_on_the_held_object_not_the_destination()
     with pytest.raises(PlannerError, match="the screwdriver cannot be grasped reliably"):
         planner.replan(req, ReplanContext(reason, place, "PLACE_ON", "tray", kind=FailureKind.SLIP, plan=new,
                                           attempt=9))
+
+
+@pytest.mark.parametrize("label, rpy, width", [
+    ("bottle", (90.0, 0.0, 0.0), 66.0), ("can", (0.0, 90.0, 0.0), 66.0), ("box", (0.0, 90.0, 0.0), 50.0),
+    ("screwdriver", (90.0, 0.0, 0.0), 40.0)])
+def test_objects_lying_on_their_side_are_grasped_from_their_shape(label, rpy, width):
+    """A bottle or can lying on its side is taken across its body, a box on its end across its 50 mm side, the
+    screwdriver on its edge across its handle: grasps from the turned parts alone, the opening within the stroke."""
+    lying = LIBRARY[label].resting(rpy)
+    assert lying.check() == []                                   # lowest point at z = 0, a valid object
+    lo, hi = lying.bounds_mm()
+    assert np.allclose((lo[:2] + hi[:2]) / 2, 0.0, atol=1e-6)
+    g = grasping.best(lying, CONFIG)
+    assert g is not None and g.source.startswith("part")
+    assert g.opening_mm <= STROKE and g.width_mm <= grasping.max_width_mm(CONFIG)
+    assert any(abs(c.width_mm - width) < 1.0 for c in grasping.grasps(lying, CONFIG) if c.feasible)
+
+
+def test_a_box_lying_on_its_broad_side_is_refused_across_sides_wider_than_the_stroke_admits():
+    """The 70 x 50 x 90 box lying on its 70 x 90 face offers 70 and 90 mm across: wider than the stroke admits."""
+    lying = LIBRARY["box"].resting((90.0, 0.0, 0.0))
+    assert lying.height_mm() == pytest.approx(50.0)
+    assert grasping.best(lying, CONFIG) is None
+    assert "stroke is 85 mm" in grasping.grasps(lying, CONFIG)[0].why

@@ -96,8 +96,13 @@ def _doubt(ex: CellExecutor, label: str | None, width_mm: float) -> str | None:
 
 
 def _regrasp(ex: CellExecutor, label: str) -> Script:
-    """Open, rise to look again, and descend on another grasp of ``label`` from its fresh estimate."""
+    """Open, rise to look again, and descend on another grasp of ``label`` from its fresh estimate.
+
+    A close that met nothing often means the object is not where the last look put it (nudged by a finger,
+    mis-estimated): the world model holds a moved object as disputed until consistent looks confirm it, so the
+    look from above repeats as the approach's does (``dispute_looks``)."""
     from arrc_bt import grasping
+    from arrc_bt.actions.approach_object import _look
     from arrc_bt.manipulation import manipulation
 
     s = manipulation(ex.config).grasping
@@ -111,7 +116,8 @@ def _regrasp(ex: CellExecutor, label: str) -> Script:
     up = ex.tcp()
     up[2, 3] = min(up[2, 3] + d.hover_mm, ex.ceiling_z_mm)
     yield from ex.move(ex.gated_line(up, d.speed_mm_s), f"rise to look at {label} again")
-    yield from ex.observe(ex.settings.approach_look_s)
+    ex.begin_scan()                             # the close may have pushed it: this look replaces the old map
+    yield from _look(ex, label)                 # a moved object stays disputed until enough looks agree
     est = ex.require(label)
     tried = ex.grasp_in_object(label)
     others = grasping.alternatives(ex.spec(label), ex.config, tried)

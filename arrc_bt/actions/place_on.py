@@ -68,26 +68,91 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
     d = ex.settings
     candidates = fit_in(ex.tcp(), held_spec, T_dest, dest, ex.state.held.in_tcp, d.place_yaw_step_deg,
                         d.place_yaw_count)
-    occupants = _occupants(ex, step.target, T_dest)
+    known = _occupants(ex, step.target, T_dest)
+    depth = _seen_in_depth(ex, dest, T_dest)
     more = _more_to_come(ex, step)
-    if dest.container is not None and (occupants or more):
-        spots = beside(ex, held_spec, dest, T_dest, occupants, pack=more)
+    if dest.container is not None and (known or depth or more):
+        spots = beside(ex, held_spec, dest, T_dest, known + depth, pack=more)
+        if not spots and depth:
+            # Depth cannot tell a thing on the floor from one above it (a shelf's plate overhanging the tray):
+            # what only depth sees is avoided where there is room; the swept-volume check of the lowering still
+            # refuses it, naming the obstacle, if it really is in the way.
+            ex.context.events.emit("place_depth_ignored", target=step.target, occupants=[o.label for o in depth])
+            spots = beside(ex, held_spec, dest, T_dest, known, pack=more) if known or more else candidates
         if not spots:
             raise ActionFailed(f"no free space in '{step.target}' for '{ex.state.held.label}' beside "
-                               f"{', '.join(repr(o.label) for o in occupants)}", FailureKind.REFUSED)
+                               f"{', '.join(repr(o.label) for o in known + depth)}", FailureKind.REFUSED)
         candidates = spots
+    if dest.container is None:
+        candidates = standing(ex, step.target, T_dest, candidates)
     for T in candidates:
         T[2, 3] = T_dest[2, 3] + surface + ex.held_below_mm() + step.params["clearance_mm"]
-        above = T.copy()
-        above[2, 3] += step.params["hover_mm"]
-        if all(kin.ik(P, ex.q(), ex.offset).ok for P in (above, T)):
-            return T
+    margin = math.radians(d.place_yaw_step_deg)
+    for inset in (margin, 0.0):                   # clear of the joint limits first, then at their edge
+        for T in candidates:
+            above = T.copy()
+            above[2, 3] += step.params["hover_mm"]
+            if _reachable(ex, (above, T), inset):
+                return T
     return candidates[0]                          # the gate will say why it cannot be reached
+
+
+def _reachable(ex: CellExecutor, poses: tuple[np.ndarray, ...], inset_rad: float) -> bool:
+    """IK for each pose in turn from the last (the arm's joints first), the turning joints ``inset_rad`` inside
+    their limits.
+
+    J1, J4 and J6 turn two full turns and wind up: after a grasp from an arc-scan view J6 can sit near its
+    limit, and a placement whose IK puts it at the edge passed this check within the solver's tolerance, then
+    failed the gate of the carry's next leg. One yaw step of room (``place_yaw_step_deg``) is asked for first;
+    another yaw usually fits as well.
+    """
+    lo, hi = kin.JOINT_LIMITS_RAD[:, 0], kin.JOINT_LIMITS_RAD[:, 1]
+    turning = (hi - lo) >= 4 * math.pi - 1e-6
+    limits = np.stack([lo + inset_rad * turning, hi - inset_rad * turning], axis=1)
+    q = ex.q()
+    for P in poses:
+        res = kin.ik(P, q, ex.offset, limits=limits)
+        if not res.ok:
+            return False
+        q = res.q
+    return True
+
+
+def standing(ex: CellExecutor, dest: str, T_dest: np.ndarray, candidates: list[np.ndarray]) -> list[np.ndarray]:
+    """The placements onto a surface object's top at which the held object would stand, the steadiest first
+    (:func:`arrc_bt.safety.support.stability`: its footprint on the face, its centre of mass inside the contact
+    by the placement's position uncertainty, not tipping before a tilt of ``resting_on.max_tilt_deg``).
+
+    Raises:
+        ActionFailed: ``refused`` when it would stand at none, with the numbers of the best one.
+    """
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.safety.support import object_support, stability
+
+    assert ex.state.held is not None
+    label = ex.state.held.label
+    held = ex.spec(label)
+    m = manipulation(ex.config)
+    support = object_support(dest, ex.spec(dest), T_dest)
+    in_tcp = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    T_inv = np.linalg.inv(T_dest)
+    judged = [(T, stability(held, T_inv @ T @ in_tcp, support, min_fraction=m.placement.stack_support_fraction,
+                            min_margin_mm=m.grasping.position_uncertainty_mm,
+                            min_tip_deg=ex.config.success.resting_on.max_tilt_deg.default)) for T in candidates]
+    stable = sorted((j for j in judged if j[1].ok), key=lambda j: -j[1].tip_deg)
+    best = stable[0][1] if stable else max((j[1] for j in judged), key=lambda st: (st.support_fraction, st.tip_deg))
+    ex.context.events.emit("place_stability", target=dest, held=label, stands=bool(stable),
+                           support_fraction=best.support_fraction, com_margin_mm=best.com_margin_mm,
+                           com_height_mm=best.com_height_mm, tip_deg=best.tip_deg)
+    if not stable:
+        raise ActionFailed(f"'{label}' would not stand on '{dest}': {best.why}", FailureKind.REFUSED)
+    return [T for T, _ in stable]
 
 
 def _occupants(ex: CellExecutor, dest: str, T_dest: np.ndarray) -> list[Occupant]:
     """The objects standing inside the container ``dest``: those the world model sees there, and those this run
-    placed there and has not seen since (a tag hidden from the look above); none for a plain surface."""
+    placed there and has not seen since (a tag hidden from the look above); none for a plain surface. What only
+    depth sees there is :func:`_seen_in_depth`."""
     from arrc_bt.placement import inside, occupant
 
     spec = ex.spec(dest)
@@ -107,6 +172,27 @@ def _occupants(ex: CellExecutor, dest: str, T_dest: np.ndarray) -> list[Occupant
         if inside(occ, half):
             out.append(occ)
     return out
+
+
+def _seen_in_depth(ex: CellExecutor, spec: ObjectSpec, T_dest: np.ndarray) -> list[Occupant]:
+    """What the run's depth height map (:mod:`arrc_bt.height_map`) sees standing on the container's floor, tags
+    or not (:func:`arrc_bt.placement.depth_occupants`); none before any depth was mapped. The cells along the
+    walls are left out (a wall's top is not an occupant), and so is anything within the map's table band of
+    the floor."""
+    from arrc_bt.placement import depth_occupants
+
+    hm = ex.world.height_map
+    if hm is None or spec.container is None:
+        return []
+    half = np.asarray(spec.container.inner_size_mm, float) / 2.0 - 1.5 * hm.cell_mm
+    if (half <= 0).any():
+        return []
+    yaw = math.degrees(math.atan2(T_dest[1, 0], T_dest[0, 0]))
+    floor = T_dest[2, 3] + spec.container.floor_mm + hm.settings.table_band_mm
+    mask = hm.box_mask(T_dest[:2, 3], half, yaw) & hm.known & (np.nan_to_num(hm.top, nan=-np.inf) > floor)
+    gx, gy = hm.cell_centres()
+    cells = (np.c_[gx[mask], gy[mask]] - T_dest[:2, 3]) @ T_dest[:2, :2]          # into the container frame
+    return depth_occupants(cells, hm.cell_mm)
 
 
 def _more_to_come(ex: CellExecutor, step: Step) -> bool:
