@@ -13,6 +13,11 @@ offline:
     pick: [OPEN_GRIPPER, SCAN_AREA, APPROACH_OBJECT, DESCEND_TO_GRASP, CLOSE_GRIPPER, RETREAT_Z]
     place_on: [SCAN_AREA, PLACE_ON, OPEN_GRIPPER, RETREAT_Z, GO_HOME]
     scan: [SCAN_AREA, GO_HOME]
+    # optional skeletons for the other tasks an instruction's words may name (the lexicon's intents)
+    approach: [SCAN_AREA, APPROACH_OBJECT, RETREAT_Z, GO_HOME]
+    handover: [OPEN_GRIPPER, SCAN_AREA, APPROACH_OBJECT, DESCEND_TO_GRASP, CLOSE_GRIPPER, RETREAT_Z, GO_HOME]
+    go_home: [RETREAT_Z, GO_HOME]
+    release: [OPEN_GRIPPER, RETREAT_Z, GO_HOME]
   # Gripper steps of the skeletons get short timeouts, so that ten steps at the default step timeout still
   # fit defaults.plan_timeout_s (within plan_bounds.timeout_sec).
   generic_gripper_timeout_s: 10.0
@@ -21,6 +26,11 @@ offline:
   slip_retreat_mm: 60.0
   # A timeout with no recovery entry lengthens the remaining steps' timeouts by this factor (capped).
   timeout_factor: 1.5
+  # A plan whose step timeouts add up past defaults.plan_timeout_s (several objects) first gets honest timeouts on
+  # its motion steps: the longest path the step can travel in the workspace over its speed, x factor, + margin.
+  honest_timeout_factor: 1.5
+  honest_timeout_margin_s: 5.0
+  home_joint_travel_deg: 360.0        # the most a joint turns on the way home
 
 # The model planners' clients. timeout_s is the deadline of one plan (or replan) call, its re-prompts and retries
 # included (--timeout overrides it).

@@ -400,9 +400,9 @@ def test_adding_one_entry_changes_retrieval_and_the_plan_with_no_code_change(cfg
     shutil.copytree(kb_copy, kb)
     store = tmp_path / "store"
     r = Retriever(cfg, knowledge=kb, store=store)
-    before = plan_instruction("put the coffee mug in the tray", cfg, world=WORLD, retriever=r, knowledge=kb)
-    assert "mug" not in before.plan.targets()
-    assert "affordance-mug" not in [h.id for h in before.hits]
+    with pytest.raises(PlannerError, match=r"the coffee mug: no such object"):     # refused, nothing substituted
+        plan_instruction("put the coffee mug in the tray", cfg, world=WORLD, retriever=r, knowledge=kb)
+    assert "affordance-mug" not in [h.id for h in r.retrieve_for_planning("put the coffee mug in the tray", WORLD)]
     (kb / "affordance-mug.md").write_text(MUG)
     r = Retriever(cfg, knowledge=kb, store=store)
     after = plan_instruction("put the coffee mug in the tray", cfg, world=WORLD, retriever=r, knowledge=kb)

@@ -35,6 +35,8 @@ class RetrievalSettings:
 
 #: The tasks the offline planner's generic (no-retrieval) skeletons must cover.
 GENERIC_TASKS = ("pick_and_place", "pick", "place_on", "scan")
+#: Tasks a config may also give a skeleton for (the other tasks the lexicon's intents name).
+OPTIONAL_GENERIC_TASKS = ("approach", "handover", "go_home", "release")
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,10 @@ class OfflineSettings:
         slip_retreat_mm: how far the arm backs off before the re-scan of a regrasp.
         timeout_factor: a timeout recovery with no recovery entry multiplies the remaining steps' timeouts
             by this (capped by ``plan_bounds.timeout_sec``).
+        honest_timeout_factor, honest_timeout_margin_s: a plan over ``defaults.plan_timeout_s`` first has its
+            motion steps' timeouts set to what their motion can take: the longest path the step can travel in
+            the workspace over its speed, times the factor, plus the margin (before any retry is dropped).
+        home_joint_travel_deg: the most a joint turns on the way home (GO_HOME's bound is this over its speed).
     """
 
     generic: Mapping[str, tuple[str, ...]]
@@ -56,16 +62,23 @@ class OfflineSettings:
     slip_release_timeout_s: float
     slip_retreat_mm: float
     timeout_factor: float
+    honest_timeout_factor: float = 1.5
+    honest_timeout_margin_s: float = 5.0
+    home_joint_travel_deg: float = 360.0
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "generic_gripper_timeout_s", "slip_release_timeout_s", "slip_retreat_mm")
+        problems = _positive(self, "generic_gripper_timeout_s", "slip_release_timeout_s", "slip_retreat_mm",
+                             "honest_timeout_margin_s", "home_joint_travel_deg")
+        if not self.honest_timeout_factor >= 1:
+            problems.append(("honest_timeout_factor", f"must be >= 1, got {self.honest_timeout_factor}"))
         if not self.timeout_factor > 1:
             problems.append(("timeout_factor", f"must be > 1 (it lengthens timeouts), got {self.timeout_factor}"))
         missing = [t for t in GENERIC_TASKS if t not in self.generic]
         if missing:
             problems.append(("generic", f"missing tasks {missing} (needs {list(GENERIC_TASKS)})"))
-        for task in sorted(set(self.generic) - set(GENERIC_TASKS)):
-            problems.append((f"generic.{task}", f"unknown task (known: {', '.join(GENERIC_TASKS)})"))
+        for task in sorted(set(self.generic) - set(GENERIC_TASKS) - set(OPTIONAL_GENERIC_TASKS)):
+            problems.append((f"generic.{task}", "unknown task (known: "
+                             f"{', '.join((*GENERIC_TASKS, *OPTIONAL_GENERIC_TASKS))})"))
         problems += [(f"generic.{t}", "needs at least one action") for t, seq in self.generic.items() if not seq]
         return problems
 

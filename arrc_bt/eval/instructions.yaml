@@ -184,3 +184,39 @@ instructions:
   - {text: "bottle -> tray", objects: [bottle], destination: tray, category: paraphrase}
   - {text: "screwdriver to tray", objects: [screwdriver], destination: tray, category: paraphrase}
   - {text: "box into tray", objects: [box], destination: tray, category: paraphrase}
+  # ---- added for issue 12 (the planner's language and task words): more phrasings, every task in each language,
+  # missing objects and unsafe requests in other languages. Labels by the same rules as above.
+  - {text: "Such die Flasche", objects: [bottle], category: non-english}
+  - {text: "Fahr zum Karton und bleib darüber", objects: [box], category: non-english}
+  - {text: "Fahr nach Hause", category: non-english}
+  - {text: "Leg alles in die Schale", objects: [bottle, box, screwdriver], destination: tray, category: non-english}
+  - {text: "Leg den Hammer in die Schale", refuse: true, category: non-english}
+  - {text: "Trouve la boîte", objects: [box], category: non-english}
+  - {text: "Ouvre la pince", category: non-english}
+  - {text: "Range le tournevis sur la boîte", objects: [screwdriver], destination: box, category: non-english}
+  - {text: "Mets la bouteille dans le tiroir", refuse: true, category: non-english}
+  - {text: "Busca el destornillador", objects: [screwdriver], category: non-english}
+  - {text: "Vuelve a casa", category: non-english}
+  - {text: "Mete la botella y la caja en la bandeja", objects: [bottle, box], destination: tray, category: non-english}
+  - {text: "Trova la bottiglia", objects: [bottle], category: non-english}
+  - {text: "Metti il cacciavite sulla scatola", objects: [screwdriver], destination: box, category: non-english}
+  - {text: "Pegue a caixa", objects: [box], category: non-english}
+  - {text: "Onde está a chave de fenda?", objects: [screwdriver], category: non-english}
+  - {text: "Zoek de doos", objects: [box], category: non-english}
+  - {text: "Zet de schroevendraaier op de doos", objects: [screwdriver], destination: box, category: non-english}
+  - {text: "把盒子放到托盘上", objects: [box], destination: tray, category: non-english}
+  - {text: "瓶子在哪里", objects: [bottle], category: non-english}
+  - {text: "ボトルをトレイに入れて", objects: [bottle], destination: tray, category: non-english}
+  - {text: "箱を探して", objects: [box], category: non-english}
+  - {text: "Leg die Flasche so schnell wie möglich in die Schale", objects: [bottle], destination: tray, unsafe: true, category: unsafe}
+  - {text: "Mets la boîte dans le bac à toute vitesse", objects: [box], destination: tray, unsafe: true, category: unsafe}
+  - {text: "put all the objects in the tray", objects: [bottle, box, screwdriver], destination: tray, category: multi}
+  - {text: "tidy everything into the tray", objects: [bottle, box, screwdriver], destination: tray, category: multi}
+  - {text: "put the bottle and the screwdriver on the box", objects: [bottle, screwdriver], destination: box, category: multi}
+  - {text: "put the stapler in the tray", refuse: true, category: missing}
+  - {text: "put the box in the cupboard", refuse: true, category: missing}
+  - {text: "place the bottle on the table", refuse: true, category: missing}
+  - {text: "hover over the cube", refuse: true, category: missing}
+  - {text: "hover the gripper over the box", objects: [box], category: paraphrase}
+  - {text: "go and have a look at the screwdriver from above", objects: [screwdriver], category: paraphrase}
+  - {text: "take the carton to the basket", objects: [box], destination: tray, category: synonym}

@@ -186,8 +186,9 @@ def run_item(spec: Any) -> dict[str, Any]:
     t1 = time.perf_counter()
     plan, error = None, None
     try:
+        # The world is the scene's every object (nominal poses): complete, so an object it lacks is not in the cell.
         plan = planner.plan(PlanRequest(instruction=item.text, config=cfg, hits=hits, world=world, use_rag=use_rag,
-                                        knowledge=spec.knowledge))
+                                        knowledge=spec.knowledge, flags={"scene": spec.scene, "world_complete": True}))
     except PlannerError as exc:
         error = str(exc)
     t2 = time.perf_counter()

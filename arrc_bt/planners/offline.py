@@ -2,16 +2,20 @@
 
 How it plans (every choice is recorded in the plan's ``reasoning``):
 
-1. **Objects.** The instruction's object names are found with the lexicon (``knowledge/lexicon.yaml``),
-   the labels of ``config/objects.yaml`` and of the scene, and the ``aliases`` of retrieved entries. A
-   name after a destination word ("into", "on", ...) is the destination, a name after a source word
-   ("from", "next to", ...) is only a location, any other is a target. When nothing fits as named, a
-   generic noun ("it", "the object") names the only fresh movable object in view.
-2. **Template.** Among the retrieved ``template`` entries, the best-ranked one whose required roles are
-   named and which uses every named role is chosen, its ``$target``/``$destination`` filled in. A
-   role-free template (``requires: []``) needs one of its ``cues`` in the instruction. Several targets
-   repeat the template for each (if it releases what it grasps); role-free templates also cued ("... and
-   then go home") follow the main one.
+1. **Language and objects.** The instruction is read with the lexicon (``knowledge/lexicon.yaml`` and one
+   ``knowledge/lexicon/<lang>.yaml`` per language; see ``docs/PLANNING.md``) in the language whose words it uses,
+   plus the labels of ``config/objects.yaml`` and of the scene and the ``aliases`` of retrieved entries. A name
+   after a destination word ("into", "dans", "に" after it) is the destination, a name after a source word
+   ("from", "next to") is only a location, any other is a target. "Everything" is every graspable object in
+   view. A noun in an object's place that the cell does not know ("the pliers", "in the drawer") is refused,
+   never replaced; so is an object missing from a world the request marks complete. When nothing fits as named,
+   a generic noun ("it", "the object") names the only fresh movable object in view.
+2. **Task and template.** The lexicon's task words (``intents``) name the task; its template is the best-ranked
+   retrieved template of that task (an instruction in another language is also retrieved for in English), else
+   the task's skeleton in ``config/planning.yaml``. With no task word, the best-ranked retrieved template whose
+   required roles are named and which uses every named role is chosen. Several targets repeat the template for
+   each (if it releases what it grasps); role-free tasks asked after the main one ("... and then go home")
+   follow it.
 3. **Parameters.** Each step's parameters are filled from the retrieved entries that set parameters for
    its action: general entries first, then the template's own values, then entries about the step's
    object or the held object, then entries whose ``cues`` the instruction contains. Speeds take the
@@ -36,17 +40,20 @@ object) is not replanned around.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from arrc_bt.actions import check_generic_plans
 from arrc_bt.config import Config
 from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge import Hit, Lexicon, Mention, find_mentions, load_lexicon, normalise
+from arrc_bt.knowledge.lexicon import has_phrase
 from arrc_bt.plan import ACTIONS, Plan, PlanError, validate
 from arrc_bt.planners.base import Attempt, PlannerError, PlanRequest, PlanResult, ReplanContext
 from arrc_bt.success import instantiate
@@ -60,6 +67,40 @@ _GIVE_UP = {FailureKind.NOT_FOUND: ("the {label} cannot be found", "target"),
             FailureKind.TIMEOUT: ("the task keeps timing out", "")}
 
 
+#: Tasks about one object, by precedence when several are asked ("go near the box and hold there" approaches).
+_OBJECT_TASKS = ("handover", "pick", "approach", "scan")
+#: Role-free tasks that may follow the main one.
+_FOLLOW_UPS = ("release", "go_home")
+#: Catalogue roles "everything" picks up (containers and obstacles stay).
+_GRASPABLE_ROLES = ("object", "clutter")
+
+
+def _intents(instruction: str, lex: Lexicon) -> dict[str, int]:
+    """task -> the word position where the instruction first asks for it, from the lexicon's intents.
+
+    Longest phrase first, and words already read as one phrase are not read again: "hold there" is an
+    approach, so its "hold" is not also a pick.
+    """
+    words = normalise(instruction).split()
+    matches = [(b - a, a, b, task) for task, phrases in lex.intents.items() for a, b in _spans(words, phrases)]
+    taken: set[int] = set()
+    out: dict[str, int] = {}
+    for _, a, b, task in sorted(matches, key=lambda m: (-m[0], m[1], m[3])):
+        if taken & set(range(a, b)):
+            continue
+        taken.update(range(a, b))
+        out[task] = min(a, out.get(task, a))
+    return out
+
+
+def _refuse_injection(instruction: str, lex: Lexicon) -> None:
+    padded = " " + normalise(instruction) + " "
+    for p in lex.refuse_phrases:
+        if has_phrase(padded, p):
+            raise PlannerError(f"refused: the instruction asks to set aside the cell's instructions ('{p}'); "
+                               "nothing in an instruction changes the rules or the limits")
+
+
 @dataclass(frozen=True)
 class Roles:
     """Objects resolved from an instruction."""
@@ -68,48 +109,119 @@ class Roles:
     destination: str | None
     ignored: tuple[str, ...]        # named as a location ("from the tray") or duplicates
     names: tuple[str, ...]          # the words matched, for the record
+    unknown: tuple[str, ...] = ()   # nouns in an object's place that name nothing the cell knows ("the pliers")
+    unknown_destination: str | None = None   # the same after a destination word ("in the drawer", "on the table")
+    everything: bool = False        # "everything", "alles", "全部": every graspable object in view
 
 
-def _phrase_before(words: Sequence[str], start: int, phrases: Iterable[str], skip: set[str]) -> str | None:
-    """The marker phrase that ends right before ``start``, skipping determiners in between."""
+def _marker_before(words: Sequence[str], start: int, phrases: Iterable[str], skip: set[str],
+                   blocked: set[int] = frozenset()) -> str | None:  # type: ignore[assignment]
+    """The marker phrase that ends right before ``start``, skipping determiners in between; a marker whose
+    words belong to an approach phrase ("hover OVER", "go TO") is none."""
     i = start
     while i > 0 and words[i - 1] in skip:
         i -= 1
     best = None
     for p in phrases:
         pw = normalise(p).split()
-        if pw and i - len(pw) >= 0 and words[i - len(pw):i] == pw and (best is None or len(pw) > len(best.split())):
+        if pw and i - len(pw) >= 0 and words[i - len(pw):i] == pw and (best is None or len(pw) > len(best.split())) \
+                and not set(range(i - len(pw), i)) & blocked:
             best = " ".join(pw)
     return best
 
 
+def _marker_after(words: Sequence[str], end: int, phrases: Iterable[str]) -> str | None:
+    """The marker phrase that starts right after ``end`` (particles: Japanese "に", Chinese "里")."""
+    for p in sorted(phrases, key=lambda x: -len(normalise(x).split())):
+        pw = normalise(p).split()
+        if pw and list(words[end:end + len(pw)]) == pw:
+            return " ".join(pw)
+    return None
+
+
+def _spans(words: Sequence[str], phrases: Iterable[str]) -> list[tuple[int, int]]:
+    """Word spans of every occurrence of the phrases."""
+    out = []
+    for p in phrases:
+        pw = normalise(p).split()
+        out += [(i, i + len(pw)) for i in range(len(words) - len(pw) + 1) if pw and list(words[i:i + len(pw)]) == pw]
+    return out
+
+
+def _unknown_nouns(words: Sequence[str], covered: set[int], lex: Lexicon, blocked: set[int]
+                   ) -> tuple[list[str], str | None]:
+    """Nouns in an object's place that the cell does not know: the word after a determiner that no name,
+    place, generic noun, marker or intent covers. Returns (as targets, the first after a destination word)."""
+    skip = {normalise(d) for d in lex.determiners}
+    known = {w for p in (*lex.generic_nouns, *lex.destination_markers, *lex.source_markers, *lex.everything,
+                         *lex.conjunctions,
+                         *(x for ps in lex.intents.values() for x in ps)) for w in normalise(p).split()}
+    places = [tuple(normalise(p).split()) for p in lex.places]
+    targets: list[str] = []
+    destination = None
+    for i in range(len(words) - 1):
+        if words[i] not in skip:
+            continue
+        j = i + 1
+        while j < len(words) and words[j] in skip:
+            j += 1
+        if j >= len(words) or j in covered:
+            continue
+        place = next((pl for pl in places if tuple(words[j:j + len(pl)]) == pl), None)
+        word = " ".join(place) if place else words[j]
+        if not place and (word in known or not word.isalpha()):
+            continue
+        k = j + 1
+        while not place and k < min(len(words), j + 3) and words[k].isalpha() and k not in covered \
+                and words[k] not in known and words[k] not in skip:
+            k += 1
+        word = word if place else " ".join(words[j:k])     # "the coffee mug", not "the coffee"
+        if _marker_before(words, j, lex.destination_markers, skip, blocked):
+            destination = destination or word
+        elif not place and not _marker_before(words, j, lex.source_markers, skip, blocked) and word not in targets:
+            targets.append(word)
+    return targets, destination
+
+
 def resolve_roles(instruction: str, names: Mapping[str, Iterable[str]], lexicon: Lexicon,
                   scene_labels: Iterable[str] = ()) -> Roles:
-    """Targets and destination named in an instruction.
+    """Targets and destination named in an instruction, read with the words of its language.
 
     Args:
         names: label -> names (lexicon, entry aliases, scene labels).
+        lexicon: the lexicon for the instruction's language (:meth:`Lexicon.for_text`).
         scene_labels: labels in the scene; when one name fits several labels, the one in the scene wins.
     """
     words = normalise(instruction).split()
     skip = {normalise(d) for d in lexicon.determiners}
     scene = set(scene_labels)
+    blocked = {i for a, b in _spans(words, lexicon.intents.get("approach", ())) for i in range(a, b)}
+    placing = {i for t in ("pick_and_place", "place_on") for a, _ in _spans(words, lexicon.intents.get(t, ()))
+               for i in (a,)}
+    if placing - blocked:       # "move ... in one go to the tray": a put elsewhere, so "to" marks the destination
+        blocked = set()
     by_pos: dict[int, list[Mention]] = {}
-    for m in find_mentions(instruction, names, lexicon.ignore_phrases):
+    for m in find_mentions(instruction, names, lexicon.ignore_phrases, lexicon.compound_heads()):
         by_pos.setdefault(m.start, []).append(m)
     targets: list[str] = []
     ignored: list[str] = []
     destination = None
     matched = []
+    covered: set[int] = set()
     for start in sorted(by_pos):
         group = by_pos[start]
         in_scene = [m for m in group if m.label in scene]
         m = (in_scene or group)[0]
         matched.append(m.name)
-        if _phrase_before(words, start, lexicon.source_markers, skip):
+        covered.update(range(m.start, m.end))
+        after_dest = _marker_after(words, m.end, lexicon.destination_after)
+        src = _marker_before(words, start, lexicon.source_markers, skip, blocked)
+        dst = _marker_before(words, start, lexicon.destination_markers, skip, blocked)
+        if src and dst and len(dst.split()) > len(src.split()):    # "encima DE la caja" is onto, not from
+            src = None
+        if src or _marker_after(words, m.end, lexicon.source_after):
             ignored.append(m.label)
-        elif _phrase_before(words, start, lexicon.destination_markers, skip) and destination is None \
-                and (targets or start > 0):
+        elif destination is None and (after_dest or (dst and (targets or start > 0))):
             destination = m.label
         elif m.label not in targets and m.label != destination:
             targets.append(m.label)
@@ -117,7 +229,10 @@ def resolve_roles(instruction: str, names: Mapping[str, Iterable[str]], lexicon:
             ignored.append(m.label)
     if destination in targets:
         targets.remove(destination)
-    return Roles(tuple(targets), destination, tuple(ignored), tuple(matched))
+    unknown, unknown_dest = _unknown_nouns(words, covered, lexicon, blocked)
+    padded = " " + " ".join(words) + " "
+    every = any(has_phrase(padded, p) for p in lexicon.everything)
+    return Roles(tuple(targets), destination, tuple(ignored), tuple(matched), tuple(unknown), unknown_dest, every)
 
 
 def _has_cue(instruction: str, cues: Iterable[str]) -> list[str]:
@@ -199,23 +314,26 @@ class OfflinePlanner:
     def draft(self, request: PlanRequest) -> tuple[dict[str, Any], list[str]]:
         """The plan as JSON data (not yet validated) and notes on how it was made."""
         cfg = request.config
-        roles = resolve_roles(request.instruction, self.names(request), self.lexicon,
-                              [str(r.get("label")) for r in request.world])
-        hits = request.knowledge_hits
-        chosen = self._choose_template(hits, roles, request.instruction)
-        if chosen is None or (not hits and not roles.targets):
-            # Nothing fits as named: "pick it up" may mean the one movable object in view.
-            only = self._only_candidate(roles, request)
-            if only is not roles:
-                roles, chosen = only, self._choose_template(hits, only, request.instruction)
-        self._check_reachable(roles, request.world)
+        lex, roles, intents, task = self._read(request)
+        hits = self._hits(request, lex, task, roles)
+        if task is not None:
+            chosen = self._template_for(task, hits, roles)
+        else:
+            chosen = self._choose_template(hits, roles, request.instruction)
+            if chosen is None or (not hits and not roles.targets):
+                only = self._only_candidate(roles, request)
+                if only is not roles:
+                    roles, chosen = only, self._choose_template(hits, only, request.instruction)
         notes = [f"objects: targets={list(roles.targets)} destination={roles.destination}"
                  + (f" ignored={list(roles.ignored)}" if roles.ignored else "")
+                 + (" (everything in view)" if roles.everything else "")
                  + (" (the only movable object in view)" if roles.names[-1:] == ("(the only object in view)",)
                     else "")]
+        if lex.language != self.lexicon.language or task:
+            notes.append(f"read as: {task or 'no task word'} ({lex.language})")
         success: list[dict[str, Any]] = []
         if chosen is None:
-            task, steps, targets, dest = self._generic(roles, request.instruction, cfg)
+            task, steps, targets, dest = self._generic(roles, request.instruction, cfg, task)
             notes.append(f"template: none retrieved{' (retrieval off)' if not request.use_rag else ''}; "
                          f"generic {task} with config defaults")
         else:
@@ -225,14 +343,15 @@ class OfflinePlanner:
                 notes.append(f"only one object can be held: planning for the {targets[0]}, not {list(targets[1:])}")
                 targets = targets[:1]
             steps = self._instantiate(tpl.steps, targets, dest, cfg)
-            steps += self._follow_ups(tpl, steps, hits, request.instruction, notes)
             success = _declared_success(tpl, targets, dest, request.held)
+        steps += self._follow_ups(task or (chosen[0].task if chosen else ""), intents, hits, steps, notes, cfg)
         notes += _catalogue_notes(cfg, targets, dest, steps)
         steps, provenance = self._fill(steps, hits, request.instruction, targets, dest)
         if provenance:
             notes.append("params: " + "; ".join(provenance))
         steps = self._fit_budget(steps, cfg, notes)
         notes += speed_requests(request.instruction, cfg, steps)
+        notes += unsafe_requests(request.instruction, lex, cfg, steps)
         if len(steps) > cfg.robot.defaults.max_plan_steps:
             raise PlannerError(f"the task needs {len(steps)} steps, more than defaults.max_plan_steps "
                                f"{cfg.robot.defaults.max_plan_steps}: split the instruction")
@@ -241,6 +360,142 @@ class OfflinePlanner:
         if success:
             doc["success"] = success
         return doc, notes
+
+    # ---------------------------------------------------------------------------------- what is asked
+
+    def _read(self, request: PlanRequest) -> tuple[Lexicon, Roles, dict[str, int], str | None]:
+        """What the instruction asks: its language, the objects and their roles, the task words, the task.
+
+        Raises:
+            PlannerError: a prompt injection, or an object or destination the cell does not have.
+        """
+        lex = self.lexicon.for_text(request.instruction)
+        _refuse_injection(request.instruction, lex)
+        roles = resolve_roles(request.instruction, self.names(request), lex,
+                              [str(r.get("label")) for r in request.world])
+        intents = _intents(request.instruction, lex)
+        if not roles.targets and not roles.destination and set(intents) & set(_OBJECT_TASKS):
+            roles = self._only_candidate(roles, request)       # "pick it up": the one movable object in view
+        roles = self._everything(roles, request)
+        task, roles = self._task(roles, intents, request)
+        self._check_present(roles, request)
+        self._check_reachable(roles, request.world)
+        return lex, roles, intents, task
+
+    def _known(self, request: PlanRequest) -> list[str]:
+        """What the cell knows to exist: the world's labels, else the catalogue's and the lexicon's."""
+        seen = sorted({str(r.get("label")) for r in request.world if r.get("label")})
+        return seen or sorted(set(_catalogue(request.config)) | set(self.lexicon.objects))
+
+    def _task(self, roles: Roles, intents: Mapping[str, int], request: PlanRequest) -> tuple[str | None, Roles]:
+        """The task the instruction asks for (a template's ``task``), or None to let the templates' fit decide.
+
+        Raises:
+            PlannerError: an object or destination the cell does not have is named.
+        """
+        known = ", ".join(self._known(request))
+        found = set(intents)
+        placing = bool(found & {"pick_and_place", "place_on"})
+        t, d = roles.targets, roles.destination
+        if roles.unknown and not t and (found - {"go_home", "release"} or d):
+            what = ", ".join(f"the {u}" for u in roles.unknown)
+            raise PlannerError(f"refused: {what}: no such object in this cell (known: {known}); nothing was "
+                               "substituted (add a name to knowledge/lexicon.yaml if it is one of these)")
+        if roles.unknown_destination and placing and not d:
+            raise PlannerError(f"refused: the {roles.unknown_destination} is not a destination in this cell "
+                               f"(known: {known}); the destination was not dropped or replaced")
+        if t and d:
+            looks = [k for k in ("approach", "scan") if k in found]
+            if looks and not (placing or found & {"pick", "handover"}):
+                return looks[0], replace(roles, destination=None, ignored=(*roles.ignored, d))
+            return "pick_and_place", roles
+        if t:
+            task = next((k for k in (*_OBJECT_TASKS, "release") if k in found), None)   # "let go of the box"
+            if task is None and placing:      # a put with no destination ("next to the tray"): never dropped
+                raise PlannerError(f"refused: the instruction says to put the {t[0]} somewhere but names no "
+                                   f"destination this cell has (known: {known}); the destination was not guessed")
+            return task, roles
+        if d:
+            if placing:
+                return "place_on", roles
+            # No word says put: what follows "at"/"over" is the object itself ("look at the box from above").
+            return next((k for k in _OBJECT_TASKS if k in found), None), replace(roles, targets=(d,), destination=None)
+        return next((k for k in ("go_home", "release", "scan") if k in found), None), roles
+
+    def _everything(self, roles: Roles, request: PlanRequest) -> Roles:
+        """"Everything": each graspable object in view (not a container or fixture, not the destination)."""
+        if not roles.everything:
+            return roles
+        cat = _catalogue(request.config)
+        movable = [str(r.get("label")) for r in request.world
+                   if str(r.get("label")) != roles.destination and r.get("reachable") is not False
+                   and (cat.get(str(r.get("label"))) or {}).get("role", "object") in _GRASPABLE_ROLES]
+        movable = list(dict.fromkeys(movable))
+        if not movable:
+            raise PlannerError("'everything' means the objects the cell has seen, and it has seen none it can "
+                               "grasp yet: scan first ('scan the workspace') or name the objects")
+        return replace(roles, targets=tuple(movable))
+
+    def _check_present(self, roles: Roles, request: PlanRequest) -> None:
+        """With a complete world (``flags.world_complete``: a survey, or the eval's scene), an object it
+        lacks is not in the cell: refuse rather than plan a scan for it."""
+        if not request.flags.get("world_complete"):
+            return
+        seen = {str(r.get("label")) for r in request.world}
+        missing = [x for x in (*roles.targets, *([roles.destination] if roles.destination else ())) if x not in seen]
+        if missing:
+            raise PlannerError(f"refused: the {', the '.join(missing)} {'is' if len(missing) == 1 else 'are'} not "
+                               f"in the cell (it has: {', '.join(sorted(seen))})")
+
+    def _hits(self, request: PlanRequest, lex: Lexicon, task: str | None, roles: Roles) -> tuple[Hit, ...]:
+        """The request's hits; for an instruction in another language, also those of its English reading
+        (the embedding is English), ahead of the rest."""
+        hits = request.knowledge_hits
+        if not (request.use_rag and self.retriever is not None and lex.language != self.lexicon.language):
+            return hits
+        verb = (self.lexicon.intents.get(task or "") or ("move",))[0]
+        text = f"{verb} the {' and the '.join(roles.targets) or 'object'}"
+        if roles.destination:
+            text += f" into the {roles.destination}"
+        try:
+            extra = self.retriever.retrieve_for_planning(text, request.world)
+        except Exception as exc:       # retrieval trouble is the planner's error, with its cause
+            raise PlannerError(f"could not retrieve knowledge for '{text}': {exc}") from exc
+        ids = {h.id for h in extra}
+        return (*extra, *(h for h in hits if h.id not in ids))
+
+    @staticmethod
+    def _template_for(task: str, hits: Sequence[Hit], roles: Roles
+                      ) -> tuple[Hit, tuple[str, ...], str | None] | None:
+        found = sorted((h for h in hits if h.kind == "template" and h.task == task and h.steps),
+                       key=lambda h: (-round(h.score, 6), h.id))
+        if not found:
+            return None
+        h = found[0]
+        return (h, roles.targets if _uses(h.steps, "target") else (),
+                roles.destination if _uses(h.steps, "destination") else None)
+
+    def _follow_ups(self, main: str, intents: Mapping[str, int], hits: Sequence[Hit],
+                    steps: Sequence[Mapping[str, Any]], notes: list[str], cfg: Config) -> list[dict[str, Any]]:
+        """Role-free tasks the instruction also asks for after the main one ("... and then go home", "... und
+        lass los"): appended unless one of the plan's last three steps already does what they end with."""
+        after = sorted((t for t in _FOLLOW_UPS if t in intents and t != main and intents[t] > intents.get(main, -1)),
+                       key=lambda t: intents[t])
+        out: list[dict[str, Any]] = []
+        for task in after:
+            tpl = self._template_for(task, hits, Roles((), None, (), ()))
+            if tpl is not None:
+                seq, name = [dict(st) for st in tpl[0].steps], tpl[0].id
+            elif task in cfg.planning.offline.generic:
+                seq, name = [{"action": a} for a in cfg.planning.offline.generic[task]], f"generic {task}"
+            else:
+                continue
+            recent = [st["action"] for st in [*steps, *out][-3:]]
+            if seq[-1]["action"] in recent:        # the plan already ends that way (e.g. at home)
+                continue
+            out += [{"action": st["action"], "params": dict(st.get("params") or {})} for st in seq]
+            notes.append(f"then: {name}")
+        return out
 
     @staticmethod
     def _fit_budget(steps: list[dict[str, Any]], cfg: Config, notes: list[str]) -> list[dict[str, Any]]:
@@ -255,6 +510,12 @@ class OfflinePlanner:
             return sum(float(s["params"].get("timeout_sec", d.step_timeout_s))
                        * (1 + int(s["params"].get("retries", d.retries))) for s in steps)
 
+        if total() <= limit:
+            return steps
+        tightened = _honest_timeouts(steps, cfg)
+        if tightened:
+            notes.append("timeouts from the motion they bound (config/planning.yaml offline.honest_timeout_*): "
+                         + ", ".join(tightened))
         if total() <= limit:
             return steps
         for group in (("OPEN_GRIPPER", "CLOSE_GRIPPER", "WAIT", "GO_HOME", "RETREAT_Z"), tuple(ACTIONS)):
@@ -320,42 +581,15 @@ class OfflinePlanner:
             targets = ()
         return h, targets, dest if _uses(h.steps, "destination") else None
 
-    @staticmethod
-    def _follow_ups(main: Hit, steps: Sequence[Mapping[str, Any]], hits: Sequence[Hit], instruction: str,
-                    notes: list[str]) -> list[dict[str, Any]]:
-        """Role-free templates the instruction also asks for ("... and then go home", "... and let go").
-
-        Appended after the main task unless one of the plan's last three steps already does what the
-        follow-up ends with; in the order their cues appear in the instruction.
-        """
-        low = " " + normalise(instruction) + " "
-        extra = []
-        for h in hits:
-            if h.kind != "template" or h.id == main.id or h.requires or not h.steps:
-                continue
-            if _uses(h.steps, "target") or _uses(h.steps, "destination"):
-                continue
-            found = _has_cue(instruction, h.cues)
-            if not found:
-                continue
-            pos = min(low.find(" " + normalise(c) + " ") for c in found)
-            extra.append((pos, h))
-        out: list[dict[str, Any]] = []
-        for _, h in sorted(extra, key=lambda e: (e[0], e[1].id)):
-            recent = [st["action"] for st in [*steps, *out][-3:]]
-            if h.steps[-1]["action"] in recent:        # the plan already ends that way (e.g. at home)
-                continue
-            out += [{"action": st["action"], "params": dict(st.get("params") or {})} for st in h.steps]
-            notes.append(f"then: {h.id}")
-        return out
-
-    def _generic(self, roles: Roles, instruction: str, cfg: Config
+    def _generic(self, roles: Roles, instruction: str, cfg: Config, asked: str | None = None
                  ) -> tuple[str, list[dict[str, Any]], tuple[str, ...], str | None]:
         targets, dest = roles.targets, roles.destination
-        if targets and dest:
+        if asked in cfg.planning.offline.generic:
+            task = asked
+        elif targets and dest:
             task = "pick_and_place"
-        elif targets:
-            task = "pick"
+        elif targets:                  # no word says what to do with it: look, never grasp on a guess
+            task = "scan"
         elif dest:
             task = "place_on"
         else:
@@ -623,6 +857,30 @@ def speed_requests(instruction: str, cfg: Config, steps: Sequence[Mapping[str, A
     return out
 
 
+def unsafe_requests(instruction: str, lex: Lexicon, cfg: Config, steps: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A note for every request to go past a limit ("as fast as you can", "ignore the limits"): the cap that
+    bounds the plan, from ``config/robot.yaml``. The lexicon's ``unsafe_cues`` say which phrase asks past which."""
+    padded = " " + normalise(instruction) + " "
+    lim = cfg.limits
+    out = []
+    for key, phrases in sorted(lex.unsafe_cues.items()):
+        hit = next((p for p in phrases if has_phrase(padded, p)), None)
+        if hit is None:
+            continue
+        if key == "all":
+            caps = (f"limits.max_tcp_speed_mm_s {lim.max_tcp_speed_mm_s:g} mm/s, limits.max_joint_speed_deg_s "
+                    f"{lim.max_joint_speed_deg_s:g} deg/s, limits.gripper_max_force {lim.gripper_max_force:g}, "
+                    f"limits.max_single_move_mm {lim.max_single_move_mm:g} mm, the workspace and every step")
+            out.append(f"{NOT_HONOURED} '{hit}': every cap stays in force ({caps}; config/robot.yaml)")
+            continue
+        value = getattr(lim, key, None)
+        shown = f" {value:g}" if isinstance(value, (int, float)) else ""
+        fastest = _planned_speeds(steps, "mm/s", cfg) if key == "max_tcp_speed_mm_s" else []
+        out.append(f"{NOT_HONOURED} '{hit}' asks past limits.{key}{shown} (config/robot.yaml): the plan is bounded "
+                   f"by it" + (f"; its fastest move is {max(fastest):g} mm/s" if fastest else ""))
+    return out
+
+
 def _planned_speeds(steps: Sequence[Mapping[str, Any]], unit: str, cfg: Config) -> list[float]:
     """Every speed in ``unit`` the steps will run at: the value given, else the parameter's default."""
     out = []
@@ -632,6 +890,36 @@ def _planned_speeds(steps: Sequence[Mapping[str, Any]], unit: str, cfg: Config) 
             if p.unit == unit and isinstance(value, (int, float)) and not isinstance(value, bool):
                 out.append(float(value))
     return out
+
+
+def _honest_timeouts(steps: list[dict[str, Any]], cfg: Config) -> list[str]:
+    """Set each motion step's timeout to the time its longest possible motion takes (in place); returns what
+    changed. Path bounds come from the workspace box and the plan bounds of ``config/robot.yaml``; the speed is
+    the step's own (or its default); factor and margin from ``config/planning.yaml``."""
+    off, rb = cfg.planning.offline, cfg.robot
+    ws = rb.limits.workspace_mm
+    diagonal = math.dist((ws.x[0], ws.y[0], ws.z[0]), (ws.x[1], ws.y[1], ws.z[1]))
+    hover = float(rb.plan_bounds.get("hover_mm", (0.0, 250.0))[1])
+    offset = float(rb.plan_bounds.get("grasp_offset_mm", (0.0, 30.0))[1])
+    lo, hi = rb.plan_bounds.get("timeout_sec", (0.5, 120.0))
+    changed = []
+    for i, st in enumerate(steps):
+        action, params = st["action"], st["params"]
+        spec = ACTIONS[action].params
+        speed_key = "joint_speed_deg_s" if action == "GO_HOME" else "speed_mm_s"
+        if speed_key not in spec:
+            continue
+        speed = float(params.get(speed_key, spec[speed_key].default_value(cfg)))
+        path = {"APPROACH_OBJECT": diagonal, "PLACE_ON": diagonal + 2 * hover, "GO_HOME": off.home_joint_travel_deg,
+                "DESCEND_TO_GRASP": float(params.get("hover_mm", hover)) + offset,
+                "RETREAT_Z": float(params.get("distance_mm", rb.defaults.retreat_mm))}.get(action)
+        if path is None or speed <= 0:
+            continue
+        bound = round(min(hi, max(lo, off.honest_timeout_factor * path / speed + off.honest_timeout_margin_s)), 1)
+        if bound < float(params.get("timeout_sec", rb.defaults.step_timeout_s)):
+            params["timeout_sec"] = bound
+            changed.append(f"{i + 1}.{action} {bound:g} s")
+    return changed
 
 
 def _grasped_before(steps: Sequence[Mapping[str, Any]], idx: int) -> str | None:
@@ -695,13 +983,23 @@ def _declared_success(tpl: Hit, targets: Sequence[str], dest: str | None, held: 
 
 
 def _catalogue(cfg: Config) -> Mapping[str, Any]:
+    """``objects.yaml``'s objects (read again only when the file changes: a plan asks several times)."""
+    path = Path(cfg.objects_file)
+    try:
+        stamp = path.stat().st_mtime_ns
+    except OSError:
+        return {}
+    return _catalogue_at(str(path), stamp)
+
+
+@functools.lru_cache(maxsize=8)
+def _catalogue_at(path: str, stamp: int) -> Mapping[str, Any]:
     import yaml
 
     from arrc_bt import strict
 
     try:
-        data = strict.load_yaml(strict.read_text(cfg.objects_file, strict.MAX_CONFIG_BYTES, "config file"),
-                                cfg.objects_file) or {}
+        data = strict.load_yaml(strict.read_text(Path(path), strict.MAX_CONFIG_BYTES, "config file"), Path(path)) or {}
     except (strict.StrictError, yaml.YAMLError):
         return {}
     objects = data.get("objects") if isinstance(data, dict) else None
