@@ -33,27 +33,20 @@ pytestmark = [
 ]
 
 
-#: The monitor's per-tick speed check (robot.yaml ``limits.measurement_tolerance``, 5 % for the twin) meets a
-#: servo loop here: a tick that comes more than half a period late makes the arm hold one period and catch up its
-#: tracking lag, which one finite difference reads as up to ~30 % over the commanded speed (seen at J6 while the
-#: commanded speed is 25 deg/s of a 30 deg/s cap). A known gap, named in docs/HARDWARE.md: the fix is a windowed
-#: speed measurement in the monitor; meanwhile the controller's reduced mode holds the hard caps on the real cell.
-HARDWARE_MEASUREMENT_TOLERANCE = 0.35
-
-
 @pytest.fixture(scope="module")
 def config(tmp_path_factory):
-    """The shipped config with two emulation allowances: more Dynamixel reply retries (the emulated bus shares
-    two busy cores with everything else; the SDK's 36 ms reply budget is a real servo's, not a starved
-    thread's), and the measurement tolerance above."""
+    """The shipped config with one emulation allowance: more Dynamixel reply retries, ~2 s of silence instead of
+    ~0.1 s before the servo counts as lost. The SDK gives a reply about 36 ms; the bus emulator answers at once
+    from a process of its own at real-time priority, but on a saturated machine (load 10-16 on two cores)
+    packets the SDK wrote reached it 50-90 ms later now and then, and once 21 tries (0.76 s) in a row went
+    unanswered, while the emulator's own heartbeat stayed on time: the kernel's tty delivery, which a real
+    servo's USB adapter goes through too, on a host that is not saturated."""
     folder = tmp_path_factory.mktemp("config") / "config"
     shutil.copytree(ROOT / "config", folder)
-    for path, old, new in (("gripper/gripper_config.yaml", "  reply_retries: 2 ", "  reply_retries: 20 "),
-                           ("robot.yaml", "  measurement_tolerance: 0.05 ",
-                            f"  measurement_tolerance: {HARDWARE_MEASUREMENT_TOLERANCE} ")):
-        text = (folder / path).read_text(encoding="utf-8")
-        assert old in text, (path, old)
-        (folder / path).write_text(text.replace(old, new), encoding="utf-8")
+    path, old, new = folder / "gripper" / "gripper_config.yaml", "  reply_retries: 2 ", "  reply_retries: 55 "
+    text = path.read_text(encoding="utf-8")
+    assert old in text, (path, old)
+    path.write_text(text.replace(old, new), encoding="utf-8")
     return load_config(folder)
 
 
@@ -79,10 +72,18 @@ def short_plan(tmp_path, wait_s: float = 0.0) -> Path:
     return path
 
 
+#: Why the occluded case is not yet reliable through the emulators (docs/HARDWARE.md, Known gaps). Not the
+#: emulation: the home TCP is equally far from the sweep's first and last waypoints, and the joints read back as
+#: fp32 break the tie the other way, so the sweep starts at +y; the arc scan then finds the screwdriver from its
+#: LEFT view and the approach winds J6 to -286 deg (a 15 s wrist turn), after which the estimate went stale before
+#: the grasp, the grasp slipped in the carry, or the screwdriver ended beside the tray. The plain twin fails the
+#: same way when the first waypoint is moved 0.1 mm nearer home (y 129.9).
+OCCLUDED_GAP = ("the sweep starting at +y (a tie between two waypoints, broken by fp32 joints) leads to the LEFT "
+                "arc view, where the approach winds J6 to -286 deg and the task fails; the twin fails so too")
+
+
 @pytest.mark.parametrize("scene", ["default", pytest.param("occluded_screwdriver", marks=pytest.mark.xfail(
-    strict=False, reason="intermittent on a loaded 2-core machine (passed 1 of 4 runs): the emulated Dynamixel "
-    "bus, in this process, went unanswered for 0.3-0.8 s (gripper fault), or PLACE_ON was refused by IK at the J6 "
-    "limit after the arc-scan grasp; see docs/HARDWARE.md, Known gaps"))])
+    run=False, reason=OCCLUDED_GAP))])              # not run: a minute of a suite at its budget, to a known end
 def test_the_papers_pick_and_place_succeeds_through_the_real_sdks(config, tmp_path, scene):
     em = emulated(config, scene)
     try:
@@ -99,8 +100,27 @@ def test_the_papers_pick_and_place_succeeds_through_the_real_sdks(config, tmp_pa
         periods = em.emulators.xarm.setpoint_periods()                           # what the controller received
         assert np.median(periods) == pytest.approx(config.robot.control.period_s, rel=0.15)
         assert em.emulators.bus.violations == []                                 # no unstuffed packet went out
+        if scene == "default":
+            assert_connect_facts(config, em, outcome)
     finally:
         em.close()
+
+
+def assert_connect_facts(config, em, outcome) -> None:
+    """summary.json names what the devices said at connect, and the published schema admits it."""
+    from arrc_bt.record_schema import load_record
+
+    facts = json.loads((outcome.record_dir / "summary.json").read_text())["cell"]
+    x = facts["xarm"]
+    assert x["ip"] == em.robot_ip and x["firmware"] == "2.6.0" and x["device_type"] == 12
+    assert x["sdk_version"][0].isdigit() and x["kinematics_error_mm"] < 1.0
+    ws = config.limits.workspace_mm                                   # the fences as the controller read them back
+    assert x["fences"]["boundary_mm"] == [ws.x[1], ws.x[0], ws.y[1], ws.y[0], ws.z[1], ws.z[0]]
+    assert x["fences"]["tcp_speed_mm_s"] == pytest.approx(config.limits.max_tcp_speed_mm_s, abs=0.01)
+    assert facts["gripper"]["model"] == config.gripper.servo.model and facts["gripper"]["firmware"] == 52
+    assert facts["gripper"]["port"] == em.gripper_port
+    assert facts["camera"]["serial"] == em.emulators.camera.serial and facts["camera"]["firmware"]
+    assert load_record(outcome.record_dir, trace_step=100)["summary"]["cell"] == facts
 
 
 @pytest.fixture(scope="module")
@@ -179,6 +199,35 @@ def test_a_gripper_that_stops_answering_ends_in_a_safe_stop(config, em, tmp_path
     assert json.loads((outcome.record_dir / "summary.json").read_text())["safety"]["violations"]
 
 
+def test_a_camera_dropout_fails_the_look_with_the_cameras_reason_and_the_run_exits_1(config, em, tmp_path, capsys):
+    from arrc_bt.cli import main
+    from arrc_bt.record_schema import load_record
+
+    plan = tmp_path / "scan.json"
+    plan.write_text(json.dumps({"goal": "find the screwdriver", "steps": [
+        {"action": "SCAN_AREA", "params": {"target": "screwdriver", "strategy": "horizontal", "timeout_sec": 20}}]}),
+        encoding="utf-8")
+    when_moving(em, em.emulators.camera.drop)                  # frames stop on the way to the first view
+    record = tmp_path / "record"
+    try:
+        code = main(["--config", str(config.root), "run", "--plan", str(plan), "--cell", "xarm", "--robot-ip",
+                     em.robot_ip, "--gripper-port", em.gripper_port, "--camera", "emulated", "--record", str(record)])
+    finally:
+        em.emulators.camera.drop(False)
+    assert code == 1
+    summary = json.loads((record / "summary.json").read_text())
+    assert summary["status"] == "FAILURE"
+    said = f"SCAN_HORIZONTAL: camera {em.emulators.camera.serial}: no colour/depth pair within"
+    assert said in summary["reason"] and said in capsys.readouterr().out      # the camera's own words
+    doc = load_record(record)                                                 # complete, and the schema's
+    assert doc["complete"] and summary["safety"]["violations"] == []
+    failures = [e for e in doc["events"] if e["event"] == "failure"]
+    assert failures and all(e["kind"] == "failed" and "no colour/depth pair" in e["reason"] for e in failures)
+    retreat = [e for e in doc["events"] if e.get("action") == "EMERGENCY_RETREAT" and e["event"] == "action_end"]
+    assert [e["status"] for e in retreat] == ["SUCCESS"]                      # held, then rose to the safe height
+    assert em.emulators.xarm.state == 4                                       # stopped when the cell closed
+
+
 def test_dry_run_connects_checks_and_renders_but_moves_nothing(config, em, tmp_path):
     q0 = np.asarray(em.twin.request("snapshot")[0])
     outcome, lines = run(config, em, tmp_path, PAPER_PLAN, dry_run=True)
@@ -187,6 +236,10 @@ def test_dry_run_connects_checks_and_renders_but_moves_nothing(config, em, tmp_p
     assert any("SCAN_HORIZONTAL" in line for line in lines)                   # the tree was rendered
     assert em.emulators.xarm.servoj_times == [] and not em.emulators.xarm.enabled
     assert em.emulators.xarm.reduced["on"] == 1                               # but the fences were checked
+    from arrc_bt.record_schema import load_record
+
+    facts = load_record(outcome.record_dir)["summary"]["cell"]                # a DRY_RUN record the schema reads
+    assert facts["dry_run"] is True and facts["xarm"]["fences"]["reduced_mode"] is True
     assert np.allclose(em.twin.request("snapshot")[0], q0)
 
 

@@ -12,11 +12,11 @@ import yaml
 pytest.importorskip("pyrealsense2")
 
 from arrc_bt import tags
-from arrc_bt.config import DEFAULT_CONFIG_DIR, load_config
+from arrc_bt.config import DEFAULT_CONFIG_DIR, ConfigError, load_config
 from arrc_bt.hardware.realsense import CameraError, RealSenseCamera, probe
 from arrc_bt.perception import SafeDetector
 from arrc_bt.sim.cell import make_sim_cell
-from arrc_bt.sim.emulators.realsense_device import RealSenseEmulator
+from arrc_bt.sim.emulators.realsense_device import D435_DEPTH_TO_COLOR_M, RealSenseEmulator, depth_view
 
 pytestmark = pytest.mark.sim
 
@@ -105,6 +105,39 @@ def test_intrinsics_and_depth_scale_are_read_from_the_device_not_the_config(tmp_
         cell.close()
 
 
+def test_camera_yaml_device_settings_are_checked_and_reach_the_adapter(tmp_path, twin):
+    """``camera.yaml: device`` (serial, fps, timeouts): a rate the D435 does not stream or a serial that is not one
+    is refused naming the file and key; the hardware cell opens the camera with the configured waits."""
+    from arrc_bt.hardware.cell import _open_camera
+
+    root = tmp_path / "config"
+    shutil.copytree(DEFAULT_CONFIG_DIR, root)
+    path = root / "camera.yaml"
+    text = path.read_text()
+    for old, new, key in (("  fps: 30 ", "  fps: 25 ", "device.fps"), ("  serial: null ", "  serial: '12-3' ",
+                                                                        "device.serial")):
+        path.write_text(text.replace(old, new))
+        with pytest.raises(ConfigError, match=rf"camera.yaml.*{key}"):
+            load_config(root)
+    path.write_text(text.replace("  timeout_s: 2.0 ", "  timeout_s: 0.7 "))
+    cfg = load_config(root)
+    cell, lock = twin
+    with RealSenseEmulator(cell, lock, cfg, serial="EMU-CFG") as emu:
+        class Running:                                               # what the cell's emulators offer
+            camera_device = emu.device
+
+            @staticmethod
+            def expose() -> None:
+                pass
+
+        closers: list = []
+        cam = _open_camera(cfg, "emulated", Running(), [], closers)
+        try:
+            assert cam.timeout_s == pytest.approx(0.7) and cam.info()["serial"] == "EMU-CFG"
+        finally:
+            cam.close()
+
+
 def test_an_emulator_fed_on_demand_serves_one_pair_per_request(twin):
     cell, lock = twin
     emu = RealSenseEmulator(cell, lock, CONFIG, serial="EMU-OD")          # no feeder thread: pairs on request
@@ -140,6 +173,23 @@ def test_colour_and_aligned_depth_match_the_twins_camera(twin, camera):
     assert valid.sum() > 0.9 * truth.depth_m.size
     assert np.median(err) < 0.001 and np.mean(err < 0.002) > 0.97
     assert frame.depth_m.max() <= CONFIG.camera.depth.max_m
+
+
+def test_depth_from_the_imager_beside_the_colour_camera_is_aligned_with_the_devices_baseline(twin, camera):
+    """The emulated D435 measures depth 15 mm beside its colour camera: its raw depth image disagrees with the
+    colour view, and only aligning with the extrinsics the device reports gives the twin's depth back."""
+    cell, lock = twin
+    cam, emu = camera
+    assert cam.info()["depth_to_color_m"] == pytest.approx(list(D435_DEPTH_TO_COLOR_M), abs=1e-6)
+    truth = direct(cell, lock)
+    raw = depth_view(truth.depth_m, cell.camera.intrinsics, emu.depth_to_color_m)    # what the imager sends
+    both = (truth.depth_m > 0) & (raw > 0)
+    assert np.mean(np.abs(raw[both] - truth.depth_m[both]) > 0.005) > 0.05            # unaligned: edges shifted
+    assert np.mean(raw == 0) > np.mean(truth.depth_m == 0) + 0.005                    # and its occlusion shadow
+    aligned = cam.capture().depth_m
+    valid = (truth.depth_m > 0) & (aligned > 0)
+    assert valid.sum() > 0.9 * truth.depth_m.size
+    assert np.mean(np.abs(aligned[valid] - truth.depth_m[valid]) > 0.005) < 0.01
 
 
 def test_tags_detected_through_the_device_are_the_twins(twin, camera):

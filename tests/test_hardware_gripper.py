@@ -310,6 +310,33 @@ def test_a_stall_without_load_opens_the_jaws(twin, bus, monkeypatch):
 # ------------------------------------------------------------------------------------------------ wire values
 
 
+def test_sync_and_bulk_instructions_are_answered_as_the_sdk_sends_them(twin, bus):
+    """GroupSyncWrite/Read and GroupBulkWrite/Read of the real SDK against the emulator (one servo on the bus):
+    what a write sets, a read returns; a read naming only an absent ID gets no reply."""
+    from dynamixel_sdk import GroupBulkRead, GroupBulkWrite, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler
+
+    sid, ok = CONFIG.gripper.servo.id, 0
+    port, sdk = PortHandler(bus.port), PacketHandler(2.0)
+    assert port.openPort() and port.setBaudRate(CONFIG.gripper.servo.baudrate)
+    try:
+        write = GroupSyncWrite(port, sdk, 116, 4)                          # Goal Position
+        assert write.addParam(sid, list((2100).to_bytes(4, "little"))) and write.txPacket() == ok
+        read = GroupSyncRead(port, sdk, 116, 4)                            # (no reply to a write: read it back)
+        assert read.addParam(sid) and read.txRxPacket() == ok and read.getData(sid, 116, 4) == 2100
+        assert bus.register("Goal Position") == 2100
+        bulk_write = GroupBulkWrite(port, sdk)                             # Profile Velocity
+        assert bulk_write.addParam(sid, 112, 4, list((37).to_bytes(4, "little"))) and bulk_write.txPacket() == ok
+        bulk = GroupBulkRead(port, sdk)
+        assert bulk.addParam(sid, 112, 4) and bulk.addParam(sid + 1, 132, 4) is True
+        assert bulk.txRxPacket() != ok                                     # ID sid+1 is not on the bus
+        bulk.removeParam(sid + 1)
+        assert bulk.txRxPacket() == ok and bulk.getData(sid, 112, 4) == 37 == bus.register("Profile Velocity")
+        absent = GroupSyncRead(port, sdk, 132, 4)
+        assert absent.addParam(sid + 1) and absent.txRxPacket() == -3001
+    finally:
+        port.closePort()
+
+
 def test_signed_values_are_converted():
     assert to_signed(4294836223, 4) == -131073 and to_signed(65280, 2) == -256 and to_signed(300, 2) == 300
     assert to_unsigned(-256, 2) == 65280 and to_signed(to_unsigned(-7, 4), 4) == -7

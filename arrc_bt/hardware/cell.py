@@ -17,6 +17,7 @@ lock, and the cell says so in :attr:`HardwareCell.notes`.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import importlib
 import logging
@@ -25,9 +26,12 @@ from collections.abc import Callable
 from typing import Any
 
 from arrc_bt.config import Config
+from arrc_bt.failures import FailureKind
 from arrc_bt.hardware.clock import ControlClock
 from arrc_bt.hardware.codes import HardwareError, XArmError
+from arrc_bt.hardware.realsense import CameraError
 from arrc_bt.hardware.xarm import XArm, connect_xarm
+from arrc_bt.lifecycle import ActionFailed
 from arrc_bt.ports import Camera, Cell, Frame, Gripper
 
 log = logging.getLogger(__name__)
@@ -58,6 +62,11 @@ class HandCamera:
 
     ``expose`` is called before each capture: an emulated camera renders on request (see
     ``arrc_bt.sim.emulators``); a real one streams on its own and needs nothing.
+
+    A camera that delivers no frame (a dropout, a cable pulled: the adapter's :class:`CameraError` after its
+    timeout) fails the look that asked for it, with the camera's reason: the step fails like any other
+    (``failed``), the tree's failure path holds the arm and retreats, and the run ends with that reason. It is
+    not a traceback: a camera going away is the cell's environment, not a bug of ours.
     """
 
     def __init__(self, camera: Camera, arm: XArm, clock: ControlClock, expose: Callable[[], None] | None = None):
@@ -68,7 +77,10 @@ class HandCamera:
         q = self.arm.joint_positions()
         if self.expose is not None:
             self.expose()
-        frame = self.camera.capture()
+        try:
+            frame = self.camera.capture()
+        except CameraError as exc:
+            raise ActionFailed(str(exc), FailureKind.FAILED) from None
         self.frames += 1
         return dataclasses.replace(frame, stamp=self.clock.now(), joints=q)
 
@@ -76,6 +88,39 @@ class HandCamera:
         close = getattr(self.camera, "close", None)
         if callable(close):
             close()
+
+
+class TickGripper:
+    """The gripper read at most once per tick: the monitor, the trace and the action all see that one reading.
+
+    Each ``state()`` of the Dynamixel driver is a bus transaction (about a millisecond, a reply budget of ~36 ms);
+    three readers per tick made three of them for one instant of control time. A command, an emergency open or a
+    new tick reads afresh.
+    """
+
+    def __init__(self, gripper: Gripper, clock: ControlClock):
+        self._gripper, self._clock = gripper, clock
+        self._state: Any = None
+        self._at: float | None = None
+        self.reads = 0
+
+    def state(self) -> Any:
+        now = self._clock.now()
+        if self._at != now or self._state is None:
+            self._state, self._at = self._gripper.state(), now
+            self.reads += 1
+        return self._state
+
+    def command(self, width_mm: float, speed: float, force: float) -> None:
+        self._at = None
+        self._gripper.command(width_mm, speed, force)
+
+    def emergency_open(self) -> None:
+        self._at = None
+        self._gripper.emergency_open()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._gripper, name)
 
 
 class HardwareCell(Cell):
@@ -90,6 +135,7 @@ class HardwareCell(Cell):
         self.notes = list(notes or [])
         self._closers = closers
         self._closed = False
+        self._facts = self._read_facts()
 
     @property
     def is_hardware(self) -> bool:
@@ -116,13 +162,27 @@ class HardwareCell(Cell):
             except Exception as exc:             # keep closing the rest: the arm must be released
                 log.warning("closing the hardware cell: %s", exc)
 
+    def connect_facts(self) -> dict[str, Any]:
+        """What the devices said about themselves at connect, for the run's summary (``summary.json: cell``).
+
+        The controller's firmware and SDK version, the fences it read back, our kinematics' error against its
+        pose, the servo's model and firmware, the camera's serial and firmware: read once at connect, so a
+        device lost mid-run does not take them from the record of that run.
+        """
+        return copy.deepcopy(self._facts)
+
     def info(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"xarm": self.xarm.info.to_json(), "notes": self.notes,
-                               "control_lag_s": round(self.clock.lag_s, 3)}
+        """The connect facts and how far control time lags the wall clock now."""
+        return {**self.connect_facts(), "control_lag_s": round(self.clock.lag_s, 3)}
+
+    def _read_facts(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"xarm": self.xarm.info.to_json(), "dry_run": self.dry_run, "notes": self.notes}
         for name, port in (("gripper", self.gripper), ("camera", getattr(self.camera, "camera", None))):
             info = getattr(port, "info", None)
-            with contextlib.suppress(Exception):
-                out[name] = info() if callable(info) else type(port).__name__
+            try:
+                out[name] = info() if callable(info) else {"port": type(port).__name__}
+            except Exception as exc:             # a device that cannot say: the record says so, the run goes on
+                out[name] = {"error": f"{type(exc).__name__}: {exc}"}
         return out
 
 
@@ -136,7 +196,7 @@ def make_xarm_cell(config: Config, robot_ip: str | None = None, gripper_port: st
         config: the cell configuration.
         robot_ip: the controller's IPv4 address (ignored with ``emulate``).
         gripper_port: the Dynamixel serial device, or ``emulated``.
-        camera: the RealSense serial number, or ``emulated``.
+        camera: the RealSense serial number, or ``emulated`` (default: ``camera.yaml: device.serial``).
         dry_run: connect and check everything but enable nothing: no setpoint is accepted.
         clear_errors: the operator allows clearing controller errors.
         emulate: start the twin and the device emulators in this process and use them: ``"lockstep"`` (or
@@ -150,6 +210,7 @@ def make_xarm_cell(config: Config, robot_ip: str | None = None, gripper_port: st
     closers: list[Callable[[], None]] = []
     notes: list[str] = []
     emulators = None
+    camera = camera or config.camera.device.serial
     _quick_thread_switches(closers)
     try:
         if emulate:
@@ -171,7 +232,8 @@ def make_xarm_cell(config: Config, robot_ip: str | None = None, gripper_port: st
         cam = _open_camera(config, camera, emulators, notes, closers)
         clock = ControlClock()
         expose = emulators.expose if emulators is not None and camera == EMULATED else None
-        return HardwareCell(arm, gripper, HandCamera(cam, arm, clock, expose), clock, closers, emulators, notes)
+        return HardwareCell(arm, TickGripper(gripper, clock), HandCamera(cam, arm, clock, expose), clock, closers,
+                            emulators, notes)
     except BaseException:
         for close in reversed(closers):
             with contextlib.suppress(Exception):
@@ -238,13 +300,15 @@ def _open_gripper(config: Config, port: str | None, emulators: Any, notes: list[
 def _open_camera(config: Config, camera: str | None, emulators: Any, notes: list[str],
                  closers: list[Callable[[], None]]) -> Camera:
     device = None
+    settings = config.camera.device
     if camera == EMULATED:
         device = emulators.camera_device
         if device is None and hasattr(emulators, "twin"):
             notes.append("camera: the twin's own eye-in-hand camera (no RealSense emulator)")
             return Locked(emulators.twin.cell.camera, emulators.twin.lock)  # type: ignore[return-value]
     if not camera:
-        raise XArmError("the xarm cell needs --camera SERIAL (the RealSense serial number) or 'emulated'")
+        raise XArmError("the xarm cell needs --camera SERIAL (the RealSense serial number), 'emulated', or "
+                        "camera.yaml device.serial")
     try:
         from arrc_bt.hardware.realsense import RealSenseCamera
     except ImportError as exc:
@@ -252,7 +316,8 @@ def _open_camera(config: Config, camera: str | None, emulators: Any, notes: list
     if device is not None:
         emulators.expose()                       # the warm-up pair the adapter waits for
     try:
-        cam = RealSenseCamera.open(config, None if device is not None else camera, device=device)
+        cam = RealSenseCamera.open(config, None if device is not None else camera, device=device, fps=settings.fps,
+                                   timeout_s=settings.timeout_s, warmup_s=settings.warmup_s)
     except RuntimeError as exc:                  # CameraError: absent, wrong serial, no frames
         raise HardwareError(f"camera {camera}: {exc}") from None
     closers.append(cam.close)

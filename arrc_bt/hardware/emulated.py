@@ -2,8 +2,9 @@
 
 :class:`EmulatorProcess` starts the twin in a child process (``arrc_bt.sim.emulators.twin.serve``: PyBullet
 holds the interpreter lock while it steps and renders, so nothing that must answer promptly may share its
-process) and, in this one, the xArm controller on loopback, the Dynamixel bus on a pty and the RealSense
-software device, all driving the twin through :class:`arrc_bt.sim.emulators.RemoteTwin`. The real SDK
+process) and, in this one, the xArm controller on loopback and the RealSense software device, with the
+Dynamixel bus on a pty in a process of its own, all driving the twin through
+:class:`arrc_bt.sim.emulators.RemoteTwin`. The real SDK
 adapters then connect to the three exactly as to the real devices. It also gives what only a test or an
 evaluation may read: the twin's ground truth (:attr:`EmulatorProcess.truth`) and the emulators themselves
 for fault injection (:attr:`EmulatorProcess.emulators`).

@@ -88,6 +88,8 @@ class RealSenseCamera:
         i = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
         self.intrinsics = Intrinsics(width=i.width, height=i.height, fx=i.fx, fy=i.fy, cx=i.ppx, cy=i.ppy)
         self.distortion = (str(i.model), list(i.coeffs))
+        extr = profile.get_stream(rs.stream.depth).get_extrinsics_to(profile.get_stream(rs.stream.color))
+        self.depth_to_color_m = [round(float(v), 6) for v in extr.translation]   # the baseline rs.align uses
         self._align = rs.align(rs.stream.color)
         self.last_device_stamp_ms: float | None = None
         self._closed = False
@@ -178,7 +180,7 @@ class RealSenseCamera:
         return {"name": self.name, "serial": self.serial, "firmware": self.firmware,
                 "sdk": getattr(self._rs, "__version__", "unknown"), "depth_scale_m": self.depth_scale,
                 "intrinsics": {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx,
-                               "cy": i.cy}, "distortion": self.distortion}
+                               "cy": i.cy}, "distortion": self.distortion, "depth_to_color_m": self.depth_to_color_m}
 
     # ------------------------------------------------------------------------------------------- frames
 

@@ -2,9 +2,10 @@
 
 :func:`start_emulators` brings up the whole emulated cell on one :class:`~arrc_bt.sim.emulators.twin.Twin`:
 the xArm controller on a free loopback address (ports 502/30002), the Dynamixel bus on a pseudo-terminal
-and the RealSense software device, each built from the twin's ``(cell, lock)``. The running sets are
-registered by the controller's address (:func:`find`), so a hardware cell opened in the same process with
-``--camera emulated`` finds the software device that belongs to the controller it connected to.
+(in a process of its own: :mod:`~arrc_bt.sim.emulators.bus_process`) and the RealSense software device.
+The running sets are registered by the controller's address (:func:`find`), so a hardware cell opened in
+the same process with ``--camera emulated`` finds the software device that belongs to the controller it
+connected to.
 
 The emulated D435 exposes on request (:meth:`Emulators.expose`, which the hardware cell calls at each look)
 rather than streaming at 30 fps: a render holds the twin's lock for 30-140 ms, and a free-running feeder
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import importlib
 import logging
 import threading
@@ -118,13 +120,17 @@ def start_emulators(config: Config, scene: str = "default", seed: int = 0, rende
         EmulatorError: no loopback address can be bound to port 502 (not root), or a device emulator failed.
     """
     twin = twin or Twin(config, scene=scene, seed=seed, renderer=renderer, realtime=realtime)
+    emulators: Emulators | None = None
     try:
         offset = config.gripper.tcp_offset_mm if tcp_offset_mm is None else tcp_offset_mm
         xarm = _start_controller(twin, host, offset, xarm_options)
         emulators = Emulators(twin, xarm)
         _start_devices(emulators, config, devices)
     except BaseException:
-        twin.close()
+        if emulators is not None:
+            emulators.close()                    # what started, and the twin
+        else:
+            twin.close()
         raise
     twin.start()
     _RUNNING[xarm.host] = emulators
@@ -154,7 +160,7 @@ def _start_controller(twin: Any, host: str | None, offset: Any, options: dict[st
 
 def _start_devices(emulators: Emulators, config: Config, devices: tuple[str, ...]) -> None:
     twin = emulators.twin
-    for attr, module, cls in (("bus", "arrc_bt.sim.emulators.dynamixel_bus", "DynamixelBusEmulator"),
+    for attr, module, cls in (("bus", "arrc_bt.sim.emulators.bus_process", "BusProcess"),
                               ("camera", "arrc_bt.sim.emulators.realsense_device", "RealSenseEmulator")):
         if attr not in devices:
             continue
@@ -167,8 +173,8 @@ def _start_devices(emulators: Emulators, config: Config, devices: tuple[str, ...
             shot = Shot(twin)
             emulators.camera = factory(shot, threading.RLock(), config)
             emulators.exposure = Exposure(emulators.camera, shot).start()
-        else:                                    # the bus answers from a mirror, never waiting for the twin's lock
-            emulators.bus = factory(twin.gripper_mirror(), threading.RLock(), config).start()
+        else:                                    # its own process: it answers whatever holds this one's GIL
+            emulators.bus = twin.attach_gripper(functools.partial(factory, config.root))
 
 
 class Shot:
@@ -269,26 +275,51 @@ class RemoteTwin:
         self.arm = RemoteArm(self)
         self.gripper = RemoteGripper(self)
         self.ground_truth = RemoteTruth(self)
+        self.links: list[Any] = []                   # gripper links (the bus process), as in Twin.attach_gripper
+        self._owed = 0                               # control periods not yet stepped (see step_period)
         self.closed = False
 
     def request(self, op: str, *args: Any, timeout: float = 60.0) -> Any:
         with self._io:
-            if self.closed:
-                raise EmulatorError("the twin process is closed")
-            self._conn.send((op, args))
-            if not self._conn.poll(timeout):
-                raise EmulatorError(f"the twin process did not answer {op!r} within {timeout:g} s")
-            status, value = self._conn.recv()
+            return self._exchange(op, args, timeout)
+
+    def _exchange(self, op: str, args: tuple[Any, ...], timeout: float = 60.0) -> Any:
+        if self.closed:
+            raise EmulatorError("the twin process is closed")
+        self._conn.send((op, args))
+        if not self._conn.poll(timeout):
+            raise EmulatorError(f"the twin process did not answer {op!r} within {timeout:g} s")
+        status, value = self._conn.recv()
         if status == "error":
             raise value
         return value
 
     def step_period(self) -> None:
-        """One servo request's worth: send the pending setpoint and gripper command, take the new snapshot."""
-        q, command = self.arm.take(), self.gripper.take()
-        snapshot = self.request("servo", q, command)
+        """One servo request's worth: send the pending setpoint and gripper command, take the new snapshot.
+
+        While another request is in flight (a render takes 30 ms to seconds) the period is owed, not waited
+        for: the controller emulator answers the next setpoint at once, as a controller does while a camera
+        exposes, and the owed periods are stepped with the next exchange. Renders happen at looks, where the
+        arm holds, so the owed periods are holds.
+        """
+        self._owed += 1
+        if not self._io.acquire(blocking=False):
+            return
+        try:
+            for link in self.links:
+                link.apply()
+            q, command = self.arm.take(), self.gripper.take()
+            periods, self._owed = self._owed, 0
+            snapshot = self._exchange("servo", (q, command, periods))
+        finally:
+            self._io.release()
+        self._new_snapshot(snapshot)
+
+    def _new_snapshot(self, snapshot: Any) -> None:
         with self.lock:
             self.snapshot = snapshot
+        for link in self.links:
+            link.refresh()
 
     def catch_up(self) -> None:
         """Nothing to do: the snapshot is refreshed with every servo request."""
@@ -299,11 +330,13 @@ class RemoteTwin:
     def home(self) -> None:
         """The arm back at home (see :meth:`Twin.home`), and a fresh snapshot."""
         self.request("home")
-        with self.lock:
-            self.snapshot = self.request("snapshot")
+        self._new_snapshot(self.request("snapshot"))
 
-    def gripper_mirror(self) -> RemoteGripper:
-        return self.gripper
+    def attach_gripper(self, make: Any) -> Any:
+        """``make(gripper, clock)``: a link (``apply()``, ``refresh()``) called around each servo exchange."""
+        link = make(self.gripper, self.gripper)
+        self.links.append(link)
+        return link
 
     def start(self) -> RemoteTwin:
         return self
@@ -342,7 +375,7 @@ class RemoteArm:
 
     def clear_fault(self) -> None:
         self._twin.request("clear_fault")
-        self._twin.snapshot = self._twin.request("snapshot")
+        self._twin._new_snapshot(self._twin.request("snapshot"))
 
 
 class RemoteGripper:

@@ -15,8 +15,9 @@ mechanism would be on the bench.
 Faults: :meth:`inject_hardware_error` (overload and friends: alert bit on every status, torque off until a
 reboot), :meth:`silence` (a servo that stops answering), :meth:`corrupt_replies` (status packets with a bad
 CRC). Packets that arrive with an unstuffed ``FF FF FD`` inside are counted in :attr:`violations` and
-dropped, as a real servo loses sync on them. Not emulated: bulk/sync/fast instructions, Return Delay Time,
-baud-rate timing (a pty has none), Protocol 1.0.
+dropped, as a real servo loses sync on them. Sync and bulk read and write (broadcast) are answered for
+this servo's share. Not emulated: fast sync/bulk read, Return Delay Time, baud-rate timing (a pty has none),
+Protocol 1.0.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 INST_PING, INST_READ, INST_WRITE, INST_REBOOT, INST_STATUS = 0x01, 0x02, 0x03, 0x08, 0x55
+INST_SYNC_READ, INST_SYNC_WRITE, INST_BULK_READ, INST_BULK_WRITE = 0x82, 0x83, 0x92, 0x93
 BROADCAST_ID = 0xFE
 ERR_INSTRUCTION, ERR_CRC, ERR_RANGE, ERR_LENGTH, ERR_ACCESS, ERR_ALERT = 2, 3, 4, 5, 7, 0x80
 EEPROM_END = 64
@@ -49,6 +51,9 @@ MODELS: dict[str, dict[str, Any]] = {
 }
 #: Rebooting takes the servo off the bus for this long (s).
 BOOT_S = 0.05
+
+
+_GROUP = (INST_SYNC_READ, INST_SYNC_WRITE, INST_BULK_READ, INST_BULK_WRITE)
 
 
 def crc16(data: bytes | list[int]) -> int:
@@ -247,6 +252,8 @@ class DynamixelBusEmulator:
             log.warning("PROTOCOL VIOLATION: unstuffed FF FF FD in %s", packet.hex(" "))
             return None
         inst, params = body[0], body[1:]
+        if sid == BROADCAST_ID and inst in _GROUP:
+            return self._group(inst, params)
         if sid == BROADCAST_ID and inst != INST_PING:
             return None
         if inst == INST_PING:
@@ -260,6 +267,37 @@ class DynamixelBusEmulator:
             self._reboot()
             return reply
         return self._status(ERR_INSTRUCTION if inst not in (INST_READ, INST_WRITE) else ERR_LENGTH)
+
+    def _group(self, inst: int, params: list[int]) -> list[int] | None:
+        """Sync/bulk read and write (broadcast): this servo's share of the packet, if it names it.
+
+        A read is answered with this servo's own status packet (on a bus of several, each in its turn); a
+        write has no reply. A packet that does not parse is ignored, as a servo ignores a broadcast it cannot
+        read (it may not answer a broadcast with an error).
+        """
+        sid = self.servo.id
+        if inst in (INST_SYNC_READ, INST_SYNC_WRITE):
+            if len(params) < 4:
+                return None
+            addr, length = params[0] | params[1] << 8, params[2] | params[3] << 8
+            rest = params[4:]
+            if inst == INST_SYNC_READ:
+                return self._read(addr, length) if sid in rest else None
+            for i in range(0, len(rest) - length, length + 1):
+                if rest[i] == sid:
+                    self._write(addr, rest[i + 1:i + 1 + length])
+            return None
+        i = 0
+        while i + 5 <= len(params):
+            pid, addr, length = params[i], params[i + 1] | params[i + 2] << 8, params[i + 3] | params[i + 4] << 8
+            data = params[i + 5:i + 5 + length] if inst == INST_BULK_WRITE else []
+            if pid == sid and inst == INST_BULK_READ:
+                return self._read(addr, length)
+            if pid == sid:
+                self._write(addr, data)
+                return None
+            i += 5 + len(data)
+        return None
 
     @staticmethod
     def _unstuff(body: list[int]) -> list[int] | None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from arrc_bt.config import Config
@@ -67,7 +68,7 @@ class Twin:
         self._wall0: float | None = None
         self._steps = 0
         self._max_batch = max(1, round(self.max_catch_up_s / self._dt))
-        self.mirrors: list[GripperMirror] = []
+        self.links: list[Any] = []
 
     @property
     def arm(self) -> Any:
@@ -148,20 +149,25 @@ class Twin:
                 self._steps += due
                 self._after_steps()
 
-    def gripper_mirror(self) -> GripperMirror:
-        """A copy of the gripper for a servo emulator to answer from without waiting for :attr:`lock`."""
+    def attach_gripper(self, make: Callable[[Any, Any], Any]) -> Any:
+        """``make(gripper, clock)``: a link (``apply()``, ``refresh()``) the twin calls around each batch of steps.
+
+        A servo emulator answers from the link's copy of the gripper, never waiting for :attr:`lock`
+        (:class:`~arrc_bt.sim.emulators.bus_process.BusProcess`): the latest command is applied before
+        physics and the state copied after it, under the lock.
+        """
         with self.lock:
-            mirror = GripperMirror(self.cell.gripper, self.cell.clock)
-            self.mirrors.append(mirror)
-            return mirror
+            link = make(self.cell.gripper, self.cell.clock)
+            self.links.append(link)
+            return link
 
     def _before_steps(self) -> None:
-        for mirror in self.mirrors:
-            mirror.apply()
+        for link in self.links:
+            link.apply()
 
     def _after_steps(self) -> None:
-        for mirror in self.mirrors:
-            mirror.refresh()
+        for link in self.links:
+            link.refresh()
 
     def _loop(self) -> None:
         self._wall0, self._steps = time.monotonic(), 0
@@ -175,51 +181,6 @@ class Twin:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-class GripperMirror:
-    """The twin's gripper as its servo sees it, readable and commandable without the twin's lock.
-
-    A servo answers its bus in microseconds whatever the rest of the cell is doing; a servo emulator that
-    waited for the twin's lock would miss the SDK's reply budget (about 36 ms) whenever a render holds it.
-    The twin copies the gripper's state and time here after every batch of physics steps and applies the
-    latest command before the next, so the emulator sees the plant one batch late at most, like a servo
-    sampling its sensors. It stands in for the cell towards the emulator: ``mirror.gripper.state()``,
-    ``mirror.gripper.command(...)``, ``mirror.clock.now()``.
-    """
-
-    def __init__(self, gripper: Any, clock: Any):
-        self._gripper, self._clock = gripper, clock
-        self.gripper, self.clock = self, self
-        self._guard = threading.Lock()
-        self._state = gripper.state()
-        self._now = clock.now()
-        self._pending: tuple[float, float, float] | None = None
-
-    def state(self) -> Any:
-        with self._guard:
-            return self._state
-
-    def now(self) -> float:
-        with self._guard:
-            return self._now
-
-    def command(self, width_mm: float, speed: float, force: float) -> None:
-        with self._guard:
-            self._pending = (float(width_mm), float(speed), float(force))
-
-    def apply(self) -> None:
-        """Under the twin's lock, before physics: hand the latest command to the twin's gripper."""
-        with self._guard:
-            pending, self._pending = self._pending, None
-        if pending is not None:
-            self._gripper.command(*pending)
-
-    def refresh(self) -> None:
-        """Under the twin's lock, after physics: copy the gripper's state and the time."""
-        state, now = self._gripper.state(), self._clock.now()
-        with self._guard:
-            self._state, self._now = state, now
 
 
 # ------------------------------------------------------------------------------------- in a process of its own
@@ -245,8 +206,8 @@ def serve(conn: Any, config_root: str, scene: str, seed: int, renderer: str, rea
     machine), so a device emulator sharing its process would stop answering meanwhile. Here the twin has a
     process of its own and the emulators reach it through :class:`~arrc_bt.sim.emulators.RemoteTwin`.
     Requests are ``(op, args)``, replies ``("ok", value)`` or ``("error", exception)``:
-    ``servo(q | None, gripper_command | None)`` commands the arm and the gripper and (in lockstep) steps one
-    control period, answering a snapshot ``(joints, arm fault, gripper state, sim time)``; ``stop``,
+    ``servo(q | None, gripper_command | None, periods)`` commands the arm and the gripper and (in lockstep)
+    steps that many control periods, answering a snapshot ``(joints, arm fault, gripper state, sim time)``; ``stop``,
     ``clear_fault``; ``home``; ``render``; ``truth(method, *args)``; ``close``.
     """
     from arrc_bt.config import load_config
@@ -271,19 +232,20 @@ def _snapshot(twin: Twin) -> tuple[Any, str | None, Any, float]:
         return cell.arm.joint_positions(), cell.arm.fault(), cell.gripper.state(), cell.clock.now()
 
 
-def _servo(twin: Twin, q: Any, gripper_command: Any) -> tuple[Any, str | None, Any, float]:
+def _servo(twin: Twin, q: Any, gripper_command: Any, periods: int = 1) -> tuple[Any, str | None, Any, float]:
     with twin.lock:
         if q is not None:
             twin.cell.arm.command_joints(q)
         if gripper_command is not None:
             twin.cell.gripper.command(*gripper_command)
-        twin.step_period()
+        for _ in range(max(1, int(periods))):
+            twin.step_period()
     return _snapshot(twin)
 
 
 def _serve_requests(conn: Any, twin: Twin) -> None:
     ops: dict[str, Any] = {
-        "servo": lambda q, cmd: _servo(twin, q, cmd),
+        "servo": lambda q, cmd, periods=1: _servo(twin, q, cmd, periods),
         "snapshot": lambda: _snapshot(twin),
         "stop": lambda: twin.cell.arm.stop(),
         "clear_fault": lambda: twin.cell.arm.clear_fault(),

@@ -61,8 +61,8 @@ class XArmControllerEmulator:
         arm: the twin's arm (``joint_positions``, ``command_joints``, ``fault``, ``stop``, ``clear_fault``).
         lock: the twin's lock, held around every call into ``arm``.
         catch_up: called before each request is served (``Twin.catch_up``: physics up to the wall clock).
-        on_setpoint: called after each servo setpoint request, taken or not (``Twin.step_period`` in
-            lockstep: the stream of setpoints is the twin's clock).
+        on_setpoint: called after each servo setpoint request is answered, taken or not (``Twin.step_period``
+            in lockstep: the stream of setpoints is the twin's clock).
         host: loopback address to listen on (one per emulator).
         command_port, report_port: 502 and 30002 for the SDK; anything for other clients.
         tcp_offset_mm: the TCP offset this controller is set to (its get_position uses it).
@@ -230,6 +230,8 @@ class XArmControllerEmulator:
                         conn.sendall(reply)
                     except OSError:
                         return
+                if frame[6] == 29:                   # after the reply, as a controller's arm moves after it
+                    self.on_setpoint()
 
     def _serve_reports(self, conn: socket.socket) -> None:
         next_t = time.monotonic()
@@ -306,11 +308,9 @@ class XArmControllerEmulator:
         return not (x_min <= x <= x_max and y_min <= y <= y_max and z_min <= z <= z_max)
 
     def _servoj(self, params: bytes) -> bytes:
-        """A servo-joint setpoint: followed in mode 1 when ready; each request is one period of the twin's time."""
-        try:
-            self._take_setpoint(np.array(struct.unpack("<10f", params[:40])[:6], dtype=float))
-        finally:
-            self.on_setpoint()
+        """A servo-joint setpoint: followed in mode 1 when ready; each request is one period of the twin's time
+        (``on_setpoint``, called once the reply is out: the sender's timing does not wait for physics)."""
+        self._take_setpoint(np.array(struct.unpack("<10f", params[:40])[:6], dtype=float))
         return b""
 
     def _take_setpoint(self, q: np.ndarray) -> None:
