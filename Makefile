@@ -10,7 +10,7 @@ demo:
 test:
 	@bash scripts/setup.sh --dev
 	.venv/bin/ruff check .
-	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest -q
+	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest -q -n 2 --dist loadfile
 
 bench:
 	@bash scripts/setup.sh --dev
