@@ -78,8 +78,9 @@ def short_plan(tmp_path, wait_s: float = 0.0) -> Path:
 #: LEFT view and the approach winds J6 to -286 deg (a 15 s wrist turn), after which the estimate went stale before
 #: the grasp, the grasp slipped in the carry, or the screwdriver ended beside the tray. The plain twin fails the
 #: same way when the first waypoint is moved 0.1 mm nearer home (y 129.9).
-OCCLUDED_GAP = ("the sweep starting at +y (a tie between two waypoints, broken by fp32 joints) leads to the LEFT "
-                "arc view, where the approach winds J6 to -286 deg and the task fails; the twin fails so too")
+OCCLUDED_GAP = ("drawing the screwdriver out from under the shelf is refused by the swept-volume check: the 2.5-D "
+                "height map, filled from the emulated D435's re-projected depth, holds the space under the plate at "
+                "the plate's height (the plain twin's run passes, tests/test_run_sim.py)")
 
 
 @pytest.mark.parametrize("scene", ["default", pytest.param("occluded_screwdriver", marks=pytest.mark.xfail(

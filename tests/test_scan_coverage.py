@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from arrc_bt import kinematics as kin
-from arrc_bt.actions.scan_area import joint_legs, needed_labels
+from arrc_bt.actions.scan_area import joint_legs, needed_labels, sweep_order
 from arrc_bt.config import load_config
 from arrc_bt.coverage import CoverageMap
 from arrc_bt.objects import load_objects
@@ -97,3 +97,16 @@ def test_the_scan_searches_for_every_object_the_rest_of_the_plan_needs():
     assert needed_labels(ex, plan.steps[0]) == ["screwdriver", "tray", "bottle", "box"]
     ex.held = "screwdriver"
     assert needed_labels(ex, plan.steps[6]) == ["bottle", "box"]
+
+
+def test_the_sweep_keeps_its_configured_order_from_midway_and_starts_from_the_near_end_otherwise():
+    """From home both ends are equally far: fp32 joints read back from a controller (a fraction of a mm off)
+    must not flip the sweep, or the real cell runs another scan, and another task, than its twin."""
+    ends = load_config().robot.scan.horizontal.waypoints_xy_mm
+    first, last = np.asarray(ends[0], float), np.asarray(ends[-1], float)
+    mid = (first + last) / 2
+    towards_last = (last - first) / np.linalg.norm(last - first)
+    for nudge in (-0.3, 0.0, 0.3):                                   # fp noise either way
+        assert sweep_order(ends, mid + nudge * towards_last)[0] == ends[0]
+    assert sweep_order(ends, last)[0] == ends[-1]                    # a second sweep, from the far end
+    assert sweep_order(ends, mid + 5.0 * towards_last)[0] == ends[-1]

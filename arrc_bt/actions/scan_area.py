@@ -17,7 +17,7 @@ limit, wherever the arm starts. The record's ``scan_coverage`` event says what w
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -38,6 +38,8 @@ VARIANTS = {"horizontal": (SCAN_HORIZONTAL,), "arc": (SCAN_ARC,), "auto": (SCAN_
 
 #: samples per joint-space move when splitting it into legs (the TCP path of a joint move is not straight)
 _JOINT_SAMPLES = 60
+#: Two sweep ends nearer to each other's distance than this are equally near (the configured order wins).
+_SAME_DISTANCE_MM = 1.0
 
 View = tuple[str, Callable[[], Script]]
 
@@ -48,15 +50,24 @@ def scan_horizontal(ex: CellExecutor, step: Step) -> Script:
     scan = ex.config.robot.scan.horizontal
     speed = min(step.params["speed_mm_s"], scan.speed_mm_s)
     yaw = math.degrees(math.atan2(ex.tcp()[1, 0], ex.tcp()[0, 0]))
-    waypoints = list(scan.waypoints_xy_mm)
-    here = ex.tcp()[:3, 3]
-    if math.dist(waypoints[-1], here[:2]) < math.dist(waypoints[0], here[:2]):
-        waypoints.reverse()                          # a second sweep starts from the end it is at
+    waypoints = sweep_order(scan.waypoints_xy_mm, ex.tcp()[:2, 3])
     views: list[View] = [(f"sweep waypoint {i + 1}", _line_to(ex, kin.down_pose((x, y, scan.height_mm), yaw), speed,
                                                                f"sweep waypoint {i + 1}"))
                          for i, (x, y) in enumerate(waypoints)]
     yield from look_around(ex, step, views, scan.dwell_s, "horizontal sweep",
                            extra=_coverage_views(ex, scan.height_mm, yaw, speed))
+
+
+def sweep_order(waypoints: Sequence[Sequence[float]], here_xy: Sequence[float]) -> list[Sequence[float]]:
+    """The sweep's waypoints in the order to visit them: a second sweep starts from the end it is at.
+
+    From a pose midway between the ends (home) both are equally far, and the configured order holds: joints
+    read back in fp32 (a real controller) must not flip the sweep, and with it everything that follows.
+    """
+    order = list(waypoints)
+    if math.dist(order[-1], here_xy) < math.dist(order[0], here_xy) - _SAME_DISTANCE_MM:
+        order.reverse()
+    return order
 
 
 def scan_arc(ex: CellExecutor, step: Step) -> Script:
