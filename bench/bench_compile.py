@@ -65,11 +65,14 @@ ACTIONS = ["APPROACH_OBJECT", "DESCEND_TO_GRASP", "CLOSE_GRIPPER", "RETREAT_Z", 
 
 
 def plan_doc(steps: int = STEPS) -> dict:
+    """A plan of ``steps`` steps, each with a retry; their timeouts share the plan timeout, so the longest plan
+    the validator admits is ``defaults.max_plan_steps`` of these."""
+    timeout = min(10.0, CFG.robot.defaults.plan_timeout_s / (2 * steps))
     out = []
     for i in range(steps):
         a = ACTIONS[i % len(ACTIONS)]
         params = {"target": "bottle"} if a in ("APPROACH_OBJECT", "DESCEND_TO_GRASP", "PLACE_ON") else {}
-        out.append({"action": a, "params": {**params, "timeout_sec": 10, "retries": 1}})
+        out.append({"action": a, "params": {**params, "timeout_sec": timeout, "retries": 1}})
     return {"goal": "benchmark", "steps": out}
 
 

@@ -16,5 +16,5 @@
   figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
   reproduce: '`examples/03_add_an_action.py`'
 - what: the test suite
-  figure: 821 tests in 10 min 41 s (the emulated cell's end-to-end runs and the browser test are the longest)
+  figure: '914 tests in 5 min 3 s on both cores (fresh clone; 8 min 4 s with the install)'
   reproduce: '`make test`'
