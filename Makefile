@@ -10,7 +10,8 @@ demo:
 test:
 	@bash scripts/setup.sh --dev
 	.venv/bin/ruff check .
-	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest -q -n 2 --dist loadfile
+	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest -q -n 2 --dist loadfile -m "not realtime"
+	HF_HUB_OFFLINE=1 .venv/bin/python -m pytest -q -m realtime
 
 bench:
 	@bash scripts/setup.sh --dev

@@ -1,8 +1,8 @@
 # Rows of the README's measured table that no speed bench measures (bench/report.py appends them after its
 # own). Edit the figure when you re-measure it.
 - what: pick-and-place in `cluttered`, seeds 0–9 × screwdriver/bottle/box
-  figure: 29 of 30 succeed by ground truth; the 30th (screwdriver, seed 9) is stopped by the monitor (the gripper touched a tall neighbour while descending) and retreats
-  reproduce: '`arrc run "pick up the box and place it on the tray" --scene cluttered --seed N`'
+  figure: 30 of 30 succeed by ground truth, 0 safety violations (seed 9's screwdriver, stopped last time by a finger brushing a neighbour, now descends at a yaw that clears it)
+  reproduce: '`.venv/bin/python bench/bench_families.py --families cluttered --seeds 0-9`'
 - what: '"put the screwdriver on top of the box" (default scene)'
   figure: 'resting on the box: centre of mass 24.9 mm inside its top face, 0.0 mm above it, touching, not held'
   reproduce: '`arrc run "put the screwdriver on top of the box"`'
@@ -16,5 +16,5 @@
   figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
   reproduce: '`examples/03_add_an_action.py`'
 - what: the test suite
-  figure: '914 tests in 5 min 3 s on both cores (fresh clone; 8 min 4 s with the install)'
+  figure: '914 tests: on both cores, then the real-time emulated cell alone (fresh clone; times in the stop note)'
   reproduce: '`make test`'

@@ -27,6 +27,7 @@ PAPER_PLAN = ROOT / "examples" / "plans" / "screwdriver_to_tray.json"
 
 pytestmark = [
     pytest.mark.sim,
+    pytest.mark.realtime,            # run alone by make test: a loaded machine makes late ticks, not our code
     pytest.mark.skipif(os.geteuid() != 0, reason="port 502 on loopback needs root"),
     pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("xarm", "dynamixel_sdk", "pyrealsense2")),
                        reason="the hardware SDKs are not installed (pip install 'arrc-bt[hardware]')"),

@@ -84,6 +84,13 @@ def test_pick_and_place_puts_the_screwdriver_in_the_tray(tmp_path):
     screwdriver = summary["ground_truth"]["screwdriver"]["position_mm"]
     tray = summary["ground_truth"]["tray"]["position_mm"]
     assert math.dist(screwdriver[:2], tray[:2]) < 120
+    # What the arm believed stands on the table is kept for the reviewer, and it saw the bottle standing there.
+    hm = summary["height_map"]
+    assert hm["files"] == ["height_map.npz", "height_map.png"] and hm["known_fraction"] > 0.5
+    bottle = summary["ground_truth"]["bottle"]["position_mm"]
+    assert math.dist(hm["tallest_mm"]["xy"], bottle[:2]) < 40 and hm["tallest_mm"]["top_z"] > 150
+    saved = np.load(tmp_path / "r" / "height_map.npz")
+    assert saved["known"].any()
 
 
 def test_occluded_screwdriver_sweep_fails_arc_finds_it_then_the_grasp(tmp_path):
