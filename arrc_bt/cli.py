@@ -241,7 +241,7 @@ def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
             raise UsageError(problem)
     if args.max_ticks is not None and args.max_ticks < 1:
         raise UsageError(f"--max-ticks {args.max_ticks}: give at least 1")
-    _check_hardware_arguments(args, row.name)
+    _check_hardware_arguments(args, row.name, cfg.camera.device.serial)
     if args.video:
         if row.name != "sim":
             raise UsageError(f"--video films the simulated cell; the {row.name!r} backend has no scene camera")
@@ -250,7 +250,9 @@ def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
             raise UsageError(f"--video {args.video}: use a {' or '.join(suffixes)} file name")
 
 
-def _check_hardware_arguments(args: argparse.Namespace, backend: str) -> None:
+def _check_hardware_arguments(args: argparse.Namespace, backend: str, camera_serial: str | None = None) -> None:
+    """The real cell's options: each only with ``--cell xarm``, all named (the camera may come from
+    ``camera.yaml: device.serial`` instead), or none with ``--emulate``."""
     given = [f"--{name.replace('_', '-')}" for name in ("robot_ip", "gripper_port", "camera", "emulate",
                                                          "clear_errors") if getattr(args, name)]
     if backend != "xarm":
@@ -261,7 +263,9 @@ def _check_hardware_arguments(args: argparse.Namespace, backend: str) -> None:
         if args.robot_ip or args.gripper_port or args.camera:
             raise UsageError("--emulate starts its own emulators: leave out --robot-ip, --gripper-port and --camera")
         return
-    missing = [f"--{n.replace('_', '-')}" for n in ("robot_ip", "gripper_port", "camera") if not getattr(args, n)]
+    missing = [f"--{n.replace('_', '-')}" for n in ("robot_ip", "gripper_port") if not getattr(args, n)]
+    if not (args.camera or camera_serial):
+        missing.append("--camera (or camera.yaml: device.serial)")
     if missing:
         raise UsageError(f"--cell xarm needs {', '.join(missing)} (or --emulate for the emulated cell)")
 

@@ -269,3 +269,22 @@ def test_bad_hardware_options_are_usage_errors(config, capsys):
     assert main(["run", "--plan", str(PAPER_PLAN), "--cell", "xarm", "--robot-ip", "127.0.0.254",
                  "--gripper-port", "/dev/null", "--camera", "x"]) == 2
     assert "cannot reach the xArm controller at 127.0.0.254:502" in capsys.readouterr().err
+
+
+def test_the_camera_may_come_from_camera_yaml_instead_of_the_command_line(tmp_path, capsys):
+    """A lab names its camera once, in ``camera.yaml: device.serial``; ``--camera`` is then optional."""
+    from arrc_bt.cli import main
+
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    path = folder / "camera.yaml"
+    text = path.read_text(encoding="utf-8")
+    assert "  serial: null" in text
+    path.write_text(text.replace("  serial: null", '  serial: "123456789012"'), encoding="utf-8")
+    args = ["run", "--plan", str(PAPER_PLAN), "--cell", "xarm", "--robot-ip", "127.0.0.254", "--gripper-port",
+            "/dev/null"]
+    assert main(args) == 2
+    assert "--cell xarm needs --camera (or camera.yaml: device.serial)" in capsys.readouterr().err
+    assert main(["--config", str(folder), *args]) == 2                  # past the options, to the controller
+    err = capsys.readouterr().err
+    assert "needs" not in err and "cannot reach the xArm controller at 127.0.0.254:502" in err
