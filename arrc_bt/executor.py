@@ -102,6 +102,7 @@ class CellExecutor:
         self.frames = 0
         self.coverage: Any = None    # the scans' arrc_bt.coverage.CoverageMap, built by the first scan of the run
         self.grasp_choice: dict[str, np.ndarray] = {}   # label -> grasp in the object frame a regrasp chose
+        self.aimed: dict[str, np.ndarray] = {}          # label -> the grasp last aimed at, object frame (judges)
         self.placed: dict[str, np.ndarray] = {}         # label -> its frame where PLACE_ON set it down this run
         self.current: tuple[str, Step | None] | None = None   # the kind and step of the action running now
         self.seen_tag: dict[str, int] = {}       # the tag last read on each object: how it lies (held: forgotten)
@@ -394,6 +395,11 @@ class CellExecutor:
         check refuses it, naming what is in the way.
         """
         T_obj = self.object_pose(label, est)
+        chosen = self._choose_grasp(label, est, T_obj)
+        self.aimed[label] = np.linalg.inv(T_obj) @ chosen
+        return chosen
+
+    def _choose_grasp(self, label: str, est: ObjectEstimate, T_obj: np.ndarray) -> np.ndarray:
         options = [T_obj @ g for g in self._grasp_options(label)]
         pairs = [(T, _flip(T)) for T in options]
         for T, flipped in pairs:

@@ -26,6 +26,7 @@ from arrc_bt.config import Config
 from arrc_bt.config.rated import beyond_table_i, loud_line
 from arrc_bt.context import TaskContext
 from arrc_bt.executor import CellExecutor
+from arrc_bt.lifecycle import ActionFailed
 from arrc_bt.plan import Plan, Step, validate
 from arrc_bt.ports import Cell
 from arrc_bt.record import RunRecord, default_run_dir
@@ -518,8 +519,24 @@ def _judge(session: Session, status: str) -> TaskVerdict | None:
     inputs = success.JudgeInputs(
         truth=cell.ground_truth, objects=executor.objects, world=session.context.world,
         tcp=executor.tcp(), now=cell.clock.now(), tcp_trace=session.tcp_trace,
-        home_tcp=kin.fk(np.radians(config.robot.poses.home_joints_deg), executor.offset), settings=config.success)
+        home_tcp=kin.fk(np.radians(config.robot.poses.home_joints_deg), executor.offset), settings=config.success,
+        aimed=_admitted_grasps(executor, config))
     return success.judge(declarations, inputs, source)
+
+
+def _admitted_grasps(executor: CellExecutor, config: Config) -> dict[str, np.ndarray]:
+    """The grasps the executor aimed at that the object's shape admits (:func:`arrc_bt.grasping.check`): the judge
+    measures a hover against the grasp actually chosen, never against one a plan or a bug made up."""
+    from arrc_bt import grasping
+
+    admitted = {}
+    for label, G in executor.aimed.items():
+        try:
+            if grasping.check(executor.spec(label), G, config).feasible:
+                admitted[label] = G
+        except ActionFailed:
+            continue
+    return admitted
 
 
 def _outcome(status: str, reason: str, verdict: TaskVerdict | None) -> tuple[bool, str, str]:

@@ -303,6 +303,21 @@ def test_hovering_is_judged_over_the_trace():
     assert verdict({"hovering": {"object": "box"}}, truth, tcp=home).ok is None   # no height: not judged
 
 
+def test_hovering_is_judged_over_the_grasp_the_executor_aimed_at():
+    """A screwdriver is graspable along its shaft: when the declared point's descent is blocked the executor hovers
+    over another, and the judge must measure that hover against the grasp chosen, not the declared one."""
+    T = at(450.0, 0.0)
+    truth = FakeTruth({"screwdriver": T})
+    other = LIB["screwdriver"].grasp_in_object().copy()
+    other[0, 3] -= 57.0
+    over_other = (T @ other)[:3, 3] + [0.0, 0.0, 100.0]
+    item = {"hovering": {"object": "screwdriver", "height_mm": 100.0}}
+    trace = [(2.0 + 0.02 * i, over_other) for i in range(30)]
+    assert verdict(item, truth, tcp=at(300.0, 0.0, 350.0), tcp_trace=trace).ok is False     # against the declared
+    v = verdict(item, truth, tcp=at(300.0, 0.0, 350.0), tcp_trace=trace, aimed={"screwdriver": other})
+    assert v.ok is True and v.measured["grasp"] == "aimed" and v.measured["closest_mm"] == 0.0
+
+
 def test_holding():
     lifted = at(400.0, 0.0, TOP + 100.0)
     truth = FakeTruth({"box": lifted}, {"box": ["robot"]})

@@ -22,7 +22,8 @@ Conditions (lengths in mm; ``[...]`` arguments are optional, with their defaults
 - ``seen``: {objects: [labels], [tolerance_mm]}: every listed object has a world-model estimate near its true
   tag position.
 - ``hovering``: {object, [height_mm, tolerance_mm, dwell_s]}: the TCP held still ``height_mm`` above the
-  object's grasp point for ``dwell_s``. Hovering is a moment of a task, not its end (the approach template
+  object's grasp point for ``dwell_s`` (the grasp the executor aimed at, when the object's shape admits it; else
+  the declared one). Hovering is a moment of a task, not its end (the approach template
   rises and goes home after its look), so it is judged over the TCP trace when one is given.
 - ``holding``: {object, [min_lift_mm]}: the gripper holds the object off the table.
 - ``released``: {[object]}: the robot touches nothing (or not that object): the gripper let go.

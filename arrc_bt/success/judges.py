@@ -234,7 +234,11 @@ def _longest_within(samples: Sequence[tuple[float, np.ndarray]], target: np.ndar
 
 
 def judge_hovering(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
-    """The TCP held above the grasp point: the closest stay over the trace (or the final TCP without one)."""
+    """The TCP held above the grasp point: the closest stay over the trace (or the final TCP without one).
+
+    The grasp point is the one the executor aimed at when the object's shape admits it (``inputs.aimed``): a
+    screwdriver is graspable anywhere along its shaft, and hovering over the declared point instead of the one
+    whose descent clears the neighbours would be the worse behaviour, not the better."""
     obj, tol = args["object"], args["tolerance_mm"]
     height = args.get("height_mm")
     cond = f"hovering {height:g} mm above '{obj}'" if height is not None else f"hovering above '{obj}'"
@@ -247,7 +251,9 @@ def judge_hovering(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
     spec = _spec(inputs, obj)
     if spec.grasp is None or spec.tag is None:
         return _verdict("hovering", cond, [(False, f"'{obj}' has no grasp point to hover over")], {})
-    target = (inputs.truth.object_T(obj) @ spec.grasp_in_object())[:3, 3] + np.array([0.0, 0.0, height])
+    grasp = inputs.aimed.get(obj)
+    grasp = spec.grasp_in_object() if grasp is None else np.asarray(grasp, dtype=float)
+    target = (inputs.truth.object_T(obj) @ grasp)[:3, 3] + np.array([0.0, 0.0, height])
     samples = [(float(t), _xyz(p)) for t, p in inputs.tcp_trace]
     if inputs.tcp is not None:
         samples.append((float(inputs.now), _xyz(inputs.tcp)))
@@ -257,7 +263,9 @@ def judge_hovering(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
     k = int(np.argmin(dists))
     off = samples[k][1] - target
     held_s = _longest_within(samples, target, tol) if inputs.tcp_trace else None
-    measured = {"hover_point_mm": _rs(target), "closest_mm": _r(dists[k]), "closest_at_s": _r(samples[k][0]),
+    measured = {"hover_point_mm": _rs(target), "grasp_in_object_mm": _rs(grasp[:3, 3]),
+                "grasp": "aimed" if obj in inputs.aimed else "declared",
+                "closest_mm": _r(dists[k]), "closest_at_s": _r(samples[k][0]),
                 "horizontal_mm": _r(math.hypot(off[0], off[1])), "vertical_mm": _r(off[2]),
                 "final_mm": _r(dists[-1]), "within_s": None if held_s is None else round(held_s, 2),
                 "from": "trace" if inputs.tcp_trace else "final TCP only",

@@ -7,7 +7,7 @@ rounded to 0.1 in ``measured``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +28,9 @@ class JudgeInputs:
         tcp_trace: ``(t_s, xyz_mm)`` samples of the measured TCP over the run (``xyz`` may be a 4x4 pose),
             for ``hovering``; empty: only the final ``tcp`` is judged.
         home_tcp: the TCP pose at the home configuration (4x4 mm), for ``at_home``.
+        aimed: the grasp (object frame, 4x4 mm) the executor last aimed at per object, only where the object's
+            shape admits it; ``hovering`` judges the hover over that grasp (an object has many graspable points,
+            and the executor may take another when the declared one's descent is blocked), else the declared one.
         settings: ``config/success.yaml`` as loaded (``config.success``): the thresholds a condition is judged
             with when its declaration does not set them, and the ranges it may set them within. None: the
             shipped file's values.
@@ -41,6 +44,7 @@ class JudgeInputs:
     tcp_trace: Sequence[tuple[float, Any]] = ()
     home_tcp: Any = None
     settings: SuccessSettings | None = None
+    aimed: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
