@@ -6,10 +6,12 @@ from the arc scan's RIGHT view to a grasp above the shelf, J6 went 221° (+33° 
 139° away the other way round (−106°: J6 turns ±360°, so a pose has two J6 angles a full turn apart). The move
 took 12.2 s at the 30 °/s cap (8.7 s the nearer way round), while the estimate the grasp depends on aged.
 
-:func:`vias` finds the J6 angle the move should end at (the nearer of the two, inside the limits) and, when
-the short TCP slerp would not get there, gives the level move orientation waypoints taken from the joint-space
-interpolation to it, each leg turning at most ``_LEG_TURN_DEG``: each leg's short slerp is then the way round
-the joints take. :func:`move_time_s` is the time of a move at the joint speed cap, along the way it will take.
+:func:`vias` finds the J6 angle the move should end at (the nearer of the two, inside the limits; the other
+way round when the short slerp would run J6 into its limit, as a carry did after earlier turns had wound the
+wrist near +-360 deg: "joint limit at J6 blocks the target") and, when the short TCP slerp would not get
+there, gives the level move orientation waypoints taken from the joint-space interpolation to it, each leg
+turning at most ``_LEG_TURN_DEG``: each leg's short slerp is then the way round the joints take.
+:func:`move_time_s` is the time of a move at the joint speed cap, along the way it will take.
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ def nearer_end(q_now: np.ndarray, goal: np.ndarray, tcp_offset_mm: tuple[float, 
     reachable on the way."""
     q = along_slerp(q_now, goal, tcp_offset_mm) if short is None else short
     if q is None:
+        q = _other_way(np.asarray(q_now, dtype=float), goal, tcp_offset_mm)
+    if q is None:
         return None
     lo, hi = kin.JOINT_LIMITS_RAD[5]
     for turn in (-2 * math.pi, 2 * math.pi):
@@ -67,6 +71,24 @@ def nearer_end(q_now: np.ndarray, goal: np.ndarray, tcp_offset_mm: tuple[float, 
     return q
 
 
+def _other_way(q_now: np.ndarray, goal: np.ndarray, tcp_offset_mm: tuple[float, float, float]
+               ) -> np.ndarray | None:
+    """The joints at ``goal`` with J6 the other way round, for when the short slerp runs J6 into its limit (J6
+    wound near +-360 deg by earlier turns, a carry turning it further): IK at ``goal`` seeded from ``q_now``
+    with J6 a full turn back (the same TCP pose), so the wrist unwinds instead; None when that fails too."""
+    lo, hi = kin.JOINT_LIMITS_RAD[5]
+    best = None
+    for turn in (-2 * math.pi, 2 * math.pi):
+        seed = q_now.copy()
+        seed[5] += turn
+        if not lo <= seed[5] <= hi:
+            continue
+        res = kin.ik(goal, seed, tcp_offset_mm)
+        if res.ok and (best is None or abs(res.q[5] - q_now[5]) < abs(best[5] - q_now[5])):
+            best = res.q
+    return best
+
+
 def vias(q_now: np.ndarray, goal: np.ndarray, tcp_offset_mm: tuple[float, float, float], legs: int
          ) -> list[np.ndarray]:
     """TCP orientations (3x3) at the ends of a level move's legs, the last one ``goal``'s: ``goal``'s for each
@@ -75,8 +97,8 @@ def vias(q_now: np.ndarray, goal: np.ndarray, tcp_offset_mm: tuple[float, float,
     most ``_LEG_TURN_DEG`` each."""
     q0 = np.asarray(q_now, dtype=float)
     short = along_slerp(q0, goal, tcp_offset_mm)
-    end = None if short is None else nearer_end(q0, goal, tcp_offset_mm, short)
-    if short is None or end is None or np.allclose(end, short):
+    end = nearer_end(q0, goal, tcp_offset_mm, short)          # the other way round when short leaves the limits
+    if end is None or (short is not None and np.allclose(end, short)):
         return [goal[:3, :3].copy() for _ in range(legs)]
     start = kin.fk(q0, tcp_offset_mm)
     for n in range(max(2, legs), legs + _MAX_EXTRA_LEGS + 1):

@@ -31,7 +31,11 @@ limits:
   boundary_tolerance_mm: 0.5
 
 control:
-  rate_hz: 60.0                       # tree ticks and arm setpoints per second; the sim steps 240 Hz, so 4 steps a tick
+  rate_hz: 60.0                       # tree ticks and arm setpoints per second; the sim steps physics.yaml rate_hz (120), so 2 steps a tick
+  # Motions are shaped with every joint at least this fraction below limits.max_joint_speed_deg_s (the cap
+  # itself unchanged; requests are checked against it). At the cap exactly, one late servo reading's catch-up
+  # on a loaded host read over the monitor's measurement_tolerance.
+  joint_speed_headroom: 0.05
 
 defaults:
   retries: 1                          # extra attempts after a step's first failure
@@ -56,7 +60,9 @@ executor:
   travel_clearance_mm: 30.0           # fingers and load pass this far above the tallest object
   jaw_margin_mm: 4.0                  # jaws must be open this much wider than the object before descending
   place_lower_speed_mm_s: 40.0        # the last, downward move of a placement is at most this fast
-  overhang_lift_mm: 20.0              # an object seen only from the side (under an overhang) is lifted this much,
+  overhang_lift_mm: 2.0               # an object seen only from the side (under an overhang) is lifted this much
+                                      # (off the table, within its own former volume: at most the height map's
+                                      # table_band_mm less collision.margin_mm, the space above may be unseen),
   overhang_extract_mm: 100.0          # then drawn out this far along tag -> grasp point before it rises,
   overhang_speed_mm_s: 30.0           # at most this fast
   approach_attempts: 2                # hover-pose looks that may each correct a moved object before giving up

@@ -35,22 +35,12 @@ pytestmark = [
 
 
 @pytest.fixture(scope="module")
-def config(tmp_path_factory):
-    """The shipped config with one emulation allowance: more Dynamixel reply retries, ~2 s of silence instead of
-    ~0.1 s before the servo counts as lost. The SDK gives a reply about 36 ms; the bus emulator answers at once
-    from a process of its own at real-time priority, but on a saturated machine (load 10-16 on two cores)
-    packets the SDK wrote reached it 50-90 ms later now and then, and once 21 tries (0.76 s) in a row went
-    unanswered, while the emulator's own heartbeat stayed on time: the kernel's tty delivery, which a real
-    servo's USB adapter goes through too, on a host that is not saturated. Measured again with the bus in its
-    own process, at load 11: the shipped 2 lost the gripper 1.5 s into the pick-and-place; 10 (~0.4 s) held
-    through the 35 s it ran; 55 is kept for the worst silence seen (0.76 s) with room."""
-    folder = tmp_path_factory.mktemp("config") / "config"
-    shutil.copytree(ROOT / "config", folder)
-    path, old, new = folder / "gripper" / "gripper_config.yaml", "  reply_retries: 2 ", "  reply_retries: 55 "
-    text = path.read_text(encoding="utf-8")
-    assert old in text, (path, old)
-    path.write_text(text.replace(old, new), encoding="utf-8")
-    return load_config(folder)
+def config():
+    """The shipped config, as a lab runs it: ``servo.reply_retries`` 2. Until the driver's port looked again
+    before a timeout (``arrc_bt.hardware.dynamixel.port_handler``), these tests needed 55 on a loaded machine:
+    replies that had arrived while the SDK's thread waited for the CPU or the interpreter lock counted as
+    timeouts, and at load 11 the shipped 2 lost the gripper 1.5 s into the pick-and-place."""
+    return load_config()
 
 
 def emulated(config, scene="default"):
@@ -75,37 +65,11 @@ def short_plan(tmp_path, wait_s: float = 0.0) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def config_left(config, tmp_path_factory):
-    """``config`` with the horizontal sweep's first waypoint 0.1 mm nearer home (y 129.9): the sweep then ends at
-    +y, and the arc scan's first view is LEFT, from the shelf's open side."""
-    folder = tmp_path_factory.mktemp("config_left") / "config"
-    shutil.copytree(config.root, folder)
-    path, old = folder / "robot.yaml", "waypoints_xy_mm: [[300.0, -130.0],"
-    text = path.read_text(encoding="utf-8")
-    assert old in text, (path, old)
-    path.write_text(text.replace(old, "waypoints_xy_mm: [[300.0, 129.9],"), encoding="utf-8")
-    return load_config(folder)
-
-
-#: Why the occluded case fails through the emulators with the shipped sweep (docs/HARDWARE.md, Known gaps). Not
-#: the emulation. The wrist wind-up from the arc views is fixed (tests/test_grasp_yaw.py, docs/GRASPS.md), and
-#: from the LEFT view the case succeeds (the ``left`` case below).
-OCCLUDED_GAP = ("the sweep ends at -y, so the arc scan finds the tag from its RIGHT view, which looks at the shelf's "
-                "back wall: no look sees the space under the plate beside the handle free, and the map keeps it "
-                "solid (unknown below a seen surface), so the 20 mm lift before the screwdriver is drawn out is "
-                "refused ('held screwdriver within 1 mm of an untagged overhang 61-156 mm above the table'). The "
-                "plain twin's shipped run finds the tag from the LEFT view and succeeds; made to find it from the "
-                "RIGHT view, it fails the same way")
-
-
-@pytest.mark.parametrize("scene, sweep", [
-    ("default", "shipped"),
-    ("occluded_screwdriver", "left"),
-    pytest.param("occluded_screwdriver", "shipped", marks=pytest.mark.xfail(run=False, reason=OCCLUDED_GAP)),
-])
-def test_the_papers_pick_and_place_succeeds_through_the_real_sdks(config, config_left, tmp_path, scene, sweep):
-    config = config_left if sweep == "left" else config
+@pytest.mark.parametrize("scene", ["default", "occluded_screwdriver"])
+def test_the_papers_pick_and_place_succeeds_through_the_real_sdks(config, tmp_path, scene):
+    """The occluded case's sweep ends at -y here (fp32 joints read back), so the arc scan finds the tag from its
+    RIGHT view, the shelf's back: RETREAT_Z draws the screwdriver out through its own former volume
+    (tests/test_retreat_overhang.py; the LEFT view is the plain twin's shipped run)."""
     em = emulated(config, scene)
     try:
         outcome, _ = run(config, em, tmp_path, PAPER_PLAN)
@@ -115,6 +79,9 @@ def test_the_papers_pick_and_place_succeeds_through_the_real_sdks(config, config
         summary = outcome.summary
         assert summary["backend"] == "xarm" and summary["ground_truth"] == {}    # the run itself knows no truth
         assert summary["safety"]["violations"] == []
+        # shaped control.joint_speed_headroom under the cap, a late reading's catch-up stays under the cap itself
+        # (shaped at the cap, J6 read 31.5 deg/s here under load: over it by the whole measurement tolerance)
+        assert summary["safety"]["peak_joint_speed_deg_s"] <= config.robot.limits.max_joint_speed_deg_s
         if scene == "occluded_screwdriver":                                      # the arc scan found it
             events = [json.loads(x) for x in (outcome.record_dir / "events.jsonl").read_text().splitlines()]
             assert any(e.get("event") == "action_start" and e.get("action") == "SCAN_ARC" for e in events)

@@ -245,7 +245,8 @@ def test_a_servo_that_stops_answering_is_a_clear_fault_within_its_timeout(twin, 
         elapsed = time.monotonic() - t0
         assert s.fault.startswith(f"gripper ID 1 on {bus.port} stopped answering: a read of moving, present_effort")
         assert "3 times ([TxRxResult] There is no status packet!" in s.fault
-        assert elapsed < 3 * 0.040 + 0.1                          # 3 tries of the SDK's ~36 ms budget
+        wait = CONFIG.gripper.servo.reply_timeout_ms / 1000
+        assert 3 * wait <= elapsed < 3 * wait + 0.1               # 3 tries of servo.reply_timeout_ms
         with pytest.raises(ServoLost):
             g.command(40.0, 100, 10)
         g.emergency_open()                                       # must not raise on an emergency
@@ -253,6 +254,75 @@ def test_a_servo_that_stops_answering_is_a_clear_fault_within_its_timeout(twin, 
         g.command(40.0, 100, 10)                                 # back on the bus: found again
         assert g.state().fault is None
     finally:
+        g.close()
+
+
+def late_poll(port, stall_s: float) -> None:
+    """The next poll of ``port`` after a write finds nothing, then its thread loses the CPU for ``stall_s``: the
+    race a loaded host (or another thread holding the interpreter lock) makes, while the reply arrives."""
+    read, state = port.readPort, {"armed": True}
+
+    def poll(length):
+        if state["armed"]:
+            state["armed"] = False
+            time.sleep(stall_s)                                  # nothing read: the reply stays in the buffer
+            return b""
+        return read(length)
+
+    port.readPort = poll
+
+
+def test_a_reply_that_came_while_the_driver_was_not_polling_is_read_not_thrown_away(twin, bus):
+    """dynamixel-sdk reads, then checks its deadline: a thread held off between the two comes back past it with
+    the reply waiting, and the SDK calls it a timeout (and its retry's clearPort throws the reply away). The
+    driver's port looks again first, so a host's load costs no try; a silent servo still times out."""
+    from dynamixel_sdk import PacketHandler, PortHandler
+
+    cell, _ = twin
+    stall = CONFIG.gripper.servo.reply_timeout_ms / 1000 + 0.02     # past any try's wait
+    sdk, plain = PacketHandler(2.0), PortHandler(bus.port)
+    assert plain.openPort() and plain.setBaudRate(CONFIG.gripper.servo.baudrate)
+    try:
+        late_poll(plain, stall)
+        assert sdk.readTxRx(plain, 1, 132, 4)[1] == -3001        # the SDK alone: "no status packet"
+    finally:
+        plain.closePort()
+    once = replace(CONFIG, gripper=replace(CONFIG.gripper, servo=replace(CONFIG.gripper.servo, reply_retries=0)))
+    g = gripper_on(cell, bus, config=once)
+    try:
+        before = bus.packets
+        late_poll(g._port, stall)
+        s = g.state()
+        assert s.fault is None and bus.packets == before + 1     # one try, its reply read
+        bus.silence()
+        t0 = time.monotonic()
+        assert "stopped answering" in g.state().fault           # nothing waiting: a timeout as before
+        assert time.monotonic() - t0 < CONFIG.gripper.servo.reply_timeout_ms / 1000 + 0.05
+    finally:
+        bus.silence(False)
+        g.close()
+
+
+def test_a_servo_whose_replies_the_host_delivers_late_is_still_answering(twin, bus):
+    """On a loaded host the kernel's tty worker delivered requests to the emulated servo up to 124 ms after the
+    SDK wrote them (a USB adapter's replies take the same path): three tries of the SDK's ~36 ms lost a servo
+    that was answering. One try waits ``servo.reply_timeout_ms``; a silent servo is reported after the tries."""
+    cell, _ = twin
+    handle, late = bus._handle, 0.12
+
+    def late_handle(packet):
+        time.sleep(late)                                          # the request reached the servo late
+        return handle(packet)
+
+    g = gripper_on(cell, bus, config=CONFIG)                      # the shipped retries and wait
+    try:
+        bus._handle = late_handle
+        t0 = time.monotonic()
+        s = g.state()
+        assert s.fault is None and late <= time.monotonic() - t0 < CONFIG.gripper.servo.reply_timeout_ms / 1000
+        assert s.width_mm == pytest.approx(g.state().width_mm, abs=0.5)
+    finally:
+        bus._handle = handle
         g.close()
 
 

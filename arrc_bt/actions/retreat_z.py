@@ -1,18 +1,30 @@
 """RETREAT_Z: straight up by a distance, never above the workspace ceiling.
 
-An object grasped from under an overhang (see APPROACH_OBJECT) is first lifted a little and drawn out
-along the direction the approach noted, slowly, before it rises.
+An object grasped from under an overhang (see APPROACH_OBJECT) is first lifted just clear of the table and drawn
+out, slowly, along the direction the approach noted, before it rises. The draw-out needs no space a look has not
+seen: the object slides along its own length through the volume it filled itself, which is free once it moves
+(whatever the height map could see of it), and on into space ahead of it, which the looks saw. A higher lift
+would need the space above the object, and a look from the shelf's back (the arc scan's view from the far
+side) sees neither that nor the space beside the object under the plate: the map keeps both solid (unknown
+below a seen surface), and the check refuses them.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import copy
+import math
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
+from arrc_bt import kinematics as kin
 from arrc_bt.actions._params import SPEED
 from arrc_bt.actions.registry import ActionDef, Param, common
 from arrc_bt.lifecycle import Script
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from arrc_bt.executor import CellExecutor
     from arrc_bt.plan import Step
 
@@ -20,6 +32,7 @@ if TYPE_CHECKING:
 def retreat_z(ex: CellExecutor, step: Step) -> Script:
     """Rise straight up (after drawing a held object out from under an overhang)."""
     yield from _extract(ex, step)
+    yield from _draw_out_if_blocked(ex, step)
     goal = ex.tcp()
     want = goal[2, 3] + step.params["distance_mm"]
     goal[2, 3] = min(want, ex.ceiling_z_mm)
@@ -37,12 +50,122 @@ def _extract(ex: CellExecutor, step: Step) -> Script:
     slow = min(step.params["speed_mm_s"], d.overhang_speed_mm_s)
     lift = ex.tcp()
     lift[2, 3] += d.overhang_lift_mm
-    yield from ex.move(ex.gated_line(lift, slow), "lift clear of the table")
+    yield from ex.move(_vacated_line(ex, held, lift, slow), "lift clear of the table")
     slide = ex.tcp()
     slide[:2, 3] += out * d.overhang_extract_mm
     ex.context.events.emit("extract", target=held, direction=[round(float(v), 3) for v in out],
                            distance_mm=d.overhang_extract_mm)
-    yield from ex.move(ex.gated_line(slide, slow), f"draw {held} out from under the overhang")
+    yield from ex.move(_vacated_line(ex, held, slide, slow), f"draw {held} out from under the overhang")
+
+
+def _draw_out_if_blocked(ex: CellExecutor, step: Step) -> Script:
+    """A held object whose straight rise the swept-volume check refuses (part of it under a plate whose space
+    the map never saw, its tag seen from above so the approach noted no overhang) is drawn out along its own
+    length first, the way (along its axis, either sense) from which the rise then clears: the same lift and
+    draw-out as :func:`_extract`. Nothing moves when neither way clears; the rise then refuses as before."""
+    from arrc_bt.safety import Refusal
+
+    held, distance, speed = ex.held, step.params["distance_mm"], step.params["speed_mm_s"]
+    pose = ex.state.target(held).pose if held else None
+    if pose is None or np.linalg.norm(pose[:2, 0]) < 1e-6:
+        return
+    q0 = ex.q()
+    try:
+        ex.gated_line(_above(ex, kin.fk(q0, ex.offset), distance), speed)(q0)
+        return
+    except Refusal as err:
+        if err.limit != "collision":
+            return
+        why = err.reason
+    d = ex.settings
+    slow = min(speed, d.overhang_speed_mm_s)
+    axis = pose[:2, 0] / np.linalg.norm(pose[:2, 0])
+    for out in (axis, -axis):
+        try:
+            lift, slide = _draw_out_plan(ex, held, q0, out, slow, distance, speed)
+        except Refusal:
+            continue
+        ex.context.events.emit("extract", target=held, direction=[round(float(v), 3) for v in out],
+                               distance_mm=d.overhang_extract_mm, reason=f"the straight rise was refused: {why}")
+        yield from ex.move(_vacated_line(ex, held, lift, slow), "lift clear of the table")
+        yield from ex.move(_vacated_line(ex, held, slide, slow), f"draw {held} out along its length")
+        return
+
+
+def _draw_out_plan(ex: CellExecutor, held: str, q0: np.ndarray, out: np.ndarray, slow: float, distance: float,
+                   speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """The lift and draw-out goals along ``out`` from joints ``q0``, once the lift, the draw-out and the rise
+    after them all plan and pass their checks (else :class:`~arrc_bt.safety.Refusal`)."""
+    lift = kin.fk(q0, ex.offset)
+    lift[2, 3] += ex.settings.overhang_lift_mm
+    q1 = _end(_vacated_line(ex, held, lift, slow)(q0))
+    slide = lift.copy()
+    slide[:2, 3] += out * ex.settings.overhang_extract_mm
+    q2 = _end(_vacated_line(ex, held, slide, slow)(q1))
+    ex.gated_line(_above(ex, slide, distance), speed)(q2)
+    return lift, slide
+
+
+def _above(ex: CellExecutor, here: np.ndarray, distance: float) -> np.ndarray:
+    goal = here.copy()
+    goal[2, 3] = min(goal[2, 3] + distance, ex.ceiling_z_mm)
+    return goal
+
+
+def _end(traj: Any) -> np.ndarray:
+    return np.asarray(traj.joints_at(traj.duration), dtype=float)
+
+
+def _vacated_line(ex: CellExecutor, held: str, goal: np.ndarray, speed: float) -> Callable[[np.ndarray], Any]:
+    """The executor's gated line move, its swept-volume check against the known world with ``held``'s former
+    volume free (:func:`vacated`)."""
+    from arrc_bt.motion import HoldTrajectory
+    from arrc_bt.safety import gate_linear
+    from arrc_bt.safety.collision import check_swept
+
+    def plan(q: np.ndarray) -> Any:
+        here = kin.fk(q, ex.offset)
+        if np.linalg.norm(goal[:3, 3] - here[:3, 3]) < ex.settings.arrival_tolerance_mm:
+            return HoldTrajectory(q, ex.offset)
+        world = vacated(ex, held)
+        return gate_linear(q, goal, ex.config, speed, ex.offset, envelope=ex.envelope(), floor_z_mm=ex.floor_z_mm,
+                           mode=ex.mode, swept=lambda traj: check_swept(traj, ex.offset, ex.tool(), world))
+
+    return plan
+
+
+def vacated(ex: CellExecutor, held: str) -> Any:
+    """The known world (:meth:`CellExecutor.obstacles`) with the volume ``held`` filled before the grasp free.
+
+    The object filled that volume, so nothing else is there; once it moves, it is free. The height map may not
+    know it: a column under a shelf's plate that no look saw into is solid from the table to the plate (unknown
+    below a seen surface). In every map cell the object's parts touched (a cell whose centre is within half a cell's
+    diagonal of a part's footprint: a point on a thin shaft's surface lies in such a cell), a column with no seen
+    gap that stands above the part becomes an overhang over it: free from the table to the part's top plus the
+    map's ``table_band_mm`` (the band within which the map cannot tell a surface from its neighbour), solid above
+    as before. Beside the object nothing is freed beyond the cells it touched (the map's own resolution), and
+    nothing above it.
+    """
+    world = ex.obstacles()
+    hm, pose = world.height_map, ex.state.target(held).pose
+    if hm is None or pose is None or held not in ex.objects:
+        return world
+    over_lo, base_top = hm.over_lo.copy(), hm.base_top.copy()
+    psi = math.degrees(math.atan2(pose[1, 0], pose[0, 0]))
+    top = np.nan_to_num(hm.top, nan=-np.inf)
+    for part in ex.spec(held).all_parts():
+        c = part.corners_mm()
+        lo, hi = c.min(axis=0), c.max(axis=0)
+        centre = pose @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
+        free_to = float(pose[2, 3] + hi[2]) + hm.settings.table_band_mm
+        mask = hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2 + hm.cell_mm / math.sqrt(2.0), psi)   # cells it touches
+        solid = mask & hm.known & np.isnan(over_lo) & (top > free_to)
+        over_lo[solid], base_top[solid] = free_to, hm.table_z
+    vac = copy.copy(hm)
+    vac.over_lo, vac.base_top = over_lo, base_top
+    out = copy.copy(world)
+    out.height_map, out._grid, out._cells, out._layers = vac, None, None, None
+    return out
 
 
 ACTION = ActionDef(

@@ -98,6 +98,7 @@ class ServoConfig:
         stall_s: a move with no progress and no load for this long opens the jaws.
         position_tolerance: pulses from the goal that count as arrived.
         reply_retries: retries of a transaction that got no or a corrupt status packet.
+        reply_timeout_ms: how long one try waits for its status packet (at least the SDK's own budget).
         reboot_timeout_s: how long a rebooted servo may take to answer again.
     """
 
@@ -116,11 +117,12 @@ class ServoConfig:
     position_tolerance: int
     reply_retries: int
     reboot_timeout_s: float
+    reply_timeout_ms: float = 0.0       # 0: the SDK's own budget (~36 ms at 57600 bps)
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "effort_limit", "goal_effort_per_n", "present_effort_per_n", "overload_load",
                              "overload_s", "stall_s", "position_tolerance", "reboot_timeout_s")
-        problems += _non_negative(self, "reply_retries")
+        problems += _non_negative(self, "reply_retries", "reply_timeout_ms")
         if not 0 <= self.id <= 252:
             problems.append(("id", f"must be a bus ID in 0..252, got {self.id}"))
         if self.baudrate not in SDK_BAUD_RATES:

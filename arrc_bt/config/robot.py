@@ -88,13 +88,17 @@ class Limits:
 @dataclass(frozen=True)
 class Control:
     rate_hz: float
+    joint_speed_headroom: float = 0.0   # motions are shaped this fraction below each joint's speed cap
 
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
     def check(self) -> list[tuple[str, str]]:
-        return [] if 1 <= self.rate_hz <= 1000 else [("rate_hz", f"must be in [1, 1000] Hz, got {self.rate_hz}")]
+        problems = [] if 1 <= self.rate_hz <= 1000 else [("rate_hz", f"must be in [1, 1000] Hz, got {self.rate_hz}")]
+        if not 0 <= self.joint_speed_headroom <= 0.2:
+            problems.append(("joint_speed_headroom", f"must be in [0, 0.2], got {self.joint_speed_headroom}"))
+        return problems
 
 
 @dataclass(frozen=True)

@@ -73,10 +73,12 @@ def check_xarm(ip: str) -> dict[str, Any]:
 
 def check_gripper(config: Config, port: str) -> dict[str, Any]:
     """Ping the configured servo and read its model and firmware (no write)."""
-    from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+    from dynamixel_sdk import COMM_SUCCESS, PacketHandler
+
+    from arrc_bt.hardware.dynamixel import port_handler
 
     servo = config.gripper.servo
-    handler = PortHandler(port)
+    handler = port_handler(port, servo.reply_timeout_ms)     # the driver's reply wait (one try: within the 2 s)
     if not handler.openPort():
         raise HardwareError(f"gripper port {port}: cannot open")
     try:

@@ -16,8 +16,9 @@ What it checks and why:
   making no progress with no load for ``servo.stall_s`` opens the jaws at once (:meth:`emergency_open`, which
   reboots a servo whose torque a hardware error turned off). A grasp is detected by load and time: jaws stopped
   short of their goal for ``grasp_monitor.settle_s`` with a load of at least ``grasp_min_load``.
-- **Silence**: a transaction without a (valid) reply is retried ``servo.reply_retries`` times (each try waits the
-  SDK's own timeout, ~34 ms); then the servo is reported lost, with the port, ID and SDK reason.
+- **Silence**: a transaction without a (valid) reply is retried ``servo.reply_retries`` times (each try waits
+  ``servo.reply_timeout_ms``, at least the SDK's own ~36 ms: :func:`port_handler`); then the servo is reported
+  lost, with the port, ID and SDK reason.
 - **Exit**: :meth:`close` turns torque off and releases the port.
 
 The MX-28(2.0) has no Current Limit and no current-based position mode, and its address 126 is Present Load:
@@ -80,6 +81,44 @@ class _Watch:
     holding: bool = False
 
 
+def port_handler(path: str, reply_timeout_ms: float = 0.0) -> Any:
+    """dynamixel-sdk's ``PortHandler`` on ``path``: one try waits at least ``reply_timeout_ms`` for its reply
+    (``servo.reply_timeout_ms``), and its timeout counts only when nothing has arrived.
+
+    - **The wait.** The SDK waits 2 x 16 ms (an FTDI adapter's default latency timer) + 2 ms + the packet's
+      transmission time, assuming the host delivers serial data at once. The kernel's tty layer delivers it
+      through an ordinary worker thread, and on a loaded host that ran up to 124 ms late (load 14-16 on two
+      cores, docs/HARDWARE.md, *The link under load*). A USB adapter's replies take the same path. Three tries
+      of 36 ms (the shipped retries) lost a servo that was answering.
+    - **The look.** The SDK busy-polls in Python, a read, then a check of its deadline. A thread held off between
+      the two (another thread holding the interpreter lock, or the CPU) comes back past the deadline with the
+      reply in the buffer: the SDK calls it a timeout, and the retry's ``clearPort`` throws the reply away. So
+      past the deadline this port looks once more: bytes waiting are read (once per transaction).
+    """
+    from dynamixel_sdk import PortHandler
+
+    class _Port(PortHandler):  # type: ignore[misc,valid-type]
+        def setPacketTimeout(self, packet_length: int) -> None:
+            super().setPacketTimeout(packet_length)
+            self.packet_timeout = max(self.packet_timeout, reply_timeout_ms)
+            self._looked_again = False
+
+        def setPacketTimeoutMillis(self, msec: float) -> None:
+            super().setPacketTimeoutMillis(msec)
+            self._looked_again = False
+
+        def isPacketTimeout(self) -> bool:
+            if self.getTimeSinceStart() <= self.packet_timeout:
+                return False
+            if not getattr(self, "_looked_again", True) and self.ser.in_waiting:
+                self._looked_again = True        # the reply came while this thread was not polling: read it
+                return False
+            self.packet_timeout = 0
+            return True
+
+    return _Port(path)
+
+
 class DynamixelGripper:
     """The gripper port over one Dynamixel servo. Build it with :meth:`from_config`.
 
@@ -127,11 +166,11 @@ class DynamixelGripper:
         model = models.by_name(config.gripper.servo.model, config.root / "gripper" / "gripper_config.yaml")
         _check_against_model(config, model)
         try:
-            from dynamixel_sdk import PacketHandler, PortHandler
+            from dynamixel_sdk import PacketHandler
         except ImportError:
             raise GripperError("dynamixel-sdk is not installed: pip install 'arrc-bt[hardware]'") from None
         path = port or config.gripper.servo.port
-        handler = PortHandler(path)
+        handler = port_handler(path, config.gripper.servo.reply_timeout_ms)
         try:
             opened = handler.openPort()
         except Exception as exc:  # pyserial raises SerialException (an OSError subclass on some versions)
@@ -402,9 +441,9 @@ class DynamixelGripper:
 
     def _lose(self, what: str, reason: str) -> ServoLost:
         self._lost = True
-        budget = 11 * 10_000 / self._servo.baudrate + 34
+        budget = max(11 * 10_000 / self._servo.baudrate + 34, self._servo.reply_timeout_ms)
         self._fault = (f"gripper ID {self._servo.id} on {self._where()} stopped answering: {what} failed "
-                       f"{self._servo.reply_retries + 1} times ({reason}; the SDK waits ~{budget:.0f} ms per try)")
+                       f"{self._servo.reply_retries + 1} times ({reason}; each try waits ~{budget:.0f} ms)")
         return ServoLost(self._fault)
 
     def _release_port(self) -> None:

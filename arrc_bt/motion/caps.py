@@ -38,6 +38,11 @@ class MotionCaps:
     Build it from the config with :meth:`from_config`; the "safety caps off" ablation builds a looser one in
     :mod:`arrc_bt.safety` (simulation only). The joint jerk cap has no config key: it is derived so that the
     joint profile's jerk time constant (acc / jerk) equals the Cartesian one.
+
+    ``joint_headroom`` (``control.joint_speed_headroom``): motions are shaped with every joint at most this
+    fraction below its speed cap (:attr:`joint_speed_plan_rad_s`); requests are still checked against the cap
+    itself. A joint shaped exactly at its cap leaves the monitor only its measurement tolerance for the
+    servo stream's timing: on a loaded host one late reading's catch-up put J6 over it (docs/HARDWARE.md).
     """
 
     tcp_speed_mm_s: float
@@ -48,6 +53,12 @@ class MotionCaps:
     joint_jerk_rad_s3: float
     min_speed_mm_s: float = 0.0      # below this a Cartesian move is refused (singular path)
     source: str = "config"
+    joint_headroom: float = 0.0      # joints are shaped this fraction below joint_speed_rad_s
+
+    @property
+    def joint_speed_plan_rad_s(self) -> float:
+        """The joint speed motions are shaped to: the cap less the headroom."""
+        return self.joint_speed_rad_s * (1.0 - self.joint_headroom)
 
     @classmethod
     def from_config(cls, config: Config) -> MotionCaps:
@@ -61,6 +72,7 @@ class MotionCaps:
             joint_acc_rad_s2=math.radians(lim.max_joint_acc_deg_s2),
             joint_jerk_rad_s3=math.radians(lim.max_joint_acc_deg_s2) * jerk_per_acc,
             min_speed_mm_s=config.robot.plan_bounds.min_speed_mm_s,
+            joint_headroom=config.robot.control.joint_speed_headroom,
         )
 
 

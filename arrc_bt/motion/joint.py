@@ -62,15 +62,14 @@ def plan_joint(q_start: Any, q_goal: Any, config: Config, speed_deg_s: float | N
     caps = resolve_caps(config, caps)
     offset = tuple(config.gripper.tcp_offset_mm if tcp_offset_mm is None else tcp_offset_mm)
     q0, q1 = check_joints(q_start, "start joints"), check_joints(q_goal, "goal joints")
-    if speed_deg_s is None:
-        v = caps.joint_speed_rad_s
-    else:
-        v = math.radians(check_speed_request(speed_deg_s, math.degrees(caps.joint_speed_rad_s),
-                                              "max_joint_speed_deg_s", "deg/s"))
+    v = caps.joint_speed_plan_rad_s           # a request is checked against the cap, shaped within its headroom
+    if speed_deg_s is not None:
+        v = min(v, math.radians(check_speed_request(speed_deg_s, math.degrees(caps.joint_speed_rad_s),
+                                                     "max_joint_speed_deg_s", "deg/s")))
     if np.max(np.abs(q1 - q0)) < 1e-7:
         return HoldTrajectory(q0, offset)
     a, j = caps.joint_acc_rad_s2, caps.joint_jerk_rad_s3
-    binding = "requested" if speed_deg_s is not None else "joint_speed"
+    binding = "requested" if speed_deg_s is not None and v < caps.joint_speed_plan_rad_s else "joint_speed"
     zeros = np.zeros(6)
     for _ in range(12):
         traj = _ruckig_joint(q0, zeros, zeros, q1, v, a, j)

@@ -47,7 +47,8 @@ def default_r_rot(tcp_offset_mm: Vec3, r_rot_mm: float | None) -> float:
 
 @dataclass(frozen=True)
 class _Fitted:
-    """A verified profile, the limits it was shaped with, and its joint peaks as fractions of the caps."""
+    """A verified profile, the limits it was shaped with, and its joint peaks as fractions of the caps (the
+    joint speed's less its headroom)."""
 
     profile: Profile1D
     v: float
@@ -66,7 +67,7 @@ class _Fit:
     def attempt(self, v: float, a: float, j: float) -> _Fitted:
         profile = ruckig_1d(*self.state, self.path.S, v, a, j)
         pv, pa = _joint_peaks(self.path, profile)
-        return _Fitted(profile, v, a, j, pv / self.caps.joint_speed_rad_s, pa / self.caps.joint_acc_rad_s2)
+        return _Fitted(profile, v, a, j, pv / self.caps.joint_speed_plan_rad_s, pa / self.caps.joint_acc_rad_s2)
 
 
 def _nominal_binding(requested: bool, v_request: float, caps: MotionCaps) -> str:
@@ -78,8 +79,8 @@ def _a_priori(g1: float, g2: float, v: float, a: float, j: float, caps: MotionCa
     """Limits from the path's tangent bounds: joint speed ``|q'| ṡ <= w``, acceleration ``|q'| s̈ + |q''| ṡ² <= α``."""
     if g1 <= 0:
         return v, a, j, binding
-    if caps.joint_speed_rad_s / g1 < v:
-        v, binding = caps.joint_speed_rad_s / g1, "joint_speed"
+    if caps.joint_speed_plan_rad_s / g1 < v:
+        v, binding = caps.joint_speed_plan_rad_s / g1, "joint_speed"
     alpha = caps.joint_acc_rad_s2
     if g2 * v * v > 0.5 * alpha:
         v, binding = math.sqrt(0.5 * alpha / g2), "joint_acc"
@@ -147,7 +148,7 @@ def shape_line(path: LinePath, state: tuple[float, float, float], v_req: float, 
     peak_path_speed = float(np.max(np.abs(best.profile.sample(sample_times(best.profile.duration))[1])))
     info = MoveInfo(kind="linear", length_mm=path.length_mm, rotation_deg=math.degrees(path.theta),
                     path_mm=path.S, speed_mm_s=best.v, acc_mm_s2=best.a, jerk_mm_s3=best.j, binding=binding,
-                    samples=len(path.s_grid), peak_joint_speed_rad_s=best.rv * caps.joint_speed_rad_s,
+                    samples=len(path.s_grid), peak_joint_speed_rad_s=best.rv * caps.joint_speed_plan_rad_s,
                     peak_joint_acc_rad_s2=best.ra * caps.joint_acc_rad_s2,
                     peak_tcp_speed_mm_s=peak_path_speed * g_tcp,
                     extra={"r_rot_mm": path.r_rot_mm, "interpolation_speed_factor": g_tcp})

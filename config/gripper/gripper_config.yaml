@@ -36,6 +36,11 @@ servo:
   stall_s: 1.5                        # a move making no progress, with no load, for this long: emergency open
   position_tolerance: 12              # pulses: a move within this of its goal has arrived
   reply_retries: 2                    # a transaction that gets no (or a corrupt) reply is retried this often
+  # One try waits this long for its reply (at least the SDK's own ~36 ms, which assumes an idle host). The
+  # kernel delivers serial data through an ordinary-priority worker thread: on a saturated host (load 14-16 on
+  # two cores) it held requests to the emulated servo for up to 0.6 s, and a USB adapter's replies take the same
+  # path (docs/HARDWARE.md, *The link under load*). Silence is reported after (reply_retries + 1) tries: 0.9 s.
+  reply_timeout_ms: 300.0
   reboot_timeout_s: 2.0               # after a reboot (clearing a hardware error) the servo must answer by then
 # How the grasp monitor judges a close (detection parameters, not limits: the force cap and grasp_min_load are).
 grasp_monitor:
