@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib
 import inspect
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -40,6 +41,7 @@ class Backend:
         hardware: True when it moves a real arm.
         needs: the packages it imports, named in the error when they are missing.
         physics_hz: a fixed physics rate the control rate must divide (Hz), or None.
+        physics_file: the config file whose ``rate_hz`` sets that rate instead, when the config folder has it.
         run_options: the ``arrc run`` options (:class:`arrc_bt.pipeline.RunOptions` fields) it takes as
             factory keywords.
     """
@@ -51,14 +53,16 @@ class Backend:
     hardware: bool = False
     needs: tuple[str, ...] = ()
     physics_hz: float | None = None
+    physics_file: str | None = None
     run_options: tuple[str, ...] = ()
 
 
-#: Every backend by name. ``physics_hz`` of ``sim`` is ``arrc_bt.sim.ports.PHYSICS_HZ``, repeated here so that
-#: checking a control rate does not import PyBullet (a test keeps the two equal).
+#: Every backend by name. ``physics_hz`` of ``sim`` is ``arrc_bt.sim.ports.PHYSICS_HZ``, the rate without a
+#: ``physics.yaml``, repeated here so that checking a control rate does not import PyBullet (a test keeps the two
+#: equal).
 BACKENDS: dict[str, Backend] = {
     "sim": Backend("sim", "arrc_bt.sim.cell", "make_sim_cell", "the PyBullet twin (scene, seed, gui, renderer)",
-                   needs=("pybullet",), physics_hz=240.0,
+                   needs=("pybullet",), physics_hz=240.0, physics_file="physics.yaml",
                    run_options=("scene", "seed", "gui", "renderer", "faults")),
     "xarm": Backend("xarm", "arrc_bt.hardware.cell", "make_xarm_cell",
                     "the real cell: xArm 850, Dynamixel gripper, RealSense (robot_ip, gripper_port, camera; "
@@ -116,14 +120,15 @@ def make_cell(config: Config, backend: str = DEFAULT_BACKEND, **options: Any) ->
     return cell
 
 
-def check_rate(backend_name: str, rate_hz: float) -> str | None:
+def check_rate(backend_name: str, rate_hz: float, config_root: str | Path | None = None) -> str | None:
     """Why ``rate_hz`` cannot drive ``backend_name``, or None when it can.
 
     A backend with a fixed physics rate needs a control rate that divides it: an uneven number of physics
-    steps per tick makes measured speeds jitter.
+    steps per tick makes measured speeds jitter. The rate is the backend's ``physics_file``'s ``rate_hz`` in
+    ``config_root`` when it sets one (the cell validates the whole file when it is built).
     """
     row = get_backend(backend_name)
-    hz = row.physics_hz
+    hz = _physics_hz(row, config_root)
     if hz is None:
         return None if rate_hz > 0 else f"control rate {rate_hz:g} Hz must be > 0"
     steps = hz / rate_hz if rate_hz > 0 else 0.0
@@ -132,6 +137,21 @@ def check_rate(backend_name: str, rate_hz: float) -> str | None:
     divisors = ", ".join(f"{hz / n:g}" for n in (1, 2, 3, 4, 5, 6, 8, 10))
     return (f"control rate {rate_hz:g} Hz: the {row.name} backend steps physics at {hz:g} Hz, so the rate must "
             f"divide it (e.g. {divisors}); an uneven tick makes measured speeds jitter")
+
+
+def _physics_hz(row: Backend, config_root: str | Path | None) -> float | None:
+    if row.physics_file is None or config_root is None:
+        return row.physics_hz
+    path = Path(config_root) / row.physics_file
+    if not path.is_file():
+        return row.physics_hz
+    import yaml
+
+    try:
+        value = (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("rate_hz", row.physics_hz)
+        return float(value)
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError):
+        return row.physics_hz           # the cell's own loader names the file and key when it is built
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,8 @@
 Run: ``.venv/bin/python bench/bench_sim_physics.py [--bodies N] [--repeat R]``
 
 Every figure is measured twice, alternately: under ``config/physics.yaml`` (the settings every simulated
-cell gets, ``sim/physics.py``) and under PyBullet's own defaults (50 solver iterations, no sleeping), the
-anchor. Rows:
+cell gets, ``sim/physics.py``: rate, motor gains, solver iterations, sleeping) and under PyBullet's own
+defaults (240 Hz, 50 solver iterations, no sleeping), the anchor. Rows:
 
 - ``step only``: ``stepSimulation`` alone, arm holding still (the floor of what any cell can do).
 - ``step + controls``: the same with ``SimRobot.apply_controls`` before every step (what the cell runs).
@@ -13,7 +13,8 @@ anchor. Rows:
   close on a box, lift, transport 300 mm, lower, open, retreat) for 10 s of sim time, IK included; the
   box must end where it was placed (it is carried by friction alone).
 - physics CPU per step (``time.process_time`` around ``stepSimulation``) at rest (the scene left alone
-  for 2 s after 3 s), moving (the sinusoid) and holding (the pick-and-place while the box is in the jaws).
+  for 2 s after 3 s), moving (the sinusoid) and holding (the pick-and-place while the box is in the jaws),
+  and the same per simulated second (per step x the rate: what compares across rates).
 
 The machine is shared: take the best of ``--repeat`` runs.
 """
@@ -30,7 +31,7 @@ import pybullet as pb
 from arrc_bt import kinematics as kin
 from arrc_bt.config import load_config
 from arrc_bt.sim.physics import PhysicsSettings, SleepAwareStepper, apply_engine, enable_sleeping, load_physics
-from arrc_bt.sim.ports import PHYSICS_HZ
+from arrc_bt.sim.ports import SimClock
 from arrc_bt.sim.robot import load_robot
 
 TABLE_TOP_M = 0.04
@@ -64,9 +65,9 @@ class StepTimer:
 def _world(cfg, n_bodies: int, physics: PhysicsSettings, seed: int = 0):
     c = pb.connect(pb.DIRECT)
     pb.setGravity(0, 0, -9.81, physicsClientId=c)
-    stepper = SleepAwareStepper(c)
+    stepper = SleepAwareStepper(c, SimClock(physics_hz=physics.rate_hz), physics.rate_hz)
     apply_engine(c, physics)
-    robot = load_robot(c, cfg)
+    robot = load_robot(c, cfg, physics_hz=physics.rate_hz, gains=physics.motors)
     stepper.before_step(robot.apply_controls)
     half = [0.35, 0.45, 0.02]
     table = pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c),
@@ -200,18 +201,19 @@ def main() -> None:
         for name, physics in kinds.items():            # alternately, so the machine's load lands on both
             measure(cfg, args, physics, best[name])
     mine, anchor = best["config/physics.yaml"], best["PyBullet defaults"]
-    p = kinds["config/physics.yaml"]
-    print(f"UF850 + gripper + table + {args.bodies} bodies, physics {PHYSICS_HZ:g} Hz, "
-          f"control {cfg.robot.control.rate_hz:g} Hz, best of {args.repeat}; config: {p.solver_iterations} solver "
-          f"iterations, sleeping {'on' if p.sleeping.enabled else 'off'}; anchor: PyBullet's defaults")
+    p, hz, hz0 = kinds["config/physics.yaml"], kinds["config/physics.yaml"].rate_hz, kinds["PyBullet defaults"].rate_hz
+    print(f"UF850 + gripper + table + {args.bodies} bodies, control {cfg.robot.control.rate_hz:g} Hz, best of "
+          f"{args.repeat}; config: {hz:g} Hz, {p.solver_iterations} solver iterations, sleeping "
+          f"{'on' if p.sleeping.enabled else 'off'}; anchor: PyBullet's defaults ({hz0:g} Hz)")
     print(f"{'steps/s (x real time)':<26}{'config':>16}{'anchor':>16}")
     for k in mine["rates"]:
         a, b = mine["rates"][k], anchor["rates"][k]
-        print(f"{k:<26}{a:>8.0f} ({a / PHYSICS_HZ:>4.1f}x){b:>9.0f} ({b / PHYSICS_HZ:>4.1f}x)")
-    print(f"{'physics CPU ms/step':<26}{'config':>16}{'anchor':>16}{'ratio':>8}")
+        print(f"{k:<26}{a:>8.0f} ({a / hz:>4.1f}x){b:>9.0f} ({b / hz0:>4.1f}x)")
+    print(f"{'physics CPU ms/step':<26}{'config':>16}{'anchor':>16}{'ratio':>8}"
+          f"{'ms per sim s: config':>24}{'anchor':>9}{'ratio':>8}")
     for k in mine["cpu"]:
         a, b = mine["cpu"][k], anchor["cpu"][k]
-        print(f"{k:<26}{a:>16.3f}{b:>16.3f}{b / a:>7.1f}x")
+        print(f"{k:<26}{a:>16.3f}{b:>16.3f}{b / a:>7.1f}x{a * hz:>24.1f}{b * hz0:>9.1f}{b * hz0 / (a * hz):>7.1f}x")
     for name, r in (("config", mine), ("anchor", anchor)):
         print(f"10 s pick-and-place, {name}: wall {r['wall']:.2f} s, {r['sim'] / r['wall']:.1f}x real time "
               f"(sim {r['sim']:.2f} s, IK each tick), box placed: {'yes' if r['placed'] else 'NO'}")

@@ -1,9 +1,21 @@
 # The twin's physics engine (PyBullet), applied when a simulated cell is built (sim/physics.py).
 # These change how fast the twin runs, not what it is: grasps still hold by friction, nothing is welded or
 # teleported. docs/SPEED.md ("The twin's physics") has the measurements behind each value. Delete this file
-# to run with PyBullet's own defaults (50 iterations, no sleeping).
-#
-# The physics rate (240 Hz, sim/ports.py PHYSICS_HZ) is not set here: the sim clock counts steps of 1/240 s.
+# to run with PyBullet's own defaults (240 Hz, 50 iterations, no sleeping) and the motor gains tuned at 240 Hz.
+
+# Physics steps per second of sim time (PyBullet's default is 240). The control rate (config/robot.yaml
+# control.rate_hz, 60) must divide it: 120 is two steps a tick. Half the steps of 240 Hz for the same
+# simulated seconds; grasps still hold by friction (docs/SPEED.md, "The physics rate"). Range 100..1000.
+rate_hz: 120
+
+# The motors' gains per second of sim time. PyBullet's position control asks a joint for gain x error / step,
+# so a gain per step means a softer motor at a lower rate; these are divided by rate_hz to keep the arm's and
+# the fingers' response (the values are the per-step gains tuned at 240 Hz, times 240). Range 1..1000, and at
+# most rate_hz.
+motors:
+  arm_position_per_s: 72.0            # the six arm joints (0.3 per step at 240 Hz)
+  finger_position_per_s: 48.0         # the two fingers (0.2 per step at 240 Hz)
+  finger_coupling_erp_per_s: 48.0     # the gear that mirrors the fingers (erp 0.2 per step at 240 Hz)
 
 # Most sequential-impulse iterations per step (PyBullet's default is 50; it stops earlier when the residual
 # is small). PyBullet's 50: at 10 the sweeps held, but contacts resolve less fully, and the emulated

@@ -4,9 +4,9 @@
 ``make_sim_cell`` connects PyBullet (DIRECT, or GUI when asked and a display exists), lays out the scene
 (:func:`arrc_bt.scene.load_layout`), builds its bodies (``sim/objects.py``), loads the robot (``sim/robot.py``)
 at the home joints, mounts the camera on the flange and lets the objects settle, so the first frame shows a
-scene at rest. Physics runs at a fixed 240 Hz under the engine settings of ``config/physics.yaml``
-(``sim/physics.py``: solver iterations, objects at rest sleeping); ``SimCell.advance(dt)`` steps it (the
-robot's controllers run before every step) and moves the sim clock. The robot base is the world origin, so
+scene at rest. Physics runs at the fixed rate and under the engine settings of ``config/physics.yaml``
+(``sim/physics.py``: rate, motor gains, solver iterations, objects at rest sleeping); ``SimCell.advance(dt)``
+steps it (the robot's controllers run before every step) and moves the sim clock. The robot base is the world origin, so
 world == robot base frame (mm in every API here).
 
 ``SimCell.ground_truth`` (:class:`arrc_bt.sim.ground_truth.GroundTruth`) is the simulator's oracle for tests
@@ -32,7 +32,7 @@ from arrc_bt.sim.camera import CameraNoise, SimCamera, load_renderer, quiet_stdo
 from arrc_bt.sim.faults import Faults
 from arrc_bt.sim.ground_truth import GroundTruth
 from arrc_bt.sim.objects import BuiltObject, MeshDir, build_object, build_table
-from arrc_bt.sim.physics import SleepAwareStepper, apply_engine, enable_sleeping, load_physics
+from arrc_bt.sim.physics import PhysicsSettings, SleepAwareStepper, apply_engine, enable_sleeping, load_physics
 from arrc_bt.sim.ports import PhysicsStepper, SimClock
 from arrc_bt.sim.robot import SimRobot, load_robot
 
@@ -147,6 +147,9 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
     """
     layout = load_layout(config, scene, seed)
     physics = load_physics(config.root)
+    problem = physics.rate_problem(config.robot.control.rate_hz)
+    if problem is not None:
+        raise BackendError(f"backend 'sim': {problem}")
     injected = None
     if faults:
         try:
@@ -158,12 +161,12 @@ def make_sim_cell(config: Config, scene: str = "default", seed: int = 0, gui: bo
     try:
         rend = load_renderer(client, renderer, gui=gui_on)
         pb.setGravity(0, 0, -9.81, physicsClientId=client)
-        stepper = SleepAwareStepper(client, SimClock())
+        stepper = SleepAwareStepper(client, SimClock(physics_hz=physics.rate_hz), physics.rate_hz)
         apply_engine(client, physics)
         table = build_table(client, layout.library.table)
         objects = _build_objects(client, layout, meshes)
         stepper.watch(enable_sleeping(client, (o.body_id for o in objects.values()), physics))
-        robot = _load_robot(client, config, stepper) if with_robot else None
+        robot = _load_robot(client, config, stepper, physics) if with_robot else None
         flange, joints = _camera_mount(config, robot)
         camera = SimCamera(client, config.camera, flange, stepper.clock, joints=joints, renderer=rend,
                            noise=camera_noise)
@@ -190,8 +193,8 @@ def _build_objects(client: int, layout: Layout, meshes: MeshDir) -> dict[str, Bu
     return objects
 
 
-def _load_robot(client: int, config: Config, stepper: PhysicsStepper) -> SimRobot:
-    robot = load_robot(client, config)
+def _load_robot(client: int, config: Config, stepper: PhysicsStepper, physics: PhysicsSettings) -> SimRobot:
+    robot = load_robot(client, config, physics_hz=physics.rate_hz, gains=physics.motors)
     robot.reset_joints(np.radians(config.robot.poses.home_joints_deg), config.gripper.stroke_mm[1])
     stepper.before_step(robot.apply_controls)
     return robot

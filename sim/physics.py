@@ -1,5 +1,8 @@
 """The twin's physics-engine settings (``config/physics.yaml``) and the sleeping of objects at rest.
 
+The physics rate (``rate_hz``) and the motors' gains per second (``motors``, :class:`MotorGains`) are read here
+too: the gains are divided by the rate for PyBullet, so the arm and fingers respond alike at any rate.
+
 Where a step's time goes (PyBullet's profile timings over the demo): most of it is the constraint solver,
 and most of that is objects lying on the table (the tray alone keeps 20 contact points with it) that the
 solver re-solves every 1/240 s although nothing moves them. Two settings remove that work without
@@ -28,7 +31,7 @@ from pathlib import Path
 import pybullet as pb
 
 from arrc_bt.config import load_dataclass
-from arrc_bt.sim.ports import PhysicsStepper, SimClock
+from arrc_bt.sim.ports import PHYSICS_HZ, MotorGains, PhysicsStepper, SimClock
 
 #: The settings' file, in the config folder.
 PHYSICS_FILE = "physics.yaml"
@@ -36,6 +39,10 @@ MAX_SOLVER_ITERATIONS = 200
 #: PyBullet's defaults, used when the config folder has no physics.yaml.
 PYBULLET_SOLVER_ITERATIONS = 50
 SLEEP_THRESHOLD_RANGE = (1e-8, 0.05)
+#: The physics rates accepted (Hz). Grasps were swept at 120 and 240 Hz; below 100 Hz (two steps or fewer per
+#: 60 Hz tick) nothing was measured, and above 1 kHz there is only cost.
+RATE_RANGE = (100.0, 1000.0)
+GAIN_RANGE = (1.0, 1000.0)
 
 
 @dataclass(frozen=True)
@@ -59,11 +66,33 @@ class PhysicsSettings:
 
     solver_iterations: int = PYBULLET_SOLVER_ITERATIONS
     sleeping: Sleeping = field(default_factory=Sleeping)
+    rate_hz: float = PHYSICS_HZ
+    motors: MotorGains = field(default_factory=MotorGains)
 
     def check(self) -> list[tuple[str, str]]:
+        out = []
         if not 1 <= self.solver_iterations <= MAX_SOLVER_ITERATIONS:
-            return [("solver_iterations", f"{self.solver_iterations} is outside [1, {MAX_SOLVER_ITERATIONS}]")]
-        return []
+            out.append(("solver_iterations", f"{self.solver_iterations} is outside [1, {MAX_SOLVER_ITERATIONS}]"))
+        lo, hi = RATE_RANGE
+        if not lo <= self.rate_hz <= hi:
+            out.append(("rate_hz", f"{self.rate_hz:g} Hz is outside [{lo:g}, {hi:g}]"))
+        glo, ghi = GAIN_RANGE
+        for name in ("arm_position_per_s", "finger_position_per_s", "finger_coupling_erp_per_s"):
+            v = getattr(self.motors, name)
+            if not glo <= v <= ghi:
+                out.append((f"motors.{name}", f"{v:g} is outside [{glo:g}, {ghi:g}] (1/s)"))
+            elif v > self.rate_hz:
+                out.append((f"motors.{name}", f"{v:g}/s is more than one step's whole error at "
+                                              f"rate_hz {self.rate_hz:g} (at most the rate)"))
+        return out
+
+    def rate_problem(self, control_rate_hz: float) -> str | None:
+        """Why ``control_rate_hz`` cannot drive physics at :attr:`rate_hz` (a whole number of steps a tick), or None."""
+        steps = self.rate_hz / control_rate_hz if control_rate_hz > 0 else 0.0
+        if steps >= 1 and abs(steps - round(steps)) <= 1e-6:
+            return None
+        return (f"control rate {control_rate_hz:g} Hz: physics steps at {self.rate_hz:g} Hz ({PHYSICS_FILE} "
+                f"rate_hz), so the control rate must divide it; an uneven tick makes measured speeds jitter")
 
 
 def load_physics(config_root: str | Path) -> PhysicsSettings:
@@ -106,11 +135,11 @@ class SleepAwareStepper(PhysicsStepper):
     """A :class:`PhysicsStepper` that wakes sleeping bodies whose pose was set between its batches of steps.
 
     Args:
-        client, clock: as for :class:`PhysicsStepper`.
+        client, clock, physics_hz: as for :class:`PhysicsStepper`.
     """
 
-    def __init__(self, client: int, clock: SimClock | None = None):
-        super().__init__(client, clock)
+    def __init__(self, client: int, clock: SimClock | None = None, physics_hz: float = PHYSICS_HZ):
+        super().__init__(client, clock, physics_hz)
         self._watched: list[int] = []
         self._poses: dict[int, tuple] = {}
         self._inside = False

@@ -1,11 +1,15 @@
 """The Arm, Gripper and Clock ports over PyBullet, and fixed-rate physics stepping.
 
-Physics always runs at :data:`PHYSICS_HZ` (240 Hz, PyBullet's default and the rate its contact solver is
-tuned for); the behaviour tree and the arm setpoints run at ``config.robot.control.rate_hz``. The two
-meet in :class:`PhysicsStepper`: ``advance(dt)`` runs ``round(dt * 240)`` physics steps (carrying the
-fractional remainder, so 50 Hz control averages exactly 4.8 steps per tick), calls every registered
-``before_step`` hook (e.g. ``SimRobot.apply_controls``) before each step, and moves :class:`SimClock`
-by 1/240 s per step. Sim time is therefore exact and independent of the wall clock.
+Physics runs at a fixed rate (``rate_hz`` of ``config/physics.yaml``; :data:`PHYSICS_HZ`, 240 Hz, PyBullet's
+default, without the file); the behaviour tree and the arm setpoints run at ``config.robot.control.rate_hz``.
+The two meet in :class:`PhysicsStepper`: ``advance(dt)`` runs ``round(dt * rate)`` physics steps (carrying the
+fractional remainder), calls every registered ``before_step`` hook (e.g. ``SimRobot.apply_controls``) before
+each step, and moves :class:`SimClock` by one physics period per step. Sim time is therefore exact and
+independent of the wall clock.
+
+The motors' gains are given per second (:class:`MotorGains`), not per step: PyBullet's POSITION_CONTROL asks
+a joint for ``kp * error / dt`` (plus the target velocity), so the same ``kp`` per step is twice as soft at
+half the rate. A gain per second divided by the rate gives the same response at any rate.
 
 :class:`SimArm` behaves like the xArm in servo mode (mode 1): one joint setpoint per control tick,
 linearly interpolated between ticks by the "controller" (here: every physics step), followed with
@@ -21,9 +25,11 @@ approached at the commanded jaw speed, each finger pushes with at most the comma
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
@@ -33,18 +39,48 @@ from arrc_bt.ports import GripperState
 
 log = logging.getLogger(__name__)
 
-#: Physics rate of every simulation in this project (Hz).
+#: PyBullet's default physics rate (Hz): the rate without a ``physics.yaml`` (``sim/physics.py``).
 PHYSICS_HZ = 240.0
 _ZERO6 = [0.0] * 6
 
 
-class SimClock:
-    """Simulation time (s): moves only when physics is stepped by :class:`PhysicsStepper`."""
+@dataclass(frozen=True)
+class MotorGains:
+    """The twin's motor gains per second of sim time (``motors`` of ``config/physics.yaml``).
 
-    def __init__(self, start: float = 0.0):
+    The defaults are the per-step gains tuned at 240 Hz (0.3, 0.2, 0.2) times 240.
+
+    Attributes:
+        arm_position_per_s: the arm joints' POSITION_CONTROL position gain times the rate (1/s).
+        finger_position_per_s: the same for the two fingers (1/s).
+        finger_coupling_erp_per_s: the fingers' gear constraint's error reduction per step times the rate (1/s).
+    """
+
+    arm_position_per_s: float = 72.0
+    finger_position_per_s: float = 48.0
+    finger_coupling_erp_per_s: float = 48.0
+
+    def per_step(self, value_per_s: float, physics_hz: float) -> float:
+        """A gain per second as PyBullet's per-step gain at ``physics_hz`` (at most 1: one step's whole error)."""
+        return min(1.0, value_per_s / physics_hz)
+
+
+#: The gains without a ``physics.yaml``.
+DEFAULT_GAINS = MotorGains()
+
+
+class SimClock:
+    """Simulation time (s): moves only when physics is stepped by :class:`PhysicsStepper`.
+
+    Args:
+        start: sim time at step 0 (s).
+        physics_hz: the physics rate (one step is ``1 / physics_hz`` s).
+    """
+
+    def __init__(self, start: float = 0.0, physics_hz: float = PHYSICS_HZ):
         self._steps = 0
         self._start = float(start)
-        self._dt = 1.0 / PHYSICS_HZ
+        self._dt = 1.0 / physics_hz
 
     def now(self) -> float:
         return self._start + self._steps * self._dt
@@ -63,16 +99,21 @@ class PhysicsStepper:
 
     Args:
         client: the PyBullet physics client id.
-        clock: the clock to advance (a new one when omitted).
+        clock: the clock to advance (a new one at ``physics_hz`` when omitted).
         physics_hz: the physics rate; :func:`pybullet.setTimeStep` is set to match.
+
+    Raises:
+        ValueError: ``physics_hz`` is not positive, or ``clock`` counts steps of another length.
     """
 
     def __init__(self, client: int, clock: SimClock | None = None, physics_hz: float = PHYSICS_HZ):
-        if physics_hz != PHYSICS_HZ:
-            raise ValueError(f"physics_hz must be {PHYSICS_HZ} (SimClock counts steps of 1/{PHYSICS_HZ:g} s)")
+        if not physics_hz > 0:
+            raise ValueError(f"physics_hz must be > 0, got {physics_hz}")
         self.client = client
-        self.clock = clock or SimClock()
+        self.clock = clock or SimClock(physics_hz=physics_hz)
         self.dt = 1.0 / physics_hz
+        if abs(self.clock._dt - self.dt) > 1e-12:
+            raise ValueError(f"the clock counts steps of {self.clock._dt:g} s, the stepper {self.dt:g} s")
         self._hooks: list[Callable[[], None]] = []
         self._carry = 0.0
         pb.setTimeStep(self.dt, physicsClientId=client)
@@ -118,14 +159,15 @@ class SimArm:
         max_torque_nm: per-joint motor torque limits.
         control_period_s: the period at which setpoints are expected (interpolation horizon).
         physics_hz: physics rate (steps per second of sim time).
-        position_gain, velocity_gain: PyBullet POSITION_CONTROL gains.
+        gains: the motor gains per second (the position gain per step is ``gains.arm_position_per_s /
+            physics_hz``); the velocity gain is 1 (the motor asks for the target velocity).
         max_following_error_rad: a joint further than this behind its target means the arm is blocked
             (it hit something): the arm faults, like the xArm's collision detection (error 31).
     """
 
     def __init__(self, client: int, body: int, joints: Sequence[int], limits_rad: np.ndarray,
                  max_velocity_rad_s: float, max_torque_nm: Sequence[float], control_period_s: float,
-                 physics_hz: float = PHYSICS_HZ, position_gain: float = 0.3, velocity_gain: float = 1.0,
+                 physics_hz: float = PHYSICS_HZ, gains: MotorGains = DEFAULT_GAINS,
                  max_following_error_rad: float = math.radians(2.0)):
         self._c, self._b = client, body
         self._j = list(joints)
@@ -136,7 +178,7 @@ class SimArm:
         self._period = float(control_period_s)
         self._dt = 1.0 / physics_hz
         self._max_err = float(max_following_error_rad)
-        self._gains = ([position_gain] * 6, [velocity_gain] * 6)
+        self._gains = ([gains.per_step(gains.arm_position_per_s, physics_hz)] * 6, [1.0] * 6)
         self._fault: str | None = None
         q = self.joint_positions()
         self._hold(q, q, 0.0)
@@ -263,15 +305,18 @@ class SimGripper:
         fingers: the two finger joint indices.
         cfg: ``config.gripper``; limits: ``config.robot.limits``.
         physics_hz: physics rate.
+        gains: the motor gains per second (the fingers' position gain).
     """
 
     _LOAD_TAU_S = 0.02
     _MOVING_MM_S = 2.0
 
     def __init__(self, client: int, body: int, fingers: Sequence[int], cfg: GripperConfig, limits: Limits,
-                 physics_hz: float = PHYSICS_HZ):
+                 physics_hz: float = PHYSICS_HZ, gains: MotorGains = DEFAULT_GAINS):
         self._c, self._b = client, body
         self._f = list(fingers)
+        kp = gains.per_step(gains.finger_position_per_s, physics_hz)
+        self._gains = ([kp, kp], [1.0, 1.0])
         self._cfg = cfg
         self._lim = limits
         self._dt = 1.0 / physics_hz
@@ -282,6 +327,8 @@ class SimGripper:
         self._force_n = limits.gripper_max_force * cfg.sdk_force_to_n
         self._load = 0.0
         self._fault: str | None = None
+        self._renewing: list[tuple[int, int, int]] = []   # (finger, body, link) pairs filtered for one step
+        self._renew_after = 0
 
     def command(self, width_mm: float, speed: float, force: float) -> None:
         """Go to ``width_mm`` (clamped into the stroke) at ``speed``, squeezing with at most ``force``.
@@ -304,6 +351,26 @@ class SimGripper:
         self._force_n = force * self._cfg.sdk_force_to_n
         # Like a servo's goal position, the ramp restarts from where the jaws are.
         self._setpoint_mm = self.width_mm()
+        if self._target_mm > self._setpoint_mm:
+            self._renew_contacts()
+
+    def _renew_contacts(self) -> None:
+        """Let the pads' contacts with what they touch be made afresh: off for the next physics step, back on
+        in the step after (:meth:`apply`).
+
+        Bullet keeps a contact point whose friction stays inside the cone (the pads' friction anchor), and the
+        point's normal is the world direction it had when it was made: it does not turn with the hand. After the
+        wrist turned ~170 degrees with a bottle's neck in the jaws, the kept normals pointed into the pads, and
+        the opening jaws were pulled back onto the neck (issue 13). The pair's manifold is dropped while it is
+        filtered, so the next step's contacts are found from the bodies as they are; for that one step what
+        is held is not squeezed, as when real jaws start to open.
+        """
+        touching = {(p[3], p[2], p[4]) for f in self._f
+                    for p in pb.getContactPoints(bodyA=self._b, linkIndexA=f, physicsClientId=self._c)}
+        for link, other, other_link in touching:
+            pb.setCollisionFilterPair(self._b, other, link, other_link, 0, physicsClientId=self._c)
+        self._renewing.extend(touching)
+        self._renew_after = 1
 
     def state(self) -> GripperState:
         states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
@@ -334,16 +401,28 @@ class SimGripper:
         ``states``: the two fingers' ``getJointStates`` of this step, when the caller has read them already
         (the motor force they report is the last step's either way).
         """
+        if self._renewing:
+            self._restore_contacts()
         step = self._speed_mm_s * self._dt
         d = self._target_mm - self._setpoint_mm
         self._setpoint_mm = self._target_mm if abs(d) <= step else self._setpoint_mm + math.copysign(step, d)
         half_m = self._setpoint_mm / 2000.0
         pb.setJointMotorControlArray(
             self._b, self._f, pb.POSITION_CONTROL, targetPositions=[half_m, half_m],
-            forces=[self._force_n, self._force_n], positionGains=[0.2, 0.2], velocityGains=[1.0, 1.0],
+            forces=[self._force_n, self._force_n], positionGains=self._gains[0], velocityGains=self._gains[1],
             physicsClientId=self._c)
         if states is None:
             states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
         applied = 0.5 * (abs(states[0][3]) + abs(states[1][3])) / self._cfg.sdk_force_to_n
         a = self._dt / (self._LOAD_TAU_S + self._dt)
         self._load += a * (applied - self._load)
+
+    def _restore_contacts(self) -> None:
+        """Before a step: the pairs :meth:`_renew_contacts` filtered collide again once one step ran without them."""
+        if self._renew_after > 0:
+            self._renew_after -= 1
+            return
+        for link, other, other_link in self._renewing:
+            with contextlib.suppress(pb.error):     # the body was removed in between (a scene reset)
+                pb.setCollisionFilterPair(self._b, other, link, other_link, 1, physicsClientId=self._c)
+        self._renewing.clear()

@@ -34,6 +34,15 @@ so against an object with friction 0.6 the pair has 0.6 x 2.0 = 1.2), spinning a
 two-point grasp resists twisting about the finger axis) and a friction anchor (no creep under sustained
 load). Their contact is slightly compliant (:data:`PAD_CONTACT_STIFFNESS`), like rubber.
 
+**Letting go.** Bullet keeps an anchored contact point, with the normal it had when it was made, for as long as
+its friction stays inside the cone; the normal is in the world frame and does not turn with the hand (and a
+point that moves with both bodies is never dropped, anchored or not). After the wrist turned ~170 degrees with
+a bottle held at its neck, the kept points pointed the wrong way: when the jaws opened, the solver pulled the
+pads back into the neck and the fingers stayed at the neck's width under the full motor force (issue 13). A
+real pad lets go as the jaws open, so an opening command renews the pads' contacts
+(:meth:`arrc_bt.sim.ports.SimGripper.command`); ``tests/test_release_pinch.py`` turns the wrist with a held
+neck and opens.
+
 Gripper mapping (``config/gripper/gripper_config.yaml``)
 ---------------------------------------------------------
 - width: ``stroke_mm`` [closed, open]; commands outside are clamped into it.
@@ -69,7 +78,7 @@ import pybullet as pb
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
 from arrc_bt.config.gripper import GripperGeometry
-from arrc_bt.sim.ports import PHYSICS_HZ, SimArm, SimGripper
+from arrc_bt.sim.ports import DEFAULT_GAINS, PHYSICS_HZ, MotorGains, SimArm, SimGripper
 
 #: Rated joint speed of the UF850 (URDF velocity limit; the published spec says 180 deg/s).
 JOINT_MAX_VELOCITY_RAD_S = 3.14
@@ -145,7 +154,7 @@ class SimRobot:
     def apply_controls(self) -> None:
         """Send this physics step's motor commands (arm interpolation, gripper ramp). Call before each step.
 
-        The eight joints are read in one call (this runs 240 times per simulated second).
+        The eight joints are read in one call (this runs at the physics rate).
         """
         states = pb.getJointStates(self.body_id, (*self.arm_joints, *self.finger_links), physicsClientId=self.client)
         self.arm.apply(states[:6])
@@ -311,7 +320,7 @@ def urdf_text(tcp_offset_mm: Sequence[float], stroke_mm: Sequence[float], max_ja
 
 
 def load_robot(client: int, config: Config, base_xyz_m: Sequence[float] = (0.0, 0.0, 0.0),
-               physics_hz: float = PHYSICS_HZ) -> SimRobot:
+               physics_hz: float = PHYSICS_HZ, gains: MotorGains = DEFAULT_GAINS) -> SimRobot:
     """Generate the URDF, load it into ``client`` with a fixed base and build the ports over it.
 
     The arm is left at the home joints of ``config.robot.poses`` with the jaws fully open.
@@ -321,6 +330,7 @@ def load_robot(client: int, config: Config, base_xyz_m: Sequence[float] = (0.0, 
         config: the cell configuration (gripper mapping, TCP offset, caps, control rate, home pose).
         base_xyz_m: where the robot base sits in the world.
         physics_hz: the physics rate the caller steps at.
+        gains: the motors' gains per second (``motors`` of ``config/physics.yaml``).
 
     Returns:
         A :class:`SimRobot`.
@@ -344,15 +354,15 @@ def load_robot(client: int, config: Config, base_xyz_m: Sequence[float] = (0.0, 
     # Disable the default velocity motors PyBullet puts on every joint; our controllers drive them.
     for j in (*arm_joints, *fingers):
         pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=client)
-    _rig_fingers(client, body, fingers)
+    _rig_fingers(client, body, fingers, gains.per_step(gains.finger_coupling_erp_per_s, physics_hz))
     home = np.radians(config.robot.poses.home_joints_deg)
     for j, v in zip(arm_joints, home):
         pb.resetJointState(body, j, float(v), 0.0, physicsClientId=client)
     for f in fingers:
         pb.resetJointState(body, f, g.stroke_mm[1] / 2000.0, 0.0, physicsClientId=client)
     arm = SimArm(client, body, arm_joints, kin.JOINT_LIMITS_RAD, JOINT_MAX_VELOCITY_RAD_S, JOINT_MAX_TORQUE_NM,
-                 config.robot.control.period_s, physics_hz)
-    gripper = SimGripper(client, body, fingers, g, lim, physics_hz)
+                 config.robot.control.period_s, physics_hz, gains)
+    gripper = SimGripper(client, body, fingers, g, lim, physics_hz, gains)
     return SimRobot(client=client, body_id=body, arm_joints=arm_joints, flange_link=links["link6"],
                     tcp_link=links["tcp"], finger_links=fingers, gripper_link=links["gripper_base"], arm=arm,
                     gripper=gripper, tcp_offset_mm=tuple(float(v) for v in g.tcp_offset_mm))
@@ -369,8 +379,9 @@ def _joint_and_link_indices(client: int, body: int) -> tuple[dict[str, int], dic
     return joints, links
 
 
-def _rig_fingers(client: int, body: int, fingers: tuple[int, int]) -> None:
-    """Rubber pads on both fingers, and the rack and pinion that makes the two move as mirror images."""
+def _rig_fingers(client: int, body: int, fingers: tuple[int, int], coupling_erp: float) -> None:
+    """Rubber pads on both fingers, and the rack and pinion that makes the two move as mirror images
+    (``coupling_erp``: the share of the two fingers' mismatch the gear removes per step)."""
     for f in fingers:
         pb.changeDynamics(body, f, lateralFriction=PAD_LATERAL_FRICTION, spinningFriction=PAD_SPINNING_FRICTION,
                           rollingFriction=PAD_ROLLING_FRICTION, frictionAnchor=True,
@@ -378,4 +389,5 @@ def _rig_fingers(client: int, body: int, fingers: tuple[int, int]) -> None:
                           physicsClientId=client)
     gear = pb.createConstraint(body, fingers[0], body, fingers[1], pb.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0],
                                physicsClientId=client)
-    pb.changeConstraint(gear, gearRatio=-1.0, maxForce=FINGER_COUPLING_MAX_FORCE_N, erp=0.2, physicsClientId=client)
+    pb.changeConstraint(gear, gearRatio=-1.0, maxForce=FINGER_COUPLING_MAX_FORCE_N, erp=coupling_erp,
+                    physicsClientId=client)

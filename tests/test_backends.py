@@ -92,6 +92,20 @@ def test_the_rate_check_uses_the_backends_physics_rate():
     assert check_rate("sim", 480.0) is not None and check_rate("sim", 0.0) is not None
 
 
+def test_the_rate_check_reads_the_configured_physics_rate(tmp_path):
+    """The twin steps at ``physics.yaml``'s rate (120 Hz shipped): 80 Hz divides 240 but not 120, and 240 Hz
+    control would need two ticks per physics step."""
+    from arrc_bt.config import load_config
+
+    root = load_config().root
+    assert check_rate("sim", 60.0, root) is None
+    problem = check_rate("sim", 80.0, root)
+    assert problem is not None and "120 Hz" in problem
+    assert check_rate("sim", 240.0, root) is not None
+    (tmp_path / "physics.yaml").write_text("rate_hz: 240\n", encoding="utf-8")
+    assert check_rate("sim", 80.0, tmp_path) is None
+
+
 def test_cell_is_an_abstract_base_every_backend_implements():
     with pytest.raises(TypeError, match="abstract"):
         Cell(None, None, None, ManualClock())  # type: ignore[abstract]

@@ -1,6 +1,7 @@
 """The simulated UF850 and gripper: kinematics agreement, setpoint following, gripper readings, and
 grasp-lift-transport of a box, a bottle and a screwdriver held by friction alone (no constraints to the
-object). The objects here are this test's own bodies; the cell's real ones live in config/objects.yaml."""
+object). The objects here are this test's own bodies; the cell's real ones live in config/objects.yaml.
+Physics runs at the shipped rate and motor gains (config/physics.yaml), as the cell's does."""
 
 import math
 
@@ -11,12 +12,15 @@ import pytest
 from arrc_bt import kinematics as kin
 from arrc_bt import ports
 from arrc_bt.config import load_config
-from arrc_bt.sim.ports import PHYSICS_HZ, PhysicsStepper, SimClock
+from arrc_bt.sim.physics import load_physics
+from arrc_bt.sim.ports import PhysicsStepper, SimClock
 from arrc_bt.sim.robot import load_robot
 
 pytestmark = pytest.mark.sim
 
 CFG = load_config()
+PHYSICS = load_physics(CFG.root)
+RATE = PHYSICS.rate_hz
 TCP = CFG.gripper.tcp_offset_mm
 HOME = np.radians(CFG.robot.poses.home_joints_deg)
 PERIOD = CFG.robot.control.period_s
@@ -30,8 +34,8 @@ class Rig:
     def __init__(self):
         self.c = pb.connect(pb.DIRECT)
         pb.setGravity(0, 0, -9.81, physicsClientId=self.c)
-        self.robot = load_robot(self.c, CFG)
-        self.stepper = PhysicsStepper(self.c)
+        self.robot = load_robot(self.c, CFG, physics_hz=RATE, gains=PHYSICS.motors)
+        self.stepper = PhysicsStepper(self.c, physics_hz=RATE)
         self.stepper.before_step(self.robot.apply_controls)
         half = [0.35, 0.45, 0.02]
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=self.c)
@@ -198,12 +202,12 @@ def test_arm_follows_joint_setpoints_at_the_control_rate(rig):
         arm.command_joints(q)
         rig.tick()
         # Servo mode interpolates towards the newest setpoint over one period: it runs one period behind,
-        # plus up to one physics step when a tick holds 4 rather than 5 steps (50 Hz = 4.8 steps per tick).
+        # plus up to one physics step when a tick holds one step fewer (e.g. 50 Hz at 240 Hz: 4.8 steps a tick).
         err = np.abs(arm.joint_positions() - traj(clock.now() - PERIOD))
         worst = max(worst, float(np.max(err)))
     assert arm.fault() is None
     peak_speed_deg_s = float(np.max(np.degrees(amp))) * math.pi * freq
-    assert math.degrees(worst) < peak_speed_deg_s / PHYSICS_HZ + 0.05
+    assert math.degrees(worst) < peak_speed_deg_s / RATE + 0.05
     rig.tick(25)
     assert np.max(np.abs(arm.joint_positions() - q)) < math.radians(0.01)
 
@@ -331,12 +335,12 @@ def test_gripper_rejects_non_numbers(rig):
 def test_stepper_keeps_sim_time_exact_at_the_control_rate():
     c = pb.connect(pb.DIRECT)
     try:
-        clock = SimClock()
-        stepper = PhysicsStepper(c, clock)
+        clock = SimClock(physics_hz=RATE)
+        stepper = PhysicsStepper(c, clock, physics_hz=RATE)
         calls = []
         stepper.before_step(lambda: calls.append(clock.now()))
         n = sum(stepper.advance(PERIOD) for _ in range(round(CFG.robot.control.rate_hz)))
-        assert n == int(PHYSICS_HZ) and len(calls) == n
+        assert n == int(RATE) and len(calls) == n
         assert clock.now() == pytest.approx(1.0, abs=1e-12)
         with pytest.raises(ValueError, match="dt"):
             stepper.advance(-0.1)
