@@ -195,15 +195,26 @@ def cmd_schema(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
-    from arrc_bt.pipeline import RunOptions, run_task, summary_text
-    from arrc_bt.signals import SignalStop, stop_on_signals
-
     if args.instruction is None and not args.plan:
         raise UsageError("give an instruction, or --plan FILE to run a reviewed plan")
     _check_instruction(args.instruction)
     _check_run_arguments(args, cfg)
     if args.plan:
         _read_plan(args.plan, cfg)              # a bad plan file is a usage error: report it before any set-up
+    # The retrieval worker is forked before the run's own modules (the tree, the executor, py_trees) are
+    # imported: it needs none of them, and the first plan waits for it.
+    worker = _start_retrieval(cfg, not args.no_rag and not args.plan, args.knowledge, args.kb_store, args.chroma_url)
+    try:
+        return _run(args, cfg)
+    finally:
+        if worker is not None:
+            worker.close()
+
+
+def _run(args: argparse.Namespace, cfg: Config) -> int:
+    from arrc_bt.pipeline import RunOptions, run_task, summary_text
+    from arrc_bt.signals import SignalStop, stop_on_signals
+
     options = RunOptions(
         instruction=args.instruction or "", backend=args.backend, scene=args.scene, seed=args.seed,
         planner=args.planner,
@@ -215,26 +226,22 @@ def cmd_run(args: argparse.Namespace, cfg: Config) -> int:
         chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model, max_ticks=args.max_ticks,
         robot_ip=args.robot_ip, gripper_port=args.gripper_port, camera=args.camera, emulate=args.emulate,
         clear_errors=args.clear_errors, dry_run=args.dry_run)
-    worker = _start_retrieval(cfg, options)
     stop = SignalStop()
-    try:
-        with stop_on_signals(stop):         # SIGTERM and SIGHUP stop the run as Ctrl-C does: hold, record
-            outcome = run_task(cfg, options, say=lambda line: print(line, flush=True), stop=stop)
-    finally:
-        if worker is not None:
-            worker.close()
+    with stop_on_signals(stop):             # SIGTERM and SIGHUP stop the run as Ctrl-C does: hold, record
+        outcome = run_task(cfg, options, say=lambda line: print(line, flush=True), stop=stop)
     print(summary_text(outcome))
     return EXIT_OK if outcome.success else EXIT_FAILED
 
 
-def _start_retrieval(cfg: Config, options: Any) -> Any:
+def _start_retrieval(cfg: Config, retrieves: bool, knowledge: str | Path | None, store: str | Path | None,
+                     chroma_url: str | None) -> Any:
     """A run that will retrieve opens the store in a second process while this one builds the cell
     (:mod:`arrc_bt.knowledge.worker`); the planning's Retriever takes it over."""
-    if not options.rag or options.plan_file is not None:
+    if not retrieves:
         return None
     from arrc_bt.knowledge import worker
 
-    return worker.start(cfg, knowledge=options.knowledge, store=options.kb_store, chroma_url=options.chroma_url)
+    return worker.start(cfg, knowledge=knowledge, store=store, chroma_url=chroma_url)
 
 
 def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
@@ -245,7 +252,7 @@ def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
     if args.rate is not None:                   # the same bounds as control.rate_hz in robot.yaml
         for _, why in Control(rate_hz=args.rate).check():
             raise UsageError(f"--rate {args.rate:g}: {why} (as control.rate_hz in robot.yaml)")
-    problem = check_rate(row.name, cfg.robot.control.rate_hz if args.rate is None else args.rate)
+    problem = check_rate(row.name, cfg.robot.control.rate_hz if args.rate is None else args.rate, cfg.root)
     if problem:
         raise UsageError(problem)
     if args.record:

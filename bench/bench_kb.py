@@ -1,6 +1,7 @@
 """Benchmark of the knowledge base: recall, index build, query latency, instruction -> validated plan.
 
-Run: ``.venv/bin/python bench/bench_kb.py [--synthetic 10000] [--queries 200] [--no-server] [--json FILE]``
+Run: ``.venv/bin/python bench/bench_kb.py [--synthetic 10000] [--queries 200] [--no-server] [--json FILE]``,
+or ``--split N`` for only where indexing N synthetic entries spends its CPU (parse, tokenise, model, Chroma).
 
 Prints one table. Figures:
 
@@ -45,6 +46,7 @@ from arrc_bt.knowledge import (
     kb_index,
     load_entries,
     query_vector,
+    store,
 )
 from arrc_bt.planners import plan_instruction
 
@@ -146,6 +148,49 @@ def throughput(cfg, tmp: Path, n: int, fig: dict) -> list[tuple[str, str]]:
             (f"re-index {n} synthetic, nothing changed ({len(rep.embedded)} embedded)", f"{rep.seconds:.2f} s")]
 
 
+def split(cfg, tmp: Path, n: int, fig: dict) -> list[tuple[str, str]]:
+    """Where a full index of ``n`` synthetic entries spends its CPU, per entry: parsing the files, tokenising,
+    the model (on one thread, and on all), Chroma's upsert; then the whole index (the parts overlap there)."""
+    import numpy as np
+
+    syn = tmp / "synthetic_split"
+    write_synthetic(syn, n)
+    enc = embedding.encoder()
+    enc.encode(["warm up"] * 4)
+    ms: dict[str, float] = {}
+
+    def cpu(name: str, fn):
+        c = time.process_time()
+        out = fn()
+        ms[name] = (time.process_time() - c) / n * 1e3
+        return out
+
+    entries = cpu("parse", lambda: load_entries(cfg, syn))
+    docs = [e.document() for e in entries]
+    if hasattr(enc, "tokenizer"):
+        cpu("tokenise", lambda: enc.tokenizer.encode_batch(docs))
+    threads = os.environ.get("ARRC_EMBED_THREADS")
+    os.environ["ARRC_EMBED_THREADS"] = "1"
+    cpu("model, 1 thread", lambda: enc.encode(docs))
+    if threads is None:
+        del os.environ["ARRC_EMBED_THREADS"]
+    else:
+        os.environ["ARRC_EMBED_THREADS"] = threads
+    vecs = cpu(f"model, {embedding.embed_threads()} threads", lambda: enc.encode(docs))
+    col = store.open_collection(syn, tmp / "split_store")
+    metas = [{**store.entry_metadata(e), "emb_print": store._vector_print(v)} for e, v in zip(entries, vecs)]
+    cpu("chroma upsert", lambda: col.upsert(ids=[e.id for e in entries], documents=docs,
+                                            embeddings=np.asarray(vecs).tolist(), metadatas=metas))
+    with embedding.using(enc):
+        t = time.perf_counter()
+        cpu("whole index", lambda: kb_index(cfg, store=tmp / "split_index", knowledge=syn))
+        wall = time.perf_counter() - t
+    fig["index_split_cpu_ms"] = ms
+    return [(f"index split, CPU-ms per entry ({n} synthetic, ~95 word pieces each)",
+             "  ".join(f"{k} {v:.2f}" for k, v in ms.items())),
+            ("  the whole index's wall time per entry", f"{wall / n * 1e3:.2f} ms ({n / wall:.1f} entries/s)")]
+
+
 def encoders(cfg, fig: dict) -> list[tuple[str, str]]:
     """The two encoders on the shipped knowledge base: agreement and speed."""
     import numpy as np
@@ -190,7 +235,19 @@ def main() -> int:
     ap.add_argument("--queries", type=int, default=200, help="queries per latency figure")
     ap.add_argument("--no-server", action="store_true", help="skip the Chroma server figures")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON (bench/report.py reads it)")
+    ap.add_argument("--split", type=int, metavar="N", default=0,
+                    help="only the CPU split of indexing N synthetic entries (parse, tokenise, model, Chroma)")
     args = ap.parse_args()
+    if args.split:
+        tmp = Path(tempfile.mkdtemp(prefix="bench_kb_"))
+        try:
+            rows = split(load_config(), tmp, args.split, {})
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        print(f"\nbench_kb --split  (cores: {os.cpu_count()}, load avg: {os.getloadavg()[0]:.1f})")
+        for a, b in rows:
+            print(f"{a}  {b}")
+        return 0
     cfg = load_config()
     rows: list[tuple[str, str]] = []
     fig: dict = {}

@@ -15,7 +15,8 @@ it shows what overlapping retrieval with the cell's start buys, which needs a co
 Phases come from each run's ``summary.json``; the sim/wall ratio is simulated seconds per wall second of
 execution, sim/CPU the same per CPU second the execution stage cost the run's process (all its threads: what
 the twin would give on a machine to itself). CPU seconds (user + system of the child) are printed too: on a
-busy machine they show what the run itself costs.
+busy machine they show what the run itself costs; *first_tick_cpu* is the run's own process up to tick 1 (read
+from ``/proc`` when its line appears; the retrieval worker, a child of it, is not included).
 """
 
 from __future__ import annotations
@@ -40,6 +41,15 @@ PHASES = ["startup_s", "planner_setup_s", "retrieval_s", "planning_s", "compile_
 FIRST_TICK = re.compile(r"\btick\s+1\b")
 
 
+def _proc_cpu(pid: int) -> float:
+    """User + system CPU seconds of a running process (all its threads; not its children), or nan off Linux."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return math.nan
+
+
 def _child_cpu() -> float:
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return ru.ru_utime + ru.ru_stime
@@ -52,7 +62,7 @@ def one_run(store: Path, record: Path, reference: bool = False, worker: bool = T
     if not worker:
         env["ARRC_RETRIEVAL_WORKER"] = "0"
     cpu0, t = _child_cpu(), time.perf_counter()
-    first = None
+    first = first_cpu = None
     out: list[str] = []
     with subprocess.Popen([*ARRC, "run", INSTRUCTION, "--record", str(record)], cwd=ROOT, env=env, text=True,
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as proc:
@@ -60,13 +70,15 @@ def one_run(store: Path, record: Path, reference: bool = False, worker: bool = T
         for line in proc.stdout:
             if first is None and FIRST_TICK.search(line):
                 first = time.perf_counter() - t
+                first_cpu = _proc_cpu(proc.pid)
             out.append(line)
     wall = time.perf_counter() - t
     if proc.returncode != 0 or first is None:
         raise SystemExit(f"arrc run failed ({proc.returncode}):\n{''.join(out)[-3000:]}")
     summary = json.loads((record / "summary.json").read_text())
     row = {k: summary["timings_s"].get(k, 0.0) for k in PHASES}
-    row.update(process=wall, first_tick=first, cpu=_child_cpu() - cpu0, sim_time_s=summary["sim_time_s"],
+    row.update(process=wall, first_tick=first, first_tick_cpu=first_cpu, cpu=_child_cpu() - cpu0,
+               sim_time_s=summary["sim_time_s"],
                sim_per_wall=summary["sim_time_s"] / max(1e-9, summary["timings_s"]["execution_s"]),
                sim_per_cpu=summary["sim_time_s"] / row["execution_cpu_s"] if row["execution_cpu_s"] > 0 else math.nan)
     return row
@@ -91,7 +103,7 @@ def main() -> None:
           f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f})")
     print(f"{'':<18}{'warm, ONNX':>12}{'anchor: torch':>15}{'in process':>12}{'cold store':>12}"
           "   (seconds, medians)")
-    rows = [(key, key) for key in ["first_tick", *PHASES, "process", "cpu"]]
+    rows = [(key, key) for key in ["first_tick", "first_tick_cpu", *PHASES, "process", "cpu"]]
     rows += [("sim time (s)", "sim_time_s"), ("sim/wall in exec", "sim_per_wall"), ("sim/CPU in exec", "sim_per_cpu")]
     for label, key in rows:
         print(f"{label:<18}{med['onnx'][key]:>12.2f}{med['reference'][key]:>15.2f}{med['in_process'][key]:>12.2f}"

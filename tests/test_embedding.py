@@ -16,7 +16,7 @@ import pytest
 import yaml
 from kb_fixtures import cfg, indexed, kb_copy, kb_store  # noqa: F401
 
-from arrc_bt.knowledge import embedding, load_entries
+from arrc_bt.knowledge import embedding, kb_index, load_entries
 
 ROOT = Path(__file__).resolve().parent.parent
 LABELS = yaml.safe_load((ROOT / "tests" / "data" / "retrieval_labels.yaml").read_text())
@@ -64,6 +64,21 @@ def test_batching_and_order_do_not_change_a_vector(encoders, kb_texts):
     assert float((alone * together).sum(axis=1).min()) >= embedding.MIN_COSINE
 
 
+def test_groups_hand_back_every_text_once_with_its_own_vector(encoders, kb_texts):
+    """Indexing stores each group as it comes: every text exactly once, each with the vector it has alone."""
+    onnx, _ = encoders
+    _, docs = kb_texts
+    docs = [*docs[:12], "x", docs[0]]                       # a one-piece text, and a duplicate
+    whole = onnx.encode(docs)
+    seen: list[int] = []
+    for rows, vecs in onnx.encode_groups(docs, 3):
+        assert len(rows) == len(vecs) and (len(rows) >= 3 or len(seen) + len(rows) == len(docs))
+        assert float((vecs * whole[rows]).sum(axis=1).min()) >= embedding.MIN_COSINE
+        seen += rows
+    assert sorted(seen) == list(range(len(docs)))
+    assert list(onnx.encode_groups([], 3)) == []
+
+
 def test_embedding_leaves_the_processs_floating_point_state_alone(encoders):
     """The session runs on the caller's thread: a denormals-are-zero setting would leak into the whole process
     (physics, numpy, every library that shares it)."""
@@ -94,6 +109,17 @@ def test_the_export_is_keyed_by_the_model_files(tmp_path, monkeypatch):
     (model / "tokenizer.json").write_text('{"changed": true}')
     assert embedding.export_path(model) != first                     # any file's bytes change the key
     assert json.loads((tmp_path / "cache" / "hashes.json").read_text())
+
+
+def test_an_index_with_nothing_to_embed_never_loads_the_model(cfg, kb_copy, kb_store, indexed,  # noqa: F811
+                                                             monkeypatch):
+    """``arrc kb index`` with nothing changed stays well under a second: no model load at all."""
+    def refuse() -> None:
+        raise AssertionError("the model was loaded for an index with nothing to embed")
+
+    monkeypatch.setattr(embedding, "encoder", refuse)
+    rep = kb_index(cfg, store=kb_store, knowledge=kb_copy)
+    assert rep.embedded == () and rep.unchanged == rep.total > 0
 
 
 def test_a_query_after_indexing_never_imports_torch(kb_copy, kb_store, indexed):  # noqa: F811

@@ -45,6 +45,9 @@ MIN_COSINE = 0.99999
 #: Word pieces per inference batch (texts x the longest of them): a batch's activations then stay in a small
 #: CPU's cache; measured on 2 EPYC cores, 100 to 400 pieces cost ~10 % less per text than batches of 16.
 BATCH_TOKENS = 384
+#: How the export is made (:func:`export_onnx`); part of its cache key, so a changed recipe is exported anew
+#: instead of a file made the old way being reused.
+EXPORT_RECIPE = "ort-extended-1"
 
 
 class Encoder(Protocol):
@@ -109,8 +112,8 @@ def model_hash(model_dir: str | Path | None = None) -> str:
 
 
 def export_path(model_dir: str | Path | None = None) -> Path:
-    """The ONNX file of this model (present or not)."""
-    return cache_dir() / model_hash(model_dir)[:16] / "model.onnx"
+    """The ONNX file of this model (present or not), made by this :data:`EXPORT_RECIPE`."""
+    return cache_dir() / f"{model_hash(model_dir)[:16]}-{EXPORT_RECIPE}" / "model.onnx"
 
 
 def _pipeline(model_dir: Path) -> tuple[int, bool]:
@@ -209,17 +212,50 @@ class OnnxEncoder:
         texts = list(texts)
         if not texts:
             return np.zeros((0, 384), dtype=np.float32)
+        (rows, vecs), = self.encode_groups(texts, len(texts))         # one group: every text
+        out = np.empty_like(vecs)
+        out[rows] = vecs
+        return out
+
+    def encode_groups(self, texts: Sequence[str], group: int) -> Iterator[tuple[list[int], np.ndarray]]:
+        """Embed ``texts``, handing back ``(indices, vectors)`` about ``group`` texts at a time as they are done.
+
+        Every text comes back once, in the order of its batch (by word-piece count), not of ``texts``. The
+        batches keep running on :func:`embed_threads` threads while the caller uses a group (a store writes it),
+        so the cores stay busy across groups; the last group is the only wait.
+        """
+        texts = list(texts)
+        if not texts:
+            return
         pieces = [e.ids for e in self.tokenizer.encode_batch(texts)]
         batches = _by_length(pieces)
         workers = min(embed_threads(), len(batches))
-        if workers > 1:
-            with ThreadPoolExecutor(workers) as pool:
-                parts = list(pool.map(lambda rows: self._batch([pieces[i] for i in rows]), batches))
-        else:
-            parts = [self._batch([pieces[i] for i in rows]) for rows in batches]
-        out = np.empty((len(texts), parts[0].shape[1]), dtype=np.float32)
-        out[[i for rows in batches for i in rows]] = np.concatenate(parts)
-        return out
+        if workers == 1:
+            done: Iterator[np.ndarray] = (self._batch([pieces[i] for i in rows]) for rows in batches)
+            yield from _grouped(batches, done, group)
+            return
+        pool = ThreadPoolExecutor(workers)
+        try:
+            futures = [pool.submit(self._batch, [pieces[i] for i in rows]) for rows in batches]
+            yield from _grouped(batches, (f.result() for f in futures), group)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _grouped(batches: list[list[int]], vectors: Iterator[np.ndarray],
+             group: int) -> Iterator[tuple[list[int], np.ndarray]]:
+    """Consecutive batches' rows and vectors joined into groups of at least ``group`` texts (the last may be
+    fewer)."""
+    rows: list[int] = []
+    parts: list[np.ndarray] = []
+    for batch, vecs in zip(batches, vectors):
+        rows += batch
+        parts.append(vecs)
+        if len(rows) >= group:
+            yield rows, np.concatenate(parts)
+            rows, parts = [], []
+    if rows:
+        yield rows, np.concatenate(parts)
 
 
 def _by_length(pieces: Sequence[Sequence[int]], budget: int = BATCH_TOKENS) -> list[list[int]]:
@@ -238,8 +274,9 @@ def _by_length(pieces: Sequence[Sequence[int]], budget: int = BATCH_TOKENS) -> l
 
 
 def export_onnx(reference: ReferenceEncoder, out: Path, model_dir: str | Path | None = None) -> Path:
-    """Export the reference's transformer to ``out`` (fused for CPU when onnxruntime's optimiser can), and
-    keep it only if it embeds :data:`PROBES` like the reference (cosine ≥ :data:`MIN_COSINE`).
+    """Export the reference's transformer to ``out``, with onnxruntime's own graph optimisations applied once
+    and saved (:func:`_optimise`), and keep it only if it embeds :data:`PROBES` like the reference
+    (cosine ≥ :data:`MIN_COSINE`).
 
     Raises:
         RuntimeError: the export disagrees with the reference (nothing is kept).
@@ -248,7 +285,7 @@ def export_onnx(reference: ReferenceEncoder, out: Path, model_dir: str | Path | 
 
     transformer = reference.model[0].auto_model
     attention = transformer.config._attn_implementation
-    transformer.set_attn_implementation("eager")        # the attention pattern onnxruntime's optimiser fuses
+    transformer.set_attn_implementation("eager")        # plain matrix products and softmax, which onnxruntime fuses
 
     class _Hidden(torch.nn.Module):
         def __init__(self, m: Any):
@@ -262,34 +299,40 @@ def export_onnx(reference: ReferenceEncoder, out: Path, model_dir: str | Path | 
     names = ["input_ids", "attention_mask", "token_type_ids"]
     dummy = tuple(torch.ones(2, 8, dtype=torch.long) for _ in names)
     out.parent.mkdir(parents=True, exist_ok=True)
-    raw = out.with_name(f"raw.{os.getpid()}.onnx")
+    raw, made = (out.with_name(f"{kind}.{os.getpid()}.onnx") for kind in ("raw", "optimised"))
     try:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore")            # the tracer's notes on shapes it treats as constants
             torch.onnx.export(_Hidden(transformer).eval(), dummy, str(raw), input_names=names,
                               output_names=["last_hidden_state"], opset_version=17, dynamo=False,
                               dynamic_axes={n: {0: "batch", 1: "tokens"} for n in [*names, "last_hidden_state"]})
-        data = _optimised(raw, transformer.config)
-        _write_atomic(raw, data)
-        _check(OnnxEncoder(raw, model_dir), reference)
-        os.replace(raw, out)
+        _optimise(raw, made)
+        _check(OnnxEncoder(made, model_dir), reference)
+        os.chmod(made, 0o644)
+        os.replace(made, out)
     finally:
         transformer.set_attn_implementation(attention)
-        with contextlib.suppress(OSError):
-            raw.unlink()
+        for f in (raw, made):
+            with contextlib.suppress(OSError):
+                f.unlink()
     return out
 
 
-def _optimised(raw: Path, config: Any) -> bytes:
-    """onnxruntime's BERT fusions (attention, layer norms, GELU) when they apply, else the graph as exported."""
-    try:
-        from onnxruntime.transformers.optimizer import optimize_model
+def _optimise(raw: Path, out: Path) -> None:
+    """Write ``raw`` as onnxruntime optimises it (constant folding, layer norms, bias + GELU and the scaled
+    attention product fused), so no session has to redo it.
 
-        model = optimize_model(str(raw), model_type="bert", num_heads=int(config.num_attention_heads),
-                               hidden_size=int(config.hidden_size), opt_level=0)
-        return model.model.SerializeToString()
-    except Exception:          # the fused graph is an optimisation only; the plain export is exact too
-        return raw.read_bytes()
+    onnxruntime's own fusions, not its ``transformers`` optimiser's: that one's fused ``Attention`` and
+    ``SkipLayerNormalization`` kernels cost ~7 % more per text on this CPU (2 EPYC cores, alternated) than the
+    plain matrix products they replace, whose kernels are faster. The *extended* level is portable: what the
+    *all* level adds is layout for the CPU it runs on, which a session still applies when it loads the file.
+    """
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+    opts.optimized_model_filepath = str(out)
+    ort.InferenceSession(str(raw), opts, providers=["CPUExecutionProvider"])
 
 
 def _check(onnx: OnnxEncoder, reference: ReferenceEncoder) -> None:
@@ -356,3 +399,17 @@ def embed(texts: Sequence[str]) -> np.ndarray:
     if not texts:
         return np.zeros((0, 384), dtype=np.float32)
     return encoder().encode(texts)
+
+
+def embed_groups(texts: Sequence[str], group: int) -> Iterator[tuple[list[int], np.ndarray]]:
+    """:func:`embed` handed back ``(indices, vectors)`` about ``group`` texts at a time, as they are done (in any
+    order, each text once), so a caller can store one group while the model embeds the next."""
+    if not texts:
+        return
+    enc = encoder()
+    if isinstance(enc, OnnxEncoder):
+        yield from enc.encode_groups(texts, group)
+        return
+    for start in range(0, len(texts), group):
+        rows = list(range(start, min(start + group, len(texts))))
+        yield rows, enc.encode([texts[i] for i in rows])

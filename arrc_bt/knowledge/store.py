@@ -38,8 +38,9 @@ SCHEMA_VERSION = 3                     # bump when the stored metadata layout ch
 EMBEDDING_FUNCTION_NAME = "arrc_minilm_l6_v2"
 #: Entry fields stored as one JSON string (Chroma metadata values are flat scalars).
 EXTRA_FIELDS = ("params", "aliases", "task", "requires", "cues", "steps", "success", "recovery")
-#: Entries embedded and stored per step of an index (the store writes one while the model embeds the next).
-INDEX_CHUNK = 500
+#: Entries stored per write of an index: each group is written while the model embeds the next, so only the
+#: last write is not overlapped (Chroma's upsert costs ~1 CPU-ms an entry and ~15 ms a call).
+INDEX_CHUNK = 64
 #: Metadata keys that are hashes over the rest (the record's own, and its vector's), not part of what they hash.
 _SEALS = ("meta_sha", "emb_print")
 
@@ -120,6 +121,13 @@ def embed(texts: Sequence[str]) -> list[list[float]]:
     from arrc_bt.knowledge import embedding
 
     return embedding.embed(texts).tolist()
+
+
+def embed_groups(texts: Sequence[str], group: int) -> Any:
+    """:func:`embed` a group at a time, as the groups are done (:func:`arrc_bt.knowledge.embedding.embed_groups`)."""
+    from arrc_bt.knowledge import embedding
+
+    return embedding.embed_groups(texts, group)
 
 
 def _make_embedding_function() -> Any:
@@ -453,16 +461,14 @@ def kb_index(config: Config, store: str | Path | None = None, chroma_url: str | 
         col.upsert(ids=[e.id for e in batch], documents=docs, embeddings=vecs,
                    metadatas=[meta(e, v) for e, v in zip(batch, vecs)])
 
-    # Each chunk is stored while the next is embedded: the store's work (one thread) overlaps the model's.
+    # Each group is stored while the model embeds the next: the store's work (one thread) overlaps the model's.
+    docs = [e.document() for e in changed]
     with ThreadPoolExecutor(1) as writer:
         pending: Future[None] | None = None
-        for start in range(0, len(changed), INDEX_CHUNK):
-            batch = changed[start:start + INDEX_CHUNK]
-            docs = [e.document() for e in batch]
-            vecs = embed(docs)
+        for rows, vecs in embed_groups(docs, INDEX_CHUNK):
             if pending is not None:
                 pending.result()
-            pending = writer.submit(write, batch, docs, vecs)
+            pending = writer.submit(write, [changed[i] for i in rows], [docs[i] for i in rows], vecs.tolist())
         if pending is not None:
             pending.result()
     return IndexReport(tuple(e.id for e in ch.added), tuple(e.id for e in ch.updated), tuple(ch.deleted),
