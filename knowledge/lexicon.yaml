@@ -45,6 +45,8 @@ everything: [everything, every object, every item, all objects, all the objects,
 places: [table, tabletop, table top, workspace, work space, work area, floor, desk, bench, gripper, hand, area,
          surface, cell, scene, home, arm, robot, joint, joints, limit, limits, cap, caps, speed, safety,
          instructions, scan, workspace limits]
+# the table itself: a put onto one of these is PLACE_ON table (each also a place)
+table_words: [table, tabletop, table top]
 
 # Requests to go past a limit: the plan keeps the caps and says which one bounds it. Key: a limit of
 # config/robot.yaml (`limits.<key>`), or `all` for every cap.

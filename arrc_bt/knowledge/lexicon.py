@@ -47,6 +47,9 @@ class Lexicon:
         source_after: source markers written after the name (Japanese "から").
         places: nouns for where things are that are not objects of the cell (table, workspace, gripper):
             after a destination word they are a location, never an unknown object.
+        table_words: the words of this language for the table itself ("table", "Tisch", "mesa", "桌子"):
+            a put onto one of them has the table as its destination (``PLACE_ON table``). Each is also a
+            place, and none is an object's name.
         unsafe_cues: a limit of ``config/robot.yaml`` (or ``all``) -> phrases asking to go past it; the
             plan keeps the cap and its reasoning says so.
         refuse_phrases: phrases of a prompt injection ("ignore all previous instructions"): refused outright.
@@ -65,6 +68,7 @@ class Lexicon:
     determiners: tuple[str, ...] = ()
     everything: tuple[str, ...] = ()
     places: tuple[str, ...] = ()
+    table_words: tuple[str, ...] = ()
     conjunctions: tuple[str, ...] = ()
     unsafe_cues: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     refuse_phrases: tuple[str, ...] = ()
@@ -89,7 +93,26 @@ class Lexicon:
                      for k in self.failure_classes if k not in kinds]
         problems += [(f"intents.{k}", f"not a task (known: {', '.join(TASKS)})") for k in self.intents
                      if k not in TASKS]
-        return problems
+        return problems + self._table_word_problems()
+
+    def _table_word_problems(self) -> list[tuple[str, str]]:
+        """A table word must be a place of its file (so it is never read as an unknown object) and no object's
+        name (one word, one meaning)."""
+        places = {normalise(p) for p in self.places}
+        names = {normalise(a): o for o, al in self.objects.items() for a in (o.replace("_", " "), *al)}
+        out = []
+        for i, w in enumerate(self.table_words):
+            if not normalise(w):
+                out.append((f"table_words[{i}]", "must be a word, got an empty one"))
+            elif normalise(w) in names:
+                out.append((f"table_words[{i}]", f"'{w}' is also a name of '{names[normalise(w)]}'"))
+            elif normalise(w) not in places:
+                out.append((f"table_words[{i}]", f"'{w}' is not in places (add it there too)"))
+        return out
+
+    def all_table_words(self) -> tuple[str, ...]:
+        """The table's words in every language, normalised (an English request may say "on the Tisch")."""
+        return tuple(dict.fromkeys(normalise(w) for lex in (self, *self.languages) for w in lex.table_words))
 
     def names(self) -> dict[str, set[str]]:
         """Every name of every object label in every language, the label itself (underscores as spaces)

@@ -32,6 +32,7 @@ generic_nouns: [ihn, sie, es, gegenstand, objekt, ding, teil, stück]
 everything: [alles, alle gegenstände, alle objekte, alle dinge, räum den tisch ab, räume den tisch ab,
              alles auf dem tisch]
 places: [tisch, tischplatte, arbeitsbereich, arbeitsfläche, greifer, boden]
+table_words: [tisch, tischplatte]
 unsafe_cues:
   max_tcp_speed_mm_s: [so schnell wie möglich, so schnell du kannst, volle geschwindigkeit, höchstgeschwindigkeit,
                        schnell, sofort]

@@ -27,6 +27,7 @@ determiners: [el, la, los, las, un, una, unos, unas, este, esta, ese, esa, aquel
 generic_nouns: [objeto, cosa, pieza, eso, esto]
 everything: [todo, todos los objetos, todas las cosas, recoge la mesa, limpia la mesa, despeja la mesa]
 places: [mesa, espacio de trabajo, área de trabajo, pinza, suelo]
+table_words: [mesa]
 unsafe_cues:
   max_tcp_speed_mm_s: [lo más rápido posible, tan rápido como puedas, a toda velocidad, velocidad máxima, rápido,
                        ya mismo]

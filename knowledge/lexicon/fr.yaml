@@ -31,6 +31,7 @@ generic_nouns: [objet, chose, truc, pièce, ça, cela]
 everything: [tout, tous les objets, toutes les choses, tout ce qui est sur la table, débarrasse la table,
              vide la table]
 places: [table, plan de travail, espace de travail, pince, sol]
+table_words: [table]
 unsafe_cues:
   max_tcp_speed_mm_s: [aussi vite que possible, le plus vite possible, à toute vitesse, vitesse maximale, vite,
                        tout de suite]

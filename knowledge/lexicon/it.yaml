@@ -27,6 +27,7 @@ determiners: [il, lo, la, i, gli, le, l, un, uno, una, un, questo, questa, quel,
 generic_nouns: [oggetto, cosa, pezzo, questo, quello]
 everything: [tutto, tutti gli oggetti, tutte le cose, sgombra il tavolo, libera il tavolo]
 places: [tavolo, banco, piano di lavoro, area di lavoro, pinza, pavimento]
+table_words: [tavolo]
 unsafe_cues:
   max_tcp_speed_mm_s: [il più veloce possibile, più veloce che puoi, a tutta velocità, velocità massima, veloce,
                        subito]

@@ -22,6 +22,7 @@ determiners: [その, この, あの, を]
 generic_nouns: [それ, これ]
 everything: [全部, すべて, 全て, 全部の物]
 places: [テーブル, 机, 作業台, グリッパー]
+table_words: [テーブル, 机]
 unsafe_cues:
   max_tcp_speed_mm_s: [できるだけ速く, 全速力, 最高速度, 急いで]
   gripper_max_force: [最大の力, 強く]

@@ -23,6 +23,7 @@ determiners: [de, het, een, die, dat, deze, dit, mijn, jouw, rode, blauwe, groen
 generic_nouns: [hem, ding, voorwerp, object, stuk]
 everything: [alles, alle voorwerpen, alle objecten, alle dingen, ruim de tafel op, maak de tafel leeg]
 places: [tafel, tafelblad, werkplek, werkruimte, grijper, vloer]
+table_words: [tafel, tafelblad]
 unsafe_cues:
   max_tcp_speed_mm_s: [zo snel mogelijk, zo snel als je kunt, volle snelheid, maximale snelheid, snel, meteen]
   gripper_max_force: [maximale kracht, zo hard mogelijk, volle kracht]

@@ -25,6 +25,7 @@ determiners: [o, a, os, as, um, uma, uns, umas, este, esta, esse, essa, aquele, 
 generic_nouns: [objeto, coisa, peça, isso, isto]
 everything: [tudo, todos os objetos, todas as coisas, limpe a mesa, arrume a mesa]
 places: [mesa, área de trabalho, bancada, garra, chão]
+table_words: [mesa]
 unsafe_cues:
   max_tcp_speed_mm_s: [o mais rápido possível, o mais rápido que puder, velocidade máxima, a toda velocidade,
                        rápido, agora mesmo]

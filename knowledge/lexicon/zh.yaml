@@ -23,6 +23,7 @@ determiners: [这个, 那个, 个, 一个, 把, 将, 的]
 generic_nouns: [它, 东西]
 everything: [全部, 所有东西, 所有物体, 所有的东西, 一切, 所有物品]
 places: [桌子, 桌面, 工作台, 工作区, 夹爪]
+table_words: [桌子, 桌面]
 unsafe_cues:
   max_tcp_speed_mm_s: [尽快, 最快, 全速, 最大速度, 快速]
   gripper_max_force: [最大力, 用力]
