@@ -14,8 +14,11 @@ surfaces:
 - whether the gripper body clears the object's top at the grasp.
 
 A grasp is feasible when the opening fits in the stroke. Candidates come from every part: across a box part's
-horizontal faces, around an upright cylinder in ``yaw_step_deg`` steps, across a lying cylinder; the pads at
-``grasp_depth_mm`` under the part's top (or its middle, for a part lower than that). They are ranked hint
+horizontal faces, around an upright cylinder in ``yaw_step_deg`` steps, across a lying cylinder; a box or a
+lying cylinder also every ``axial_step_mm`` along it while the pads stay on it (a handle held nearer either
+end clears a can beside its middle); the pads at ``grasp_depth_mm`` under the part's top (or its middle, for a
+part lower than that), and higher, over only ``high_overlap_mm`` of its top (the body then clears a neighbour
+just taller than its height above the pads). They are ranked hint
 first, then by the torque a grasp far from the centre of mass would have to resist.
 """
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -97,6 +101,60 @@ def check(spec: ObjectSpec, in_object: np.ndarray, config: Config) -> Grasp:
                      float(config.gripper.finger_below_tcp_mm), _body_above_tcp(config, m.fingers))
 
 
+def pregrasp_opening_mm(grasp: Grasp, config: Config, jaw_margin_mm: float) -> float:
+    """How wide the jaws open before the descent onto ``grasp``: what the fingers must pass outside (its
+    ``opening_mm``) plus ``jaw_margin_mm``, within the stroke. No wider: every millimetre more is a finger
+    nearer the neighbours (a can beside the screwdriver, a tray wall)."""
+    return float(min(config.gripper.stroke_mm[1], grasp.opening_mm + jaw_margin_mm))
+
+
+def descent_contact(spec: ObjectSpec, grasp: np.ndarray, T_obj: np.ndarray, world: Any,
+                    tool_at: Callable[[float], Any], config: Config, jaw_margin_mm: float,
+                    width_mm: float | None = None) -> Any:
+    """What the gripper would touch coming straight down onto ``grasp`` (base frame) from above the object's top
+    (a :class:`~arrc_bt.safety.collision.Contact`), or None: the jaws at ``width_mm`` if that is at least the
+    grasp's pre-grasp opening, else at that opening (the descent widens them to it).
+
+    ``world`` is the known world with the object itself left out; ``tool_at(width)`` the tool model at a jaw
+    opening. A cheap check of a candidate before any path is planned: the arm is left to the move's check."""
+    from arrc_bt.safety.collision import tool_contact
+
+    width = pregrasp_opening_mm(check(spec, np.linalg.inv(T_obj) @ grasp, config), config, jaw_margin_mm)
+    if width_mm is not None:
+        width = min(float(config.gripper.stroke_mm[1]), max(width, float(width_mm)))
+    rise = spec.height_mm() + config.gripper.finger_below_tcp_mm
+    poses = []
+    for dz in np.linspace(rise, 0.0, max(2, math.ceil(rise / 8.0) + 1)):
+        P = grasp.copy()
+        P[2, 3] += dz
+        poses.append(P)
+    return tool_contact(np.array(poses), tool_at(width), world)
+
+
+def describe(grasp: np.ndarray, T_obj: np.ndarray, source: str) -> str:
+    """A grasp as a refusal names it: where on the object, how high and at which jaw yaw (base frame)."""
+    local = np.linalg.inv(T_obj) @ grasp
+    return (f"{source} at ({local[0, 3]:.0f}, {local[1, 3]:.0f}) mm on the object, pads {local[2, 3]:.0f} mm up, "
+            f"jaw yaw {math.degrees(_yaw(grasp)):.0f} deg")
+
+
+def summarise(tried: list[tuple[np.ndarray, str]], T_obj: np.ndarray) -> str:
+    """Grasps tried (base frame) and what blocked each, grouped by what blocked them: ``12 grasps (at x -35..25
+    mm along the object, pads 20/36 mm up, jaw yaw 174/-6 deg): the gripper body would meet the bottle``."""
+    groups: dict[str, list[np.ndarray]] = {}
+    for G, why in tried:
+        groups.setdefault(why, []).append(np.linalg.inv(T_obj) @ G)
+    parts = []
+    for why, local in groups.items():
+        xs = sorted({round(float(L[0, 3])) for L in local})
+        zs = sorted({round(float(L[2, 3])) for L in local})
+        yaws = sorted({round(math.degrees(_yaw(T_obj @ L))) for L in local})
+        at = f"x {xs[0]}" if len(xs) == 1 else f"x {xs[0]}..{xs[-1]}"
+        parts.append(f"{len(local)} grasp{'s' if len(local) > 1 else ''} (at {at} mm along the object, pads "
+                     f"{'/'.join(map(str, zs))} mm up, jaw yaw {'/'.join(map(str, yaws))} deg): {why}")
+    return "; ".join(parts)
+
+
 def max_width_mm(config: Config) -> float:
     """The widest object the stroke admits: the stroke less the descent clearance on both sides."""
     s = manipulation(config).grasping
@@ -120,22 +178,32 @@ def _grasps(spec: ObjectSpec, fingers: FingerGeometry, s: GraspSettings, stroke:
     com = spec.center_of_mass_mm()
     geometric = []
     for i, part in enumerate(spec.all_parts()):
-        for T in _part_candidates(part, s, finger_below):
-            geometric.append(_evaluate(spec, T, f"part {i}", fingers, s, stroke, finger_below, body_above))
-    geometric.sort(key=lambda g: (float(np.linalg.norm(g.in_object[:2, 3] - com[:2])), g.opening_mm))
+        for T, high in _part_candidates(part, s, finger_below, fingers.pad_width_mm):
+            source = f"part {i}, pads high" if high else f"part {i}"
+            geometric.append(_evaluate(spec, T, source, fingers, s, stroke, finger_below, body_above))
+    # the pads high on a part hold less of it: only when no grasp at the usual height will do
+    geometric.sort(key=lambda g: (g.source.endswith("high"), float(np.linalg.norm(g.in_object[:2, 3] - com[:2])),
+                                  g.opening_mm))
     found += geometric
     return sorted(found, key=lambda g: not g.feasible)          # stable: hint first among the feasible
 
 
-def _part_candidates(part: PartSpec, s: GraspSettings, finger_below: float) -> list[np.ndarray]:
-    """TCP poses (object frame) closing across one part: pads under its top, jaws across a horizontal axis."""
+def _part_candidates(part: PartSpec, s: GraspSettings, finger_below: float, pad_mm: float
+                     ) -> list[tuple[np.ndarray, bool]]:
+    """TCP poses (object frame) closing across one part: pads under its top, jaws across a horizontal axis; each
+    with whether it is the higher one (the pads over only ``high_overlap_mm`` of the part's top)."""
     T = part.transform()
     lo, hi = part.corners_mm()[:, 2].min(), part.corners_mm()[:, 2].max()
     z = max(hi - min(s.grasp_depth_mm, (hi - lo) / 2.0), finger_below + 2.0)
+    heights = [z]
+    high = hi - s.high_overlap_mm + pad_mm / 2.0                         # the pads over the part's top only
+    if high > z + 1.0:
+        heights.append(high)
     centre = T[:3, 3]
     axes = [T[:3, k] for k in range(3)]
     directions: list[np.ndarray] = []
-    if part.shape == "cylinder" and abs(axes[2][2]) > 0.99:              # upright: any direction
+    upright = part.shape == "cylinder" and abs(axes[2][2]) > 0.99
+    if upright:                                                          # any direction, at the axis only
         n = max(1, round(180.0 / s.yaw_step_deg))
         directions = [np.array([math.cos(math.pi * k / n), math.sin(math.pi * k / n), 0.0]) for k in range(n)]
     elif part.shape == "cylinder":                                       # lying: across its axis
@@ -147,8 +215,21 @@ def _part_candidates(part: PartSpec, s: GraspSettings, finger_below: float) -> l
     for d in directions:
         d = d / np.linalg.norm(d)
         yaw = math.degrees(math.atan2(-d[0], d[1]))                      # jaws close along the TCP y axis
-        out.append(pose((centre[0], centre[1], z), (180.0, 0.0, yaw)))
+        along = np.array([d[1], -d[0], 0.0])
+        for shift in [0.0] if upright else _shifts(part, along, s.axial_step_mm, pad_mm):
+            at = centre + shift * along
+            out += [(pose((at[0], at[1], h), (180.0, 0.0, yaw)), k > 0) for k, h in enumerate(heights)]
     return out
+
+
+def _shifts(part: PartSpec, along: np.ndarray, step_mm: float, pad_mm: float) -> list[float]:
+    """Offsets from a part's centre along the horizontal ``along`` (across the jaws) at which the pads still
+    lie on the part: 0 first, then every ``step_mm`` out either way (a handle can be held nearer either end)."""
+    c = part.corners_mm()
+    extent = float(np.max((c - c.mean(axis=0)) @ along))
+    room = extent - pad_mm / 2.0
+    n = int(max(0.0, room) // step_mm)
+    return [0.0, *(sign * k * step_mm for k in range(1, n + 1) for sign in (1.0, -1.0))]
 
 
 @functools.lru_cache(maxsize=64)

@@ -53,7 +53,9 @@ class GraspSettings:
     min_pad_overlap_mm: float
     max_squeeze_fraction: float
     grasp_depth_mm: float
+    high_overlap_mm: float
     yaw_step_deg: float
+    axial_step_mm: float
     regrasp_yaw_deg: float
     regrasp_offset_mm: float
     regrasp_attempts: int
@@ -61,25 +63,35 @@ class GraspSettings:
     regrasp_speed_mm_s: float
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "min_pad_overlap_mm", "grasp_depth_mm", "yaw_step_deg", "doubt_width_mm",
-                             "regrasp_speed_mm_s")
+        problems = _positive(self, "min_pad_overlap_mm", "grasp_depth_mm", "yaw_step_deg", "axial_step_mm",
+                             "doubt_width_mm", "regrasp_speed_mm_s")
         problems += _non_negative(self, "descent_clearance_mm", "yaw_uncertainty_deg", "position_uncertainty_mm",
                                   "max_squeeze_fraction", "regrasp_yaw_deg", "regrasp_offset_mm", "regrasp_attempts")
+        if self.high_overlap_mm < self.min_pad_overlap_mm:
+            problems.append(("high_overlap_mm", f"must be at least min_pad_overlap_mm ({self.min_pad_overlap_mm:g}), "
+                                                f"got {self.high_overlap_mm:g}"))
         return problems
 
 
 @dataclass(frozen=True)
 class PlacementSettings:
     """Free-space placement: the grid, the gap kept to what is there, the support a stack needs, and how far
-    past the held width each jaw opens at the release (:func:`arrc_bt.placement.release_opening_mm`)."""
+    past the held width each jaw opens at the release (:func:`arrc_bt.placement.release_opening_mm`), how far
+    from where it was picked a placement on the table may go, how many reachable placements have their lowering
+    checked, and how far an object moved aside keeps from the objects of the move it blocked."""
 
     cell_mm: float
     gap_mm: float
     stack_support_fraction: float
     release_margin_mm: float
+    table_window_mm: float
+    lowering_checks: int
+    aside_clearance_mm: float
+    release_settle_s: float
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "cell_mm", "release_margin_mm") + _non_negative(self, "gap_mm")
+        problems = _positive(self, "cell_mm", "release_margin_mm", "table_window_mm", "lowering_checks",
+                             "aside_clearance_mm", "release_settle_s") + _non_negative(self, "gap_mm")
         if not 0 < self.stack_support_fraction <= 1:
             problems.append(("stack_support_fraction", f"must be in (0, 1], got {self.stack_support_fraction}"))
         return problems
@@ -120,12 +132,26 @@ class CollisionSettings:
 
 
 @dataclass(frozen=True)
+class RecoverySettings:
+    """How the approach and the descent get round a neighbour before a refusal reaches the planner
+    (``docs/ROBUSTNESS.md``, "Recovering from a refusal")."""
+
+    hover_clearance_mm: float
+    narrow_slack_mm: float
+    descent_alternatives: int
+
+    def check(self) -> list[tuple[str, str]]:
+        return _positive(self, "hover_clearance_mm") + _non_negative(self, "narrow_slack_mm", "descent_alternatives")
+
+
+@dataclass(frozen=True)
 class ManipulationConfig:
     coverage: CoverageSettings
     grasping: GraspSettings
     placement: PlacementSettings
     height_map: HeightMapSettings
     collision: CollisionSettings
+    recovery: RecoverySettings
     fingers: GripperGeometry | None = None     # set from the gripper config by :func:`manipulation`, never the file
 
     def check(self) -> list[tuple[str, str]]:

@@ -21,7 +21,11 @@ grasping:
   min_pad_overlap_mm: 10.0            # the pads must overlap the grasped part by this much vertically
   max_squeeze_fraction: 0.25          # candidate slices whose width varies more than this under the pad are skipped
   grasp_depth_mm: 24.0                # pads centred this far below a part's top when the part is taller than a pad
+  high_overlap_mm: 16.0               # a higher candidate too, the pads over only this much of the part's top: the
+                                      # gripper body then clears a neighbour a little taller than the body's height
   yaw_step_deg: 15.0                  # candidate jaw directions on round parts
+  axial_step_mm: 20.0                 # candidates along a part's length (a handle, a lying cylinder) this far apart,
+                                      # the pads kept on the part: another place to hold it beside a neighbour
   regrasp_yaw_deg: 90.0               # after a doubtful grasp, the next candidate turned at least this much, ...
   regrasp_offset_mm: 10.0             # ... or shifted this much along the part
   regrasp_attempts: 1                 # regrasps of a failed or doubtful close before the planner is asked
@@ -37,6 +41,16 @@ placement:
   # the object the fingers pass as they rise, if wider) plus this on each side, never past the stroke. The
   # free-space search and the lowering's check place the fingers at that opening, not at the full stroke.
   release_margin_mm: 4.0               # more than collision.margin_mm: the retreat clears the object
+  # Onto the table: the free spot nearest where the object was picked, searched within half this first, then
+  # within all of it (mm, a square's half size around the pick).
+  table_window_mm: 300.0
+  lowering_checks: 6                  # at most this many reachable placements get their lowering checked
+  # An object moved aside (PLACE_ON table with away_from) keeps at least this far from the objects of the move it
+  # blocked (footprint to footprint, mm): the fingers, body and camera housing then pass between them.
+  aside_clearance_mm: 100.0
+  # A release whose jaws stay short of the opening (a finger wedged) waits this long (s) before it is tried once
+  # at the full stroke; still short, OPEN_GRIPPER fails: the object is still in the hand.
+  release_settle_s: 0.5
 
 # The height map (arrc_bt/height_map.py): the highest thing seen in each cell of the reachable table, from the
 # eye-in-hand depth of every look. Points within table_band_mm of the table top are the table; points on the
@@ -61,3 +75,12 @@ collision:
   link_radius_mm: 48.0                # the wrist and forearm as tubes this thick (the twin's wrist link radius)
   start_contact_slack_mm: 1.0         # a move that starts touching something may leave it, never press deeper than this
   contact_pad_mm: 12.0                # around an object the step means to touch (grasped, placed on), the map is not an obstacle
+
+# Recovering from a refusal (docs/ROBUSTNESS.md): what the approach and the descent try before they refuse. The
+# jaws are set to the grasp's pre-grasp opening (what the fingers must pass outside, grasping above, plus
+# robot.yaml executor.jaw_margin_mm, within the stroke) before the approach, so the open fingers reach no
+# farther than the grasp needs.
+recovery:
+  hover_clearance_mm: 10.0            # a raised hover keeps the tool's lowest point this far above what is under it
+  narrow_slack_mm: 2.0                # jaws wider than the pre-grasp opening by more than this close to it first
+  descent_alternatives: 40            # at most this many other grasps (along it, turned) are checked for one that clears

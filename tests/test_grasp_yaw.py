@@ -66,7 +66,7 @@ def _approach(q0: np.ndarray, xy: tuple[float, float], yaw_deg: float, scene: st
     ("RIGHT", (416.7, 116.2), 125.0),          # the occluded case's pose, seen from the RIGHT view: the wind-up
     ("LEFT", (416.7, 116.2), 125.0),
     ("RIGHT", (420.0, 60.0), -150.0),
-    ("LEFT", (380.0, -120.0), 40.0),
+    ("LEFT", (400.0, -140.0), 40.0),           # clear of the box and the tray (at (380, -120) no grasp clears them)
     ("CENTER", (450.0, 150.0), 170.0),
 ])
 def test_the_approach_turns_the_wrist_at_most_half_a_turn(view, xy, yaw):

@@ -73,6 +73,23 @@ def test_approach_reaches_the_hover_pose_measured_from_ground_truth(tmp_path):
         s.close()
 
 
+def test_the_approach_ends_above_the_grasp_the_descent_will_use(tmp_path):
+    """cluttered seed 68: the look from the hover maps a neighbour the sweep did not see, and the grasp moves 57 mm
+    along the handle. The approach hovers again over the new grasp (it used to stop over the old one, and the
+    descent would have come down sideways)."""
+    s = session(tmp_path, scene="cluttered", seed=68)
+    try:
+        task = s.compile(plan(("SCAN_AREA", {"target": "screwdriver"}),
+                              ("APPROACH_OBJECT", {"target": "screwdriver", "hover_mm": 100})))
+        assert s.runner(task).run(max_ticks=s.max_ticks()).status == "SUCCESS"
+        grasp = s.context.state.target("screwdriver").grasp
+        tcp = kin.fk(s.cell.arm.joint_positions(), CFG.gripper.tcp_offset_mm)
+        assert np.linalg.norm(tcp[:2, 3] - grasp[:2, 3]) < CFG.robot.executor.approach_tolerance_mm
+        assert s.context.events.of_kind("approach_regrasp")
+    finally:
+        s.close()
+
+
 def test_pick_and_place_puts_the_screwdriver_in_the_tray(tmp_path):
     outcome = run_task(CFG, RunOptions(plan_file=EXAMPLES / "screwdriver_to_tray.json", record_dir=tmp_path / "r"),
                        say=lambda line: None)

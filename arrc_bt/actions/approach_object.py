@@ -6,6 +6,7 @@ the task state as the target's grasp pose.
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -32,9 +33,12 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
     d = ex.settings
     for attempt in range(d.approach_attempts):
         est = ex.require(label)
-        goal = ex.grasp_pose(label, est)
-        goal[2, 3] += hover
-        yield from ex.travel_above(goal, speed, f"hover {hover:g} mm above {label}")
+        goal = yield from _choose_grasp(ex, label, est, hover)
+        height = hover_clearing(ex, label, goal, hover)
+        goal[2, 3] += height
+        what = f"hover {hover:g} mm above {label}" if height == hover else \
+            f"hover {height:.0f} mm above {label} (raised from {hover:g} mm)"
+        yield from ex.travel_above(goal, speed, what)
         if NO_VISION_GATING in ex.context.ablations:      # the evaluation ablation: descend on the scan's estimate
             ex.context.events.emit("approach_ungated", target=label, reason="ablation no-vision-gating")
             _keep(ex, label, est)
@@ -46,8 +50,13 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         after = ex.require(label)
         drift = float(np.linalg.norm(after.position[:2] - est.position[:2]))
         if drift <= d.approach_tolerance_mm:
-            _keep(ex, label, after)
-            return
+            shift = float(np.linalg.norm(ex.grasp_pose(label, after)[:2, 3] - goal[:2, 3]))
+            if shift <= d.approach_tolerance_mm or attempt == d.approach_attempts - 1:
+                _keep(ex, label, after)
+                return
+            # the look from the hover mapped a neighbour the scan did not: the grasp moved, so hover over it
+            ex.context.events.emit("approach_regrasp", target=label, shift_mm=round(shift, 1), attempt=attempt + 1)
+            continue
         ex.context.events.emit("approach_correction", target=label, drift_mm=round(drift, 2), attempt=attempt + 1)
     raise ActionFailed(f"'{label}' kept moving between observations (> {d.approach_tolerance_mm:g} mm)",
                        FailureKind.FAILED)
@@ -63,6 +72,94 @@ def _check_hover(ex: CellExecutor, label: str, hover: float) -> None:
     problem = floor.problem(hover) if floor is not None else None
     if problem:
         raise ActionFailed(problem, FailureKind.REFUSED)
+
+
+def _narrow_jaws(ex: CellExecutor, label: str) -> Script:
+    """Close the jaws to the pre-grasp opening of the object's best grasp when they are open wider (the plan's
+    OPEN_GRIPPER opens the whole stroke): the grasp chosen next, the hover and the descent are then judged, and
+    made, with fingers that reach no farther than the grasp needs. The descent widens them for a grasp that
+    needs more (:func:`arrc_bt.actions.descend_to_grasp.open_for`)."""
+    from arrc_bt import grasping
+    from arrc_bt.actions.descend_to_grasp import set_jaws
+    from arrc_bt.manipulation import manipulation
+
+    grasp = grasping.check(ex.spec(label), ex.grasp_in_object(label), ex.config)
+    open_to = grasping.pregrasp_opening_mm(grasp, ex.config, ex.settings.jaw_margin_mm)
+    if ex.cell.gripper.state().width_mm > open_to + manipulation(ex.config).recovery.narrow_slack_mm:
+        yield from set_jaws(ex, label, open_to, grasp.width_mm, "narrow")
+
+
+def _choose_grasp(ex: CellExecutor, label: str, est: ObjectEstimate, hover_mm: float
+                  ) -> Generator[None, None, np.ndarray]:
+    """The grasp to hover over, recovering before anything moves when the executor's cannot be made.
+
+    The executor's grasp (:meth:`~arrc_bt.executor.CellExecutor.grasp_pose`: the yaw whose look reads the tag,
+    among those whose descent clears) is kept when it can be reached and its descent, jaws as they are, clears.
+    Otherwise, in turn: the jaws closed to the pre-grasp opening (:func:`_narrow_jaws`) and the executor's choice
+    again; then the first of the object's other grasps (along it, higher, turned) that can, kept as the grasp of
+    this object (``ex.grasp_choice``) so the look from the hover re-aims the same grasp. When none can, a refusal
+    before anything moves, naming what blocks each grasp (grouped)."""
+    import functools
+
+    from arrc_bt.actions.descend_to_grasp import grasp_alternatives, grasp_blocker
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.safety.collision import ToolModel
+
+    tool_at = functools.lru_cache(maxsize=8)(functools.partial(ToolModel.build, ex.config))
+    goal = ex.grasp_pose(label, est)
+    T_obj = ex.object_pose(label, est)
+    width = float(ex.cell.gripper.state().width_mm)
+    first = grasp_blocker(ex, label, goal, T_obj, hover_mm, tool_at, width)
+    if first is None:
+        return goal
+    yield from _narrow_jaws(ex, label)
+    if float(ex.cell.gripper.state().width_mm) < width - 1.0:
+        goal = ex.grasp_pose(label, est)                          # chosen again, judged at the narrower jaws
+        if grasp_blocker(ex, label, goal, T_obj, hover_mm, tool_at) is None:
+            return goal
+    from arrc_bt import grasping
+
+    limit = manipulation(ex.config).recovery.descent_alternatives
+    tried = [(goal, grasp_blocker(ex, label, goal, T_obj, hover_mm, tool_at) or first)]
+    for other, source in grasp_alternatives(ex, label, T_obj, goal)[:limit]:
+        blocked = grasp_blocker(ex, label, other, T_obj, hover_mm, tool_at)
+        if blocked is None:
+            ex.grasp_choice[label] = np.linalg.inv(T_obj) @ other
+            ex.context.events.emit("grasp_alternative", target=label, source=source, instead_because=first,
+                                   yaw_deg=round(float(np.degrees(np.arctan2(other[1, 0], other[0, 0]))), 1))
+            chosen = ex.grasp_pose(label, est)        # the choice or its other yaw, the look's preference
+            return chosen if grasp_blocker(ex, label, chosen, T_obj, hover_mm, tool_at) is None else other
+        tried.append((other, blocked))
+    raise ActionFailed(f"approach to '{label}' refused before moving: no grasp can be made (jaws just wide enough; "
+                       f"along it, higher, the other yaw): {grasping.summarise(tried, T_obj)}", FailureKind.REFUSED)
+
+
+def hover_clearing(ex: CellExecutor, label: str, goal: np.ndarray, hover_mm: float) -> float:
+    """The hover height above ``goal`` to go to: ``hover_mm``, unless the gripper there (jaws as they are) would
+    touch a neighbour; then high enough for the tool's lowest point to pass ``recovery.hover_clearance_mm`` above
+    the tallest thing under its footprint (:meth:`~arrc_bt.safety.collision.Obstacles.top_under`), within the
+    ceiling. The target is left out (the hover floor, :func:`_check_hover`, is its own)."""
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.safety.collision import tool_contact
+
+    world, tool = ex.obstacles(contact={label}), ex.tool()
+    at = goal.copy()
+    at[2, 3] += hover_mm
+    hit = tool_contact(at[None], tool, world)
+    if hit is None:
+        return hover_mm
+    foot = (tool.points @ at[:3, :3].T + at[:3, 3])[:, :2]
+    top, what = world.top_under(foot, world.settings.margin_mm)
+    lowest = float(tool.points[:, 2].max())                       # TCP frame: z points down the tool
+    need = top + manipulation(ex.config).recovery.hover_clearance_mm + lowest - goal[2, 3]
+    if goal[2, 3] + need > ex.ceiling_z_mm:
+        raise ActionFailed(f"hover {hover_mm:g} mm above '{label}' would put the {hit.part} into {hit.obstacle}; "
+                           f"clearing {what} (top z {top:.0f} mm) needs the TCP at z {goal[2, 3] + need:.0f} mm, "
+                           f"above the ceiling {ex.ceiling_z_mm:.0f} mm (workspace z max less "
+                           "executor.ceiling_margin_mm)", FailureKind.REFUSED)
+    ex.context.events.emit("hover_raised", target=label, from_mm=hover_mm, to_mm=round(need, 1),
+                           blocked_by=hit.obstacle, part=hit.part, top_z_mm=round(top, 1))
+    return float(need)
 
 
 def _look(ex: CellExecutor, label: str) -> Any:

@@ -280,6 +280,33 @@ class Obstacles:
                     tops.append(float(grid[have][near].max()))
         return max(tops)
 
+    def top_under(self, xy: np.ndarray, pad_mm: float) -> tuple[float, str]:
+        """The highest obstacle top (solids and map) within ``pad_mm`` of any of the points ``xy`` (N, 2), and
+        what it is: what a tool whose footprint is those points must hover above. The table when nothing is."""
+        pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+        best, name = self.table_z, f"the table (top z {self.table_z:.0f} mm)"
+        for s in self.solids:
+            local = to_frame(np.c_[pts, np.full(len(pts), s.T[2, 3])], s.T)
+            if s.shape == "cylinder":
+                near = np.hypot(local[:, 0], local[:, 1]) <= s.half[0] + pad_mm
+            else:
+                near = (np.abs(local[:, 0]) <= s.half[0] + pad_mm) & (np.abs(local[:, 1]) <= s.half[1] + pad_mm)
+            top = float(s.T[2, 3] + (np.abs(s.T[:3, :3]) @ s.half)[2])
+            if near.any() and top > best:
+                best, name = top, f"the {s.label}"
+        cells = self.obstacle_cells()
+        if len(cells) and self.height_map is not None:
+            reach = pad_mm + self.height_map.cell_mm / 2
+            box = np.all((cells[:, :2] >= pts.min(axis=0) - reach) & (cells[:, :2] <= pts.max(axis=0) + reach), axis=1)
+            cells = cells[box]
+            foot = np.unique(np.round(pts / 2.0) * 2.0, axis=0)
+            d = np.min(np.abs(cells[None, :, :2] - foot[:, None, :]).max(axis=2), axis=0, initial=np.inf)
+            under = cells[d <= reach]                                    # Chebyshev distance: the cell's square
+            if len(under) and float(under[:, 2].max()) > best:
+                best = float(under[:, 2].max())
+                name = f"an untagged obstacle {best - self.table_z:.0f} mm tall (seen in depth)"
+        return best, name
+
 
 def _distance_to_path(pts: np.ndarray, path: np.ndarray) -> np.ndarray:
     """Distance of each xy point to the polyline ``path`` (K, 2)."""
