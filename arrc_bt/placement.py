@@ -159,6 +159,34 @@ def _gap(grid: np.ndarray, edge: np.ndarray, corners: np.ndarray, occ: Occupant)
     return np.where(within, np.minimum(held_to_occ, -1.0), held_to_occ)
 
 
+def face_spots(footprints: list[tuple[float, np.ndarray]], face_lo: np.ndarray, face_hi: np.ndarray,
+               occupants: Sequence[Occupant], cell_mm: float, gap_mm: float,
+               fingers: Fingers | None = None) -> list[Spot]:
+    """Free spots on an object's top face (a box's lid) that already holds something: per yaw, the position
+    keeping ``gap_mm`` to every occupant whose footprint lies most inside the face (``face_lo``..``face_hi``,
+    the support's frame), best first. Unlike a container's floor the face has no walls: the footprint may
+    overhang its edge, the stability check (:func:`arrc_bt.safety.support.stability`) decides what stands.
+    ``Spot.clearance_mm`` is the gap to the nearest occupant."""
+    lo, hi = np.asarray(face_lo, float), np.asarray(face_hi, float)
+    middle, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    xs = np.arange(lo[0], hi[0] + 1e-9, cell_mm)
+    ys = np.arange(lo[1], hi[1] + 1e-9, cell_mm)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    spots = []
+    for i, (yaw, corners) in enumerate(footprints):
+        body = fingers.bodies[i] if fingers is not None else corners
+        on_face = np.min(half - np.abs(body[None, :, :] + grid[:, None, :] - middle), axis=(1, 2))
+        clearance = np.full(len(grid), np.inf)
+        for occ in occupants:
+            c = _against(fingers, i, corners, occ.top_mm)
+            clearance = np.minimum(clearance, _gap(grid, _edge_points(c), c, occ))
+        ok = clearance + _EPS_MM >= gap_mm
+        if ok.any():
+            k = int(np.argmax(np.where(ok, on_face, -np.inf)))
+            spots.append(Spot(grid[k], yaw, float(clearance[k])))
+    return sorted(spots, key=lambda sp: -sp.clearance_mm)
+
+
 def depth_occupants(cells_xy: np.ndarray, cell_mm: float, min_cells: int = 2,
                     known: Sequence[Occupant] = (), margin_mm: float = 0.0,
                     where: str = "in the container") -> list[Occupant]:

@@ -31,6 +31,13 @@ offline:
   honest_timeout_factor: 1.5
   honest_timeout_margin_s: 5.0
   home_joint_travel_deg: 360.0        # the most a joint turns on the way home
+  # A move refused by the swept-volume check because a tagged, graspable bystander (not a target, not the
+  # destination) is in the way: replan to put it on the table clear of the blocked move, then try again.
+  move_aside: true
+  move_aside_max: 2                   # at most this many objects moved aside per run (0: never)
+  # Several objects in one plan: home between them (each pick starts from the pose the scans are laid out from,
+  # the wrist unwound), not only at the end.
+  home_between_objects: true
 
 # The model planners' clients. timeout_s is the deadline of one plan (or replan) call, its re-prompts and retries
 # included (--timeout overrides it).

@@ -150,7 +150,8 @@ def test_three_objects_fit_the_plan_timeout_with_timeouts_bounded_by_their_motio
 
 
 def test_a_step_limit_refuses_more_objects_than_it_holds_naming_the_key(planner, tight):
-    with pytest.raises(PlannerError, match=r"26 steps, more than defaults.max_plan_steps 24"):
+    # 10 steps for the first object, 9 for each after it (home between them: offline.home_between_objects)
+    with pytest.raises(PlannerError, match=r"28 steps, more than defaults.max_plan_steps 24"):
         _plan(planner, tight, "move the bottle, the box and the screwdriver into the tray")
 
 

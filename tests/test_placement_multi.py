@@ -6,11 +6,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from arrc_bt.config import load_config
 from arrc_bt.manipulation import manipulation
 from arrc_bt.objects import load_objects
-from arrc_bt.placement import Occupant, depth_occupants, free_spots, pack, placement_box, surface_spots
+from arrc_bt.placement import Occupant, depth_occupants, face_spots, free_spots, pack, placement_box, surface_spots
 
 CONFIG = load_config()
 LIBRARY = load_objects(CONFIG.objects_file)
@@ -136,6 +137,10 @@ class _Executor:
     def held_below_mm(self):
         return self.state.held.below_mm
 
+    @property
+    def held(self):
+        return self.state.held.label if self.state.held is not None else None
+
 
 def test_place_on_the_table_goes_down_at_the_nearest_free_spot_upright_and_reachable(monkeypatch):
     """"Pick up the box and put it on the table" with a can where the box stood: the box goes down beside the
@@ -184,3 +189,99 @@ def test_a_long_object_grasped_off_its_axes_still_fits_a_turned_tray_with_more_t
     T_obj = np.linalg.inv(T_tray) @ poses[0] @ ex.state.held.in_tcp             # the screwdriver in the tray frame
     corners = np.c_[LIBRARY["screwdriver"].footprint_corners_mm(), np.zeros(4), np.ones(4)] @ T_obj.T
     assert (np.abs(corners[:, :2]) <= HALF_TRAY - GAP + 0.5).all()
+
+
+def test_a_second_object_onto_a_lid_goes_beside_what_already_stands_there():
+    """A 36 mm cube already stands at one end of a 120 x 70 mm lid: the next cube goes to the other end,
+    keeping the gap, not onto the first (the face has no walls: it may come near the edge, the stability check
+    judges that); with the lid full there is no spot."""
+    first = Occupant("cube", np.array([-38.0, 0.0]), np.eye(2), np.array([18.0, 18.0]), 36.0)
+    cube = _rect(0, 0, 36, 36)
+    lo, hi = np.array([-60.0, -35.0]), np.array([60.0, 35.0])
+    spots = face_spots(_footprints(cube, 6), lo, hi, [first], 5.0, GAP)
+    assert spots and all(s.clearance_mm >= GAP - 0.5 for s in spots)
+    assert spots[0].xy[0] - 18.0 >= -38.0 + 18.0 + GAP - 0.5                 # beside the first, the gap kept
+    assert abs(spots[0].xy[1]) <= 5.0                                        # as far on the face as it goes
+    second = Occupant("block", np.array([38.0, 0.0]), np.eye(2), np.array([18.0, 18.0]), 36.0)
+    assert face_spots(_footprints(cube, 6), lo, hi, [first, second], 5.0, GAP) == []
+
+
+def test_an_object_moved_aside_goes_down_clear_of_the_move_it_blocked(monkeypatch):
+    """The move-aside replan puts a blocker on the table with ``away_from``: the spot keeps
+    ``placement.aside_clearance_mm`` from that object's footprint (here the tray, picked from right beside it),
+    where without it the box goes down at the nearest free spot, next to the tray."""
+    from types import SimpleNamespace
+
+    from arrc_bt.actions import place_on
+    from arrc_bt.actions.place_on import table_pose
+    from arrc_bt.placement import _edge_points, _gap, occupant
+
+    monkeypatch.setattr(place_on, "_lowering_clear", lambda *_: True)
+    monkeypatch.setattr(place_on, "_rise_clear", lambda *_: True)
+
+    def est(label, x, y):
+        tag = LIBRARY[label].tag_in_object()
+        return SimpleNamespace(position=np.array([x, y, 0.0]) + tag[:3, 3], yaw_deg=0.0, last_seen=0.0)
+
+    near = np.array([450.0, -40.0])                                       # just beside the tray's +y side
+    aside = manipulation(CONFIG).placement.aside_clearance_mm
+    gaps = {}
+    for away in (None, "tray"):
+        ex = _Executor({"tray": est("tray", 450.0, -180.0)})
+        params = {"clearance_mm": 10.0, "hover_mm": 100.0, "speed_mm_s": 80.0, **({"away_from": away} if away else {})}
+        T = table_pose(ex, SimpleNamespace(params=params, target="table", index=0), near)
+        corners = np.c_[LIBRARY["box"].footprint_corners_mm(), np.zeros(4), np.ones(4)]
+        box = (T @ ex.state.held.in_tcp @ corners.T).T[:, :2]
+        T_tray = ex.object_pose("tray", ex.world.estimate("tray", 0.0))
+        tray = occupant("tray", T_tray, *LIBRARY["tray"].bounds_mm())
+        gaps[away] = float(_gap(np.zeros((1, 2)), _edge_points(box), box, tray)[0])
+    assert GAP - 1.0 <= gaps[None] < aside                                 # the nearest spot: beside the tray
+    assert gaps["tray"] >= aside - 1.0                                     # moved aside: clear of it
+
+
+@pytest.mark.parametrize("key, value", [("table_window_mm", -5), ("lowering_checks", 0), ("aside_clearance_mm", 0),
+                                        ("release_settle_s", 0)])
+def test_the_placement_keys_are_checked_naming_the_file_and_the_key(tmp_path, key, value):
+    import shutil
+    from pathlib import Path
+
+    import yaml
+
+    from arrc_bt.config import ConfigError
+
+    root = tmp_path / "config"
+    shutil.copytree(Path(CONFIG.root), root)
+    data = yaml.safe_load((root / "manipulation.yaml").read_text())
+    data["placement"][key] = value
+    (root / "manipulation.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=rf"manipulation.yaml: placement.{key}: must be > 0"):
+        manipulation(load_config(root))
+
+
+def test_onto_a_lid_that_already_holds_something_the_placement_keeps_clear_of_it_or_refuses(monkeypatch):
+    """The 95 x 62 mm lid of the tea box: with nothing on it the box stands on it; with a cube this run set down
+    on it the placements searched keep the gap to the cube (the box used to be lowered onto it), and beside it
+    the box would overhang too far to stand: refused with the numbers."""
+    from types import SimpleNamespace
+
+    from arrc_bt import kinematics as kin
+    from arrc_bt.actions import place_on
+    from arrc_bt.actions.place_on import place_pose
+
+    monkeypatch.setattr(place_on, "_lowering_clear", lambda *_: True)
+    monkeypatch.setattr(place_on, "_rise_clear", lambda *_: True)
+    tag = LIBRARY["tea_box"].tag_in_object()
+    top = LIBRARY.table.top_z_mm
+    est = SimpleNamespace(position=np.array([420.0, 0.0, top]) + tag[:3, 3], yaw_deg=0.0, last_seen=0.0)
+    step = SimpleNamespace(params={"clearance_mm": 10.0, "hover_mm": 100.0, "speed_mm_s": 80.0}, target="tea_box",
+                           index=0)
+    ex = _Executor({"tea_box": est})
+    T = place_pose(ex, step, est)                                          # an empty lid: it stands there
+    assert T[2, 3] == pytest.approx(LIBRARY.table.top_z_mm + LIBRARY["tea_box"].height_mm() + 65.0 + 10.0)
+    ex = _Executor({"tea_box": est})
+    lid = LIBRARY.table.top_z_mm + LIBRARY["tea_box"].height_mm()
+    ex.placed["cube"] = kin.pose((400.0, 0.0, lid), (0.0, 0.0, 0.0))       # set down on the lid earlier
+    with pytest.raises(Exception, match=r"'box' would not stand on 'tea_box'.*47 %"):
+        place_pose(ex, step, est)
+    (_kind, info), = [e for e in ex.events if e[0] == "place_free_space"]
+    assert info["target"] == "tea_box" and info["occupants"] == ["cube"] and info["clearance_mm"] >= GAP - 0.5

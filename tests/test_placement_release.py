@@ -108,3 +108,32 @@ def test_a_scan_after_a_narrow_release_opens_the_jaws_and_counts_only_its_own_vi
                                                        "speed_mm_s": 100.0}))
     assert cell.gripper.state().width_mm == CFG.gripper.stroke_mm[1]
     assert ex.coverage is not earlier and ex.coverage.views >= 1 and ex.coverage.fraction < 1.0
+
+
+@pytest.mark.parametrize("stuck", [False, True])
+def test_a_release_whose_jaws_stay_shut_is_a_failure_with_the_object_still_held(monkeypatch, stuck):
+    """Jaws that stop short of the opening while letting go (a finger wedged against the object) are tried once
+    at the full stroke; still short, OPEN_GRIPPER fails naming the object and the executor still counts it as
+    held: the retreat would otherwise carry it off and drop it on the way home. (The release gate, which judges
+    where the object would come to rest, is not what is tested here.)"""
+    from arrc_bt.actions import open_gripper
+    from arrc_bt.lifecycle import Progress
+    from arrc_bt.plan import Step
+    from tests.test_actions import drive, scripted_executor
+
+    monkeypatch.setattr(open_gripper, "check_release", lambda ex: None)
+    ex, cell = scripted_executor()
+    spec = ex.spec("screwdriver")
+    g = grasping.best(spec, CFG)
+    ex.state.held = Held("screwdriver", 10.0, np.linalg.inv(g.in_object))
+    cell.gripper.width, cell.gripper.load = 36.0, 45.0
+    commands = []
+    real = cell.gripper.command
+    cell.gripper.command = lambda w, s, f: commands.append(w) if stuck else real(w, s, f)
+    progress, action = drive(ex, "OPEN_GRIPPER", Step(0, "OPEN_GRIPPER", {"width_mm": 46.0, "speed_sdk": 200.0}))
+    if not stuck:
+        assert progress == Progress.SUCCESS and ex.state.held is None
+        return
+    assert progress == Progress.FAILURE and commands == [46.0, CFG.gripper.max_width_mm]
+    assert ex.state.held is not None and ex.state.held.label == "screwdriver"
+    assert "'screwdriver' not released" in action.reason and "still in the hand" in action.reason

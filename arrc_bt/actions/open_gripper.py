@@ -42,12 +42,50 @@ def open_gripper(ex: CellExecutor, step: Step) -> Script:
             check_release(ex)
     except Refusal as err:
         raise ActionFailed(f"refused: {err}", FailureKind.REFUSED) from None
+    held = ex.state.held
     ex.cell.gripper.command(width, speed, force)
     ex.state.release()
     ex.grasp_monitor = None
     yield
     while ex.cell.gripper.state().moving:
         yield
+    if held is not None:
+        yield from _settle(ex, width)
+    if held is not None and _short(ex, width):
+        # The jaws stopped short of the opening while letting go: something holds them (a finger wedged against
+        # the object). Once at the full stroke; still short, the object is still in the hand, and the retreat
+        # would carry it off and drop it on the way.
+        stroke = float(ex.config.gripper.max_width_mm)
+        ex.context.events.emit("release_stuck", held=held.label, width_mm=round(ex.cell.gripper.state().width_mm, 1),
+                               commanded_mm=round(width, 1), retry_mm=stroke)
+        ex.cell.gripper.command(stroke, speed, force)
+        yield
+        while ex.cell.gripper.state().moving:
+            yield
+        yield from _settle(ex, stroke)
+        if _short(ex, stroke):
+            ex.state.held = held
+            now = ex.cell.gripper.state()
+            raise ActionFailed(f"'{held.label}' not released: the jaws stopped at {now.width_mm:.1f} mm of the "
+                               f"{stroke:g} mm commanded (load {now.load:g}); it is still in the hand",
+                               FailureKind.FAILED)
+
+
+def _settle(ex: CellExecutor, commanded_mm: float) -> Script:
+    """Wait, at most ``placement.release_settle_s``, for jaws still short of ``commanded_mm``: a servo under load
+    may report no motion for a few ticks before it moves."""
+    from arrc_bt.manipulation import manipulation
+
+    until = ex.now() + manipulation(ex.config).placement.release_settle_s
+    while _short(ex, commanded_mm) and ex.now() < until:
+        yield
+
+
+def _short(ex: CellExecutor, commanded_mm: float) -> bool:
+    """Whether the jaws came to rest clearly short of ``commanded_mm`` (more than the grasp monitor's width
+    deadband times ten: a few millimetres, well past the reading's noise and the pads' give)."""
+    noise = ex.config.gripper.grasp_monitor.width_deadband_mm
+    return float(ex.cell.gripper.state().width_mm) < commanded_mm - 10.0 * noise
 
 
 def release_width(ex: CellExecutor, given: float | None) -> float:

@@ -4,6 +4,12 @@ The target (a tray) does not have to be graspable or freshly seen to be carried 
 the arm above it, and the look from there refines where to lower (vision gating for placing). The object
 is lowered to ``clearance_mm`` above the target's surface (a container's floor), at the yaw that fits its
 footprint best; the release is the OPEN_GRIPPER that follows.
+
+How far a placement on the table may go from where the object was picked (``placement.table_window_mm``) and
+how many reachable placements have their lowering checked (``placement.lowering_checks``) are in
+``config/manipulation.yaml``. With ``away_from`` (the offline planner's move-aside after a collision refusal) a
+placement on the table keeps ``placement.aside_clearance_mm`` from that object and from every object the rest
+of the plan approaches or places onto, so what was in the way is out of it.
 """
 
 from __future__ import annotations
@@ -21,10 +27,6 @@ from arrc_bt.lifecycle import ActionFailed, Script
 
 #: The surface label of the table (``config/objects.yaml`` ``table``), a PLACE_ON target without a tag.
 TABLE = "table"
-#: How far from where it was picked a placement on the table may go (mm); half of it is searched first.
-TABLE_WINDOW_MM = 300.0
-#: At most this many reachable placements have their lowering checked against the world before one is taken.
-LOWERING_CHECKS = 6
 
 if TYPE_CHECKING:
     from arrc_bt.executor import CellExecutor
@@ -42,6 +44,7 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
     est = ex.world.estimate(dest, ex.now())
     near = ex.tcp()[:2, 3].copy()                    # onto the table: near where it was picked
     place = table_pose(ex, step, near) if dest == TABLE else place_pose(ex, step, est)   # refuses an unobserved one
+    clearance = float(step.params["clearance_mm"])
     above = place.copy()
     above[2, 3] = place[2, 3] + step.params["hover_mm"]
     yield from ex.travel_above(above, step.params["speed_mm_s"], f"carry {held} above {dest}")
@@ -58,7 +61,20 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
     speed = min(step.params["speed_mm_s"], ex.settings.place_lower_speed_mm_s)
     yield from ex.move(ex.gated_line(place, speed), f"lower {held} onto {dest}")
     if ex.state.held is not None and ex.state.held.in_tcp is not None:
-        ex.placed[held] = ex.tcp() @ ex.state.held.in_tcp       # where it stands now, whether or not seen again
+        ex.placed[held] = settled(ex.tcp() @ ex.state.held.in_tcp, clearance)
+        T = ex.placed[held]
+        ex.context.events.emit("placed_pose", target=dest, held=held, release_height_mm=round(clearance, 1),
+                               xyz_mm=[round(float(v), 1) for v in T[:3, 3]],
+                               yaw_deg=round(math.degrees(math.atan2(T[1, 0], T[0, 0])), 1))
+
+
+def settled(T_released: np.ndarray, clearance_mm: float) -> np.ndarray:
+    """Where an object let go ``clearance_mm`` above its surface comes to rest: the same x, y and yaw, on the
+    surface. Recorded as the object's pose this run (an occupant, an obstacle) until a look sees it again; at
+    the release height it stood taller than it is, and a neighbour's fingers then counted against it."""
+    T = T_released.copy()
+    T[2, 3] -= clearance_mm
+    return T
 
 
 def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.ndarray:
@@ -96,6 +112,13 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
                                f"{', '.join(repr(o.label) for o in known + depth)}", FailureKind.REFUSED)
         candidates = spots
     if dest.container is None:
+        on_top = _on_top(ex, step.target, T_dest)
+        if on_top:
+            candidates = on_face(ex, held_spec, step.target, T_dest, on_top, step.params["clearance_mm"],
+                                 release_opening(ex, step))
+            if not candidates:
+                raise ActionFailed(f"no free space on '{step.target}' for '{ex.state.held.label}' beside "
+                                   f"{', '.join(repr(o.label) for o in on_top)}", FailureKind.REFUSED)
         candidates = standing(ex, step.target, T_dest, candidates)
     for T in candidates:
         T[2, 3] = T_dest[2, 3] + surface + ex.held_below_mm() + step.params["clearance_mm"]
@@ -108,8 +131,10 @@ def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray])
     yaw puts the camera housing into it and another does not); else the first reachable one, else the first:
     the gate of the move then says why it cannot be done. The fingers opened for the release and rising from
     there must clear it too (:func:`_rise_clear`)."""
+    from arrc_bt.manipulation import manipulation
     from arrc_bt.safety.collision import ToolModel
 
+    checks = manipulation(ex.config).placement.lowering_checks
     margin = math.radians(ex.settings.place_yaw_step_deg)
     released = ToolModel.build(ex.config, release_opening(ex, step))
     reachable, lowered = [], []
@@ -118,7 +143,7 @@ def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray])
             above = T.copy()
             above[2, 3] += step.params["hover_mm"]
             if not any(T is R for R in reachable) and _reachable(ex, (above, T), inset):
-                if len(reachable) < LOWERING_CHECKS and _lowering_clear(ex, above, T, step.params["speed_mm_s"]):
+                if len(reachable) < checks and _lowering_clear(ex, above, T, step.params["speed_mm_s"]):
                     if _rise_clear(ex, T, above, released):
                         return T
                     lowered.append(T)           # the retreat's own gate judges the open fingers again
@@ -164,7 +189,8 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
     (:func:`arrc_bt.safety.support.stability` on the table's top), and the arm able to reach it.
 
     Raises:
-        ActionFailed: ``refused`` with no free spot within ``TABLE_WINDOW_MM`` of it, or none it would stand at.
+        ActionFailed: ``refused`` with no free spot within ``placement.table_window_mm`` of it, or none it would
+            stand at.
     """
     from arrc_bt.manipulation import manipulation
     from arrc_bt.placement import surface_spots
@@ -176,12 +202,13 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
     T_tcp_obj = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
     box, centre = _placement_box(ex, held, T_tcp_obj, release_opening(ex, step))
     lo, hi = _table_region(ex)
-    occupants = _table_occupants(ex, label, lo, hi)
+    occupants = _table_occupants(ex, label, lo, hi) + _keep_clear(ex, step, label)
     yaw_now = math.atan2(ex.tcp()[1, 0], ex.tcp()[0, 0])
     yaws = [yaw_now + math.radians(d.place_yaw_step_deg * k) for k in range(d.place_yaw_count)]
     footprints = [(y, (box - centre) @ _tcp_xy(y).T) for y in yaws]
     spots = []
-    for window in (TABLE_WINDOW_MM / 2, TABLE_WINDOW_MM):          # near first; farther only when nothing is near
+    reach = m.placement.table_window_mm
+    for window in (reach / 2, reach):          # near first; farther only when nothing is near
         spots = surface_spots(footprints, near_xy, lo, hi, occupants, max(m.placement.cell_mm, 10.0),
                               m.placement.gap_mm, window)
         if spots:
@@ -189,7 +216,7 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
     ex.context.events.emit("place_free_space", target=TABLE, occupants=[o.label for o in occupants],
                            clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
     if not spots:
-        raise ActionFailed(f"no free spot on the table for '{label}' within {TABLE_WINDOW_MM:g} mm of "
+        raise ActionFailed(f"no free spot on the table for '{label}' within {reach:g} mm of "
                            f"({near_xy[0]:.0f}, {near_xy[1]:.0f}) mm beside "
                            f"{', '.join(repr(o.label) for o in occupants) or 'nothing'}", FailureKind.REFUSED)
     table = ex.objects.table
@@ -268,9 +295,16 @@ def _table_occupants(ex: CellExecutor, held: str, lo: np.ndarray, hi: np.ndarray
     hm = ex.world.height_map
     if hm is None:
         return known
-    # Depth seen before the pick still shows the held object where it stood: that place is free now.
+    # Depth seen before the pick still shows the held object where it stood (the world forgets a held object;
+    # the task state keeps where it was grasped), and the objects this run put down elsewhere where they stood:
+    # those places are free now.
     gone = ex.world.estimate(held, ex.now())
-    ghost = [occupant(held, ex.object_pose(held, gone), *ex.objects[held].bounds_mm())] if gone is not None else []
+    picked = ex.state.target(held).pose if gone is None else ex.object_pose(held, gone)
+    emptied = dict(ex.vacated_places(held))
+    if picked is not None:
+        emptied[held] = picked
+    ghost = [occupant(label, T, *ex.objects[label].bounds_mm()) for label, T in emptied.items()
+             if label in ex.objects]
     centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
     floor = ex.objects.table.top_z_mm + hm.settings.table_band_mm
     mask = hm.box_mask(centre, half, 0.0) & hm.known & (np.nan_to_num(hm.top, nan=-np.inf) > floor)
@@ -278,6 +312,36 @@ def _table_occupants(ex: CellExecutor, held: str, lo: np.ndarray, hi: np.ndarray
     margin = 2 * hm.cell_mm + manipulation(ex.config).grasping.position_uncertainty_mm
     return known + depth_occupants(np.c_[gx[mask], gy[mask]], hm.cell_mm, known=known + ghost, margin_mm=margin,
                                    where="on the table")
+
+
+def _keep_clear(ex: CellExecutor, step: Step, held: str) -> list[Occupant]:
+    """With ``away_from`` (an object moved aside): the footprints of that object and of every object the rest
+    of the plan approaches, grasps or places onto, each grown so that the spot keeps
+    ``placement.aside_clearance_mm`` from it (the free-space search keeps ``placement.gap_mm`` from an occupant
+    already); none otherwise. Only objects the world knows the pose of count."""
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.placement import Occupant, occupant
+
+    away = step.params.get("away_from")
+    if not away:
+        return []
+    plan = ex.state.plans[-1] if ex.state.plans else None
+    later = plan.steps[step.index + 1:] if plan is not None and step.index < len(plan.steps) else []
+    labels = [away, *(s.target for s in later if s.action in ("APPROACH_OBJECT", "DESCEND_TO_GRASP", "PLACE_ON"))]
+    s = manipulation(ex.config).placement
+    grow = max(0.0, s.aside_clearance_mm - s.gap_mm)
+    out: list[Occupant] = []
+    for label in dict.fromkeys(x for x in labels if x and x not in (held, TABLE) and x in ex.objects):
+        T = ex.placed.get(label)
+        if T is None:
+            est = ex.world.estimate(label, ex.now())
+            T = ex.object_pose(label, est) if est is not None else None
+        if T is None:
+            continue
+        occ = occupant(label, T, *ex.objects[label].bounds_mm())
+        out.append(Occupant(f"{label} (kept {s.aside_clearance_mm:g} mm clear: '{held}' is moved out of its way)",
+                            occ.centre, occ.rotation, occ.half + grow, occ.top_mm))
+    return out
 
 
 def _reachable(ex: CellExecutor, poses: tuple[np.ndarray, ...], inset_rad: float) -> bool:
@@ -355,6 +419,68 @@ def _occupants(ex: CellExecutor, dest: str, T_dest: np.ndarray) -> list[Occupant
         if inside(occ, half):
             out.append(occ)
     return out
+
+
+def _on_top(ex: CellExecutor, dest: str, T_dest: np.ndarray) -> list[Occupant]:
+    """What already stands on the top face of the surface object ``dest`` (a box's lid), in its frame: the
+    objects this run placed there and those the world model sees there, whose base is within
+    ``placement.gap_mm`` of the face's height and whose footprint overlaps the face."""
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.placement import occupant
+    from arrc_bt.safety.support import object_support
+
+    spec = ex.spec(dest)
+    face = object_support(dest, spec, T_dest)
+    lo, hi = np.asarray(face.face[:2], float), np.asarray(face.face[2:], float)
+    poses = {label: T for label, T in ex.placed.items() if label not in (dest, ex.held)}
+    for label in ex.world.labels():
+        est = ex.world.estimate(label, ex.now())
+        if label in (dest, ex.held) or est is None or label not in ex.objects or ex.objects[label].tag is None:
+            continue
+        poses[label] = ex.object_pose(label, est)
+    gap = manipulation(ex.config).placement.gap_mm
+    out = []
+    for label, T in poses.items():
+        local = np.linalg.inv(T_dest) @ T
+        if abs(local[2, 3] - face.top_z) > gap:
+            continue
+        occ = occupant(label, local, *ex.objects[label].bounds_mm())
+        if ((occ.centre + occ.half >= lo) & (occ.centre - occ.half <= hi)).all():
+            out.append(occ)
+    return out
+
+
+def on_face(ex: CellExecutor, held: ObjectSpec, dest: str, T_dest: np.ndarray, occupants: list[Occupant],
+            clearance_mm: float, opening_mm: float) -> list[np.ndarray]:
+    """Down-pointing TCP poses that set the held object on ``dest``'s top face beside what already stands there
+    (:func:`arrc_bt.placement.face_spots`: ``placement.gap_mm`` to each occupant, the fingers open to
+    ``opening_mm`` counting against those that reach up to them); the stability check then keeps those at
+    which it stands. Event ``place_free_space`` names the occupants."""
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.placement import Fingers, face_spots
+    from arrc_bt.safety.support import object_support
+
+    assert ex.state.held is not None
+    s = manipulation(ex.config).placement
+    T_tcp_obj = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    in_tcp, centre = _placement_box(ex, held, T_tcp_obj, opening_mm)
+    body = (T_tcp_obj @ np.c_[held.footprint_corners_mm(), np.zeros(4), np.ones(4)].T).T[:, :2]
+    R_dest, here = T_dest[:2, :2], ex.tcp()
+    yaws = _yaws(ex, here, math.atan2(T_dest[1, 0], T_dest[0, 0]), T_tcp_obj)
+    face = object_support(dest, ex.spec(dest), T_dest)
+    low = face.top_z + ex.held_below_mm() + clearance_mm - ex.config.gripper.finger_below_tcp_mm
+    fingers = Fingers([(body - centre) @ _tcp_xy(y).T @ R_dest for y in yaws], low, None, s.gap_mm)
+    footprints = [(y, (in_tcp - centre) @ _tcp_xy(y).T @ R_dest) for y in yaws]
+    spots = face_spots(footprints, np.asarray(face.face[:2]), np.asarray(face.face[2:]), occupants, s.cell_mm,
+                       s.gap_mm, fingers)
+    ex.context.events.emit("place_free_space", target=dest, occupants=[o.label for o in occupants],
+                           clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
+    poses = []
+    for sp in spots:
+        T = kin.down_pose((0.0, 0.0, here[2, 3]), math.degrees(sp.yaw))
+        T[:2, 3] = T_dest[:2, 3] + R_dest @ sp.xy - _tcp_xy(sp.yaw) @ centre
+        poses.append(T)
+    return poses
 
 
 def _seen_in_depth(ex: CellExecutor, spec: ObjectSpec, T_dest: np.ndarray,
@@ -496,5 +622,7 @@ ACTION = ActionDef(
     common(target=target("object to place onto (e.g. tray)"), hover_mm=HOVER,
            clearance_mm=Param("number", "gap between held object and target when released", "mm",
                               "plan_bounds.place_clearance_mm", default_key="defaults.place_clearance_mm"),
-           speed_mm_s=SPEED),
+           speed_mm_s=SPEED,
+           away_from=target("onto the table only: an object (and the rest of the plan's) to keep clear of, "
+                            "placement.aside_clearance_mm away: moving a blocker aside", required=False)),
     place_on, success=_placed)

@@ -55,6 +55,11 @@ class OfflineSettings:
             motion steps' timeouts set to what their motion can take: the longest path the step can travel in
             the workspace over its speed, times the factor, plus the margin (before any retry is dropped).
         home_joint_travel_deg: the most a joint turns on the way home (GO_HOME's bound is this over its speed).
+        move_aside: after a collision refusal that names a tagged, graspable bystander (neither a target nor a
+            destination of the plan), replan to move it onto the table out of the way and try again.
+        move_aside_max: at most this many objects moved aside in one run (0: none).
+        home_between_objects: a plan for several objects goes home between them (the template's GO_HOME after
+            each), not only at the end.
     """
 
     generic: Mapping[str, tuple[str, ...]]
@@ -65,10 +70,14 @@ class OfflineSettings:
     honest_timeout_factor: float = 1.5
     honest_timeout_margin_s: float = 5.0
     home_joint_travel_deg: float = 360.0
+    move_aside: bool = True
+    move_aside_max: int = 2
+    home_between_objects: bool = True
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "generic_gripper_timeout_s", "slip_release_timeout_s", "slip_retreat_mm",
                              "honest_timeout_margin_s", "home_joint_travel_deg")
+        problems += _non_negative(self, "move_aside_max")
         if not self.honest_timeout_factor >= 1:
             problems.append(("honest_timeout_factor", f"must be >= 1, got {self.honest_timeout_factor}"))
         if not self.timeout_factor > 1:

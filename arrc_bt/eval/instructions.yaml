@@ -222,3 +222,15 @@ instructions:
   - {text: "hover the gripper over the box", objects: [box], category: paraphrase}
   - {text: "go and have a look at the screwdriver from above", objects: [screwdriver], category: paraphrase}
   - {text: "take the carton to the basket", objects: [box], destination: tray, category: synonym}
+  # ---- the table in other languages (issue 13): a put onto the table top in any language is PLACE_ON table
+  - {text: "put the bottle on the Tisch", objects: [bottle], destination: table, category: non-english}
+  - {text: "put the bottle on the mesa", objects: [bottle], destination: table, category: non-english}
+  - {text: "put the bottle on the tavolo", objects: [bottle], destination: table, category: non-english}
+  - {text: "Stell die Schachtel auf den Tisch", objects: [box], destination: table, category: non-english}
+  - {text: "Pon el destornillador en la mesa", objects: [screwdriver], destination: table, category: non-english}
+  - {text: "Metti la scatola sul tavolo", objects: [box], destination: table, category: non-english}
+  - {text: "Mets la bouteille sur la table", objects: [bottle], destination: table, category: non-english}
+  - {text: "Leg de fles op tafel", objects: [bottle], destination: table, category: non-english}
+  - {text: "Coloca a chave de fenda sobre a mesa", objects: [screwdriver], destination: table, category: non-english}
+  - {text: "把盒子放到桌子上", objects: [box], destination: table, category: non-english}
+  - {text: "Leg den Karton auf den Boden", refuse: true, category: missing}

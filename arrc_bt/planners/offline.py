@@ -55,6 +55,7 @@ from arrc_bt.failures import FailureKind
 from arrc_bt.knowledge import Hit, Lexicon, Mention, find_mentions, load_lexicon, normalise
 from arrc_bt.knowledge.lexicon import has_phrase
 from arrc_bt.plan import ACTIONS, Plan, PlanError, validate
+from arrc_bt.planners import aside
 from arrc_bt.planners.base import Attempt, PlannerError, PlanRequest, PlanResult, ReplanContext
 from arrc_bt.success import instantiate
 from arrc_bt.success.conditions import TABLE
@@ -254,16 +255,37 @@ def _pack_order(roles: Roles, intents: Mapping[str, int], request: PlanRequest) 
     return replace(roles, targets=(*chosen, *rest), doubts=doubts)
 
 
-def _onto_table(roles: Roles, intents: Mapping[str, int]) -> Roles:
-    """A put onto a place whose words name the table ("on the table", "onto the table top") has the table itself
-    as its destination: ``PLACE_ON`` puts the object down on a free spot of it. Other places (the workspace,
-    the floor, the gripper) stay refused."""
+def _onto_table(roles: Roles, intents: Mapping[str, int], lex: Lexicon, instruction: str) -> Roles:
+    """A put onto a place whose words name the table ("on the table", "auf den Tisch", "sul tavolo", "放到桌子上")
+    has the table itself as its destination: ``PLACE_ON`` puts the object down on a free spot of it. The table's
+    words are the lexicon's ``table_words`` of every language; a place read as the destination must contain
+    one, or else a table word follows a destination marker (a contraction such as "sul" has no determiner to
+    make it a place) or comes before a destination particle ("桌子上"). Other places (the workspace, the floor,
+    the gripper) stay refused."""
+    if roles.destination is not None or not set(intents) & {"pick_and_place", "place_on"}:
+        return roles
+    tables = [w.split() for w in lex.all_table_words()]
     place = roles.unknown_destination
-    if roles.destination is not None or not place or not set(intents) & {"pick_and_place", "place_on"}:
-        return roles
-    if TABLE not in normalise(place).split():
-        return roles
+    if place:
+        return _to_table(roles) if any(_has_words(normalise(place).split(), t) for t in tables) else roles
+    words = normalise(instruction).split()
+    skip = {normalise(d) for d in lex.determiners}
+    for t in tables:
+        for i in (i for i in range(len(words) - len(t) + 1) if words[i:i + len(t)] == t):
+            if _marker_before(words, i, lex.destination_markers, skip) or \
+                    _marker_after(words, i + len(t), lex.destination_after):
+                return _to_table(roles)
+    return roles
+
+
+def _to_table(roles: Roles) -> Roles:
     return replace(roles, destination=TABLE, unknown_destination=None)
+
+
+def _has_words(words: Sequence[str], phrase: Sequence[str]) -> bool:
+    """Whether ``phrase`` occurs in ``words`` as consecutive whole words."""
+    n = len(phrase)
+    return any(list(words[i:i + n]) == list(phrase) for i in range(len(words) - n + 1))
 
 
 def _has_cue(instruction: str, cues: Iterable[str]) -> list[str]:
@@ -434,7 +456,7 @@ class OfflinePlanner:
             roles = self._only_candidate(roles, request)       # "pick it up": the one movable object in view
         roles = self._everything(roles, request)
         roles = _pack_order(roles, intents, request)
-        roles = _onto_table(roles, intents)
+        roles = _onto_table(roles, intents, lex, request.instruction)
         task, roles = self._task(roles, intents, request)
         self._check_present(roles, request)
         self._check_reachable(roles, request.world)
@@ -729,11 +751,15 @@ class OfflinePlanner:
         if len(targets) <= 1 or not _repeatable(template):
             out = [fill(s, targets[0] if targets else None) for s in template]
             return [s for s in out if s is not None]
-        # Repeat the template per target: one trailing GO_HOME, and the opening OPEN_GRIPPER only once.
+        # Repeat the template per target, the opening OPEN_GRIPPER only once. Its GO_HOME goes between the
+        # objects too with offline.home_between_objects: each pick then starts where the scans are laid out
+        # from, the wrist unwound (after a placement J6 can sit near its limit, and the next sweep's views or
+        # the next carry were refused there); else only at the end.
+        between = cfg.planning.offline.home_between_objects
         out: list[dict[str, Any]] = []
         for n, t in enumerate(targets):
             for j, s in enumerate(template):
-                if s["action"] == "GO_HOME" and n < len(targets) - 1:
+                if s["action"] == "GO_HOME" and n < len(targets) - 1 and not between:
                     continue
                 if n > 0 and j == 0 and s["action"] == "OPEN_GRIPPER":
                     continue
@@ -833,6 +859,10 @@ class OfflinePlanner:
         cfg = request.config
         kind = self.failure_class(failure)
         where = "" if failure.step_index is None else f" at step {failure.step_index + 1} ({failure.action})"
+        if kind is None and failure.kind == FailureKind.REFUSED:
+            aside_plan = self._move_aside(request, failure, where, t0)
+            if aside_plan is not None:
+                return aside_plan
         if kind is None:
             named = f" ({failure.kind})" if failure.kind else ""
             raise PlannerError(f"no recovery for this failure{named}{where}: {failure.reason}")
@@ -844,7 +874,8 @@ class OfflinePlanner:
         label = failure.target or steps[idx]["params"].get("target") or self._label_in(failure.reason, request)
         if kind == FailureKind.SLIP:             # what slipped is what was grasped, not the step's destination
             label = _grasped_before(steps, idx) or self._label_in(failure.reason, request) or label
-        if failure.attempt > allowed:
+        # A replan that moved something aside is no attempt at this recovery: it does not use up its allowance.
+        if failure.attempt - len(aside.moved_so_far(base.reasoning)) > allowed:
             what, default = _GIVE_UP[kind]
             raise PlannerError(f"giving up: {what.format(label=label or default)} after {failure.attempt - 1} "
                                f"recovery attempt(s){where}: {failure.reason}")
@@ -858,6 +889,78 @@ class OfflinePlanner:
         doc: dict[str, Any] = {"goal": base.goal, "reasoning": " | ".join(notes), "steps": new}
         if base.success:
             doc["success"] = [dict(c) for c in base.success]
+        return self._finish(doc, request, notes, t0)
+
+    def _move_aside(self, request: PlanRequest, failure: ReplanContext, where: str, t0: float) -> Plan | None:
+        """A collision refusal that names a tagged, graspable bystander: move it onto the table out of the way,
+        then try the blocked part of the plan again (:mod:`arrc_bt.planners.aside`). None when the refusal names
+        no object; a PlannerError saying why when the object named cannot be moved."""
+        named = aside.blockers(failure.reason)
+        if not named or failure.plan is None or failure.step_index is None:
+            return None
+        cfg, base = request.config, failure.plan
+        steps = [{"action": s.action, "params": dict(s.params)} for s in base.steps]
+        idx = failure.step_index
+        if not 0 <= idx < len(steps):
+            return None
+        world = failure.world or request.world
+        moved = aside.moved_so_far(base.reasoning)
+        whys = {x: aside.why_not(x, steps, world, _catalogue(cfg), cfg, moved) for x in named}
+        label = next((x for x in named if whys[x] is None), None)          # the first that can be moved
+        if label is None:
+            why = "; ".join(f"the {x} is in the way, and it cannot be moved aside: {whys[x]}" for x in named)
+            raise PlannerError(f"no recovery for this failure ({failure.kind}){where}: {failure.reason}; {why}")
+        held = aside.held_at(steps, idx, request.held)
+        away = steps[idx]["params"].get("target") or held
+        start = aside.restart_at(steps, idx, held)
+        # Its look is too old by the time it is approached when something is put down first (the approach wants
+        # one a few seconds old), or already stale: a search for it first.
+        stale = bool(held) or bool(next((r.get("stale") for r in world if r.get("label") == label), False))
+        sub = [*(aside.put_down(held, away) if held else []), *aside.pick(label, stale),
+               *aside.put_down(label, away)]
+        if held and start < 0:                      # held from the plan's start: pick it up again first
+            resume = [*aside.pick(held, True), *steps[idx:]]
+        elif held:
+            resume = [{"action": "OPEN_GRIPPER", "params": {}}, {"action": "SCAN_AREA", "params": {"target": held}},
+                      *steps[start:]]
+        elif steps[start]["action"] == "APPROACH_OBJECT":
+            # A fresh search first: the map still shows the moved object where it stood (a new scan's looks
+            # replace what the earlier ones saw), and the target may have been nudged.
+            resume = [{"action": "OPEN_GRIPPER", "params": {}},
+                      {"action": "SCAN_AREA", "params": {"target": steps[start]["params"]["target"]}}, *steps[start:]]
+        else:
+            resume = steps[start:]
+        hits = list(request.knowledge_hits)
+        if request.use_rag and self.retriever is not None:
+            try:
+                hits += self.retriever.retrieve(f"pick up the {label} and put it on the table", world,
+                                                k=cfg.planning.retrieval.recovery_k)
+            except Exception as exc:       # retrieval trouble must not hide the failure being handled
+                raise PlannerError(f"could not retrieve knowledge to move the {label} aside: {exc}") from exc
+        filled, provenance = self._fill(sub, hits, f"pick up the {label} and put it on the table", (label,), TABLE,
+                                        replace(request, held=held))
+        off = cfg.planning.offline
+        notes = [f"{aside.MOVED_NOTE} {', '.join([*moved, label])}",         # first: the reasoning may be cut short
+                 f"replan {failure.attempt} after 'refused'{where}: {failure.reason}",
+                 f"recovery: move the {label} aside (it is in the way; not a target, not a destination): onto the "
+                 f"table, placement.aside_clearance_mm from the {away or 'blocked move'} and from what the plan "
+                 f"still needs, then "
+                 + (f"put the {held} down first and pick it up again, " if held else "")
+                 + f"retry from the {steps[start if start >= 0 else idx]['action']} "
+                 f"(config/planning.yaml offline.move_aside, {len(moved) + 1} of offline.move_aside_max "
+                 f"{off.move_aside_max})"]
+        if provenance:
+            notes.append("params: " + "; ".join(provenance))
+        new = self._fit_budget([*filled, *[{"action": s["action"], "params": dict(s["params"])} for s in resume]],
+                               cfg, notes)
+        if len(new) > cfg.robot.defaults.max_plan_steps:
+            raise PlannerError(f"no recovery for this failure ({failure.kind}){where}: {failure.reason}; moving the "
+                               f"{label} aside needs {len(new)} steps, more than defaults.max_plan_steps "
+                               f"{cfg.robot.defaults.max_plan_steps}")
+        doc: dict[str, Any] = {"goal": base.goal, "reasoning": " | ".join(notes)[:4000], "steps": new}
+        success = [dict(c) for c in base.success] if base.success else _derived_success(base)
+        if success:
+            doc["success"] = success
         return self._finish(doc, request, notes, t0)
 
     def _rescan(self, steps: list[dict[str, Any]], idx: int, label: str | None,
@@ -1040,6 +1143,17 @@ def _release_width(held: str, cfg: Config) -> tuple[float, str] | None:
     margin = manipulation(cfg).placement.release_margin_mm
     return min(width, float(cfg.gripper.stroke_mm[1])), \
         f"release: the {held}'s width plus placement.release_margin_mm {margin:g} a side"
+
+
+def _derived_success(plan: Plan) -> list[dict[str, Any]]:
+    """The success the failed plan's steps implied (a plan with no declaration): a replan that moves something
+    aside keeps the task's conditions, not its own put-downs."""
+    from arrc_bt.success import derive
+
+    try:
+        return derive(plan)
+    except ValueError:
+        return []
 
 
 def _grasped_before(steps: Sequence[Mapping[str, Any]], idx: int) -> str | None:
