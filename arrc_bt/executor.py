@@ -594,8 +594,10 @@ class CellExecutor:
             if est is not None and label in self.objects and self.objects[label].tag is not None:
                 poses[label] = self.object_pose(label, est)
         picked = self.state.target(held).pose if held else None
+        vacated = self.vacated_places(held)
         hm = self.world.height_map
         key = (tuple(sorted(contact)), held, None if picked is None else picked.tobytes(),
+               tuple((label, T.tobytes()) for label, T in vacated.items()),
                tuple((label, T.tobytes()) for label, T in sorted(poses.items(), key=lambda kv: kv[0])),
                None if hm is None else (id(hm), hm.frames, hm.scans))
         if self._obstacles_cache is not None and self._obstacles_cache[0] == key:
@@ -609,8 +611,21 @@ class CellExecutor:
                 world.add_object(label, self._as_seen(label), T, solid=label not in contact)
         if held and picked is not None and held in self.objects:
             world.add_object(held, self._as_seen(held), picked, solid=False)   # its old place is no obstacle
+        for label, T in vacated.items():
+            world.add_object(label, self._as_seen(label), T, solid=False)
         self._obstacles_cache = (key, world)
         return world
+
+    def vacated_places(self, held: str | None) -> dict[str, np.ndarray]:
+        """Where the objects this run put down elsewhere were picked from: the map's depth there is theirs from
+        before, and nothing else can have moved in without a tag (the arm moves only tagged objects)."""
+        out = {}
+        for label in sorted(self.placed):
+            T = self.state.target(label).pose
+            if label != held and label in self.objects and T is not None and \
+                    np.linalg.norm(T[:2, 3] - self.placed[label][:2, 3]) > 1.0:
+                out[label] = T
+        return out
 
     def height_map(self) -> Any:
         """The run's height map (:class:`arrc_bt.height_map.HeightMap`, kept on the world model), made when first
