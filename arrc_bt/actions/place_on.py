@@ -475,12 +475,7 @@ def on_face(ex: CellExecutor, held: ObjectSpec, dest: str, T_dest: np.ndarray, o
                        s.gap_mm, fingers)
     ex.context.events.emit("place_free_space", target=dest, occupants=[o.label for o in occupants],
                            clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
-    poses = []
-    for sp in spots:
-        T = kin.down_pose((0.0, 0.0, here[2, 3]), math.degrees(sp.yaw))
-        T[:2, 3] = T_dest[:2, 3] + R_dest @ sp.xy - _tcp_xy(sp.yaw) @ centre
-        poses.append(T)
-    return poses
+    return _spot_poses(spots, here, T_dest, R_dest, centre)
 
 
 def _seen_in_depth(ex: CellExecutor, spec: ObjectSpec, T_dest: np.ndarray,
@@ -558,12 +553,7 @@ def beside(ex: CellExecutor, held: ObjectSpec, dest: ObjectSpec, T_dest: np.ndar
              if sp.clearance_mm >= s.gap_mm]
     ex.context.events.emit("place_free_space", occupants=[o.label for o in occupants],
                            clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
-    poses = []
-    for sp in spots:
-        T = kin.down_pose((0.0, 0.0, here[2, 3]), math.degrees(sp.yaw))
-        T[:2, 3] = T_dest[:2, 3] + R_dest @ sp.xy - _tcp_xy(sp.yaw) @ centre
-        poses.append(T)
-    return poses
+    return _spot_poses(spots, here, T_dest, R_dest, centre)
 
 
 def fit_in(current: np.ndarray, held: ObjectSpec, T_dest: np.ndarray, dest: ObjectSpec,
@@ -626,3 +616,15 @@ ACTION = ActionDef(
            away_from=target("onto the table only: an object (and the rest of the plan's) to keep clear of, "
                             "placement.aside_clearance_mm away: moving a blocker aside", required=False)),
     place_on, success=_placed)
+
+
+def _spot_poses(spots: list[Any], here: np.ndarray, T_dest: np.ndarray, R_dest: np.ndarray,
+                centre: np.ndarray) -> list[np.ndarray]:
+    """The TCP poses (at the current height) that put the placement box's centre on each free spot of a face or
+    a container's floor, in the destination's frame."""
+    poses = []
+    for sp in spots:
+        T = kin.down_pose((0.0, 0.0, here[2, 3]), math.degrees(sp.yaw))
+        T[:2, 3] = T_dest[:2, 3] + R_dest @ sp.xy - _tcp_xy(sp.yaw) @ centre
+        poses.append(T)
+    return poses
