@@ -47,6 +47,15 @@ pick-place:
     - {action: RETREAT_Z, params: {distance_mm: 100, timeout_sec: 20}}
     - {action: GO_HOME, params: {timeout_sec: 40}}
   success: [{placed: {object: $target, "on": $destination}}]
+pick-place-library:
+  description: pick an object only the library family makes a target of (the tea box added through data alone, the tagged clutter) and place it in the container
+  instruction: "pick up the {target} and place it on the {destination}"
+  scene: family_library
+  targets: [tea_box, cube, can, block]
+  destination: container
+  measures: [scan, pick_place]
+  scripted: *pick_place
+  success: [{placed: {object: $target, "on": $destination}}]
 occluded:
   description: the paper's adaptive case, the target's tag hidden from the top-down sweep
   instruction: "pick up the {target} and place it on the {destination}"
