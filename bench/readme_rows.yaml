@@ -16,5 +16,5 @@
   figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
   reproduce: '`examples/03_add_an_action.py`'
 - what: the test suite
-  figure: '1,027 tests: 1,015 on both cores in 3 min 48 s, then the 12 of the real-time emulated cell alone in 2 min 55 s (both beside a two-worker eval; a fresh clone took 14 min 38 s with the install, beside the same eval)'
+  figure: '1,027 tests: 1,015 on both cores in 4 min 20 s, then the 12 of the real-time emulated cell alone in 2 min 49 s (fresh clone, 10 min 9 s with the install)'
   reproduce: '`make test`'
