@@ -50,9 +50,10 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         after = ex.require(label)
         drift = float(np.linalg.norm(after.position[:2] - est.position[:2]))
         if drift <= d.approach_tolerance_mm:
-            shift = float(np.linalg.norm(ex.grasp_pose(label, after)[:2, 3] - goal[:2, 3]))
+            grasp = ex.grasp_pose(label, after)
+            shift = float(np.linalg.norm(grasp[:2, 3] - goal[:2, 3]))
             if shift <= d.approach_tolerance_mm or attempt == d.approach_attempts - 1:
-                _keep(ex, label, after)
+                _keep(ex, label, after, grasp)
                 return
             # the look from the hover mapped a neighbour the scan did not: the grasp moved, so hover over it
             ex.context.events.emit("approach_regrasp", target=label, shift_mm=round(shift, 1), attempt=attempt + 1)
@@ -174,9 +175,9 @@ def _look(ex: CellExecutor, label: str) -> Any:
     return seen
 
 
-def _keep(ex: CellExecutor, label: str, est: ObjectEstimate) -> None:
+def _keep(ex: CellExecutor, label: str, est: ObjectEstimate, grasp: np.ndarray | None = None) -> None:
     state = ex.state.target(label)
-    state.grasp = ex.grasp_pose(label, est)
+    state.grasp = ex.grasp_pose(label, est) if grasp is None else grasp
     state.pose = ex.object_pose(label, est)
 
 
