@@ -34,10 +34,22 @@ class CoverageSettings:
     enough_fraction: float
     extra_views: int
     edge_pad_mm: float
+    max_extra_views: int = 4                  # views the arc scan adds (oblique ones under overhangs included)
+    min_new_cells: int = 3                    # a view adding fewer cells than this adds nothing
+    surface_mm: float = 40.0                  # a surface seen from above only may be this thin (choosing views)
+    oblique_elevations_deg: tuple[float, ...] = (40.0, 55.0)
+    oblique_distances_mm: tuple[float, ...] = (320.0, 420.0)
+    oblique_azimuth_step_deg: float = 30.0
 
     def check(self) -> list[tuple[str, str]]:
-        problems = _positive(self, "cell_mm", "max_range_mm", "max_tilt_deg")
-        problems += _non_negative(self, "border_px", "extra_views", "edge_pad_mm")
+        problems = _positive(self, "cell_mm", "max_range_mm", "max_tilt_deg", "surface_mm",
+                             "oblique_azimuth_step_deg")
+        problems += _non_negative(self, "border_px", "extra_views", "edge_pad_mm", "max_extra_views",
+                                  "min_new_cells")
+        if any(not 0 < e < 90 for e in self.oblique_elevations_deg):
+            problems.append(("oblique_elevations_deg", f"each must be in (0, 90), got {self.oblique_elevations_deg}"))
+        if any(d <= 0 for d in self.oblique_distances_mm):
+            problems.append(("oblique_distances_mm", f"each must be > 0, got {self.oblique_distances_mm}"))
         if not 0 < self.enough_fraction <= 1:
             problems.append(("enough_fraction", f"must be in (0, 1], got {self.enough_fraction}"))
         return problems
@@ -61,10 +73,15 @@ class GraspSettings:
     regrasp_attempts: int
     doubt_width_mm: float
     regrasp_speed_mm_s: float
+    pitch_deg: tuple[float, ...] = (0.0,)
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "min_pad_overlap_mm", "grasp_depth_mm", "yaw_step_deg", "axial_step_mm",
                              "doubt_width_mm", "regrasp_speed_mm_s")
+        if not self.pitch_deg or self.pitch_deg[0] != 0 or any(not 0 <= p < 60 for p in self.pitch_deg) \
+                or list(self.pitch_deg) != sorted(set(self.pitch_deg)):
+            problems.append(("pitch_deg", "must start at 0 and rise, each in [0, 60) deg (0: top-down), got "
+                                          f"{list(self.pitch_deg)}"))
         problems += _non_negative(self, "descent_clearance_mm", "yaw_uncertainty_deg", "position_uncertainty_mm",
                                   "max_squeeze_fraction", "regrasp_yaw_deg", "regrasp_offset_mm", "regrasp_attempts")
         if self.high_overlap_mm < self.min_pad_overlap_mm:
@@ -78,7 +95,7 @@ class PlacementSettings:
     """Free-space placement: the grid, the gap kept to what is there, the support a stack needs, and how far
     past the held width each jaw opens at the release (:func:`arrc_bt.placement.release_opening_mm`), how far
     from where it was picked a placement on the table may go, how many reachable placements have their lowering
-    checked, and how far an object moved aside keeps from the objects of the move it blocked."""
+    checked, and how long a release that stops short waits before it tries the full stroke."""
 
     cell_mm: float
     gap_mm: float
@@ -86,12 +103,12 @@ class PlacementSettings:
     release_margin_mm: float
     table_window_mm: float
     lowering_checks: int
-    aside_clearance_mm: float
     release_settle_s: float
+    spread_spots: int = 3
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "cell_mm", "release_margin_mm", "table_window_mm", "lowering_checks",
-                             "aside_clearance_mm", "release_settle_s") + _non_negative(self, "gap_mm")
+                             "release_settle_s") + _non_negative(self, "gap_mm", "spread_spots")
         if not 0 < self.stack_support_fraction <= 1:
             problems.append(("stack_support_fraction", f"must be in (0, 1], got {self.stack_support_fraction}"))
         return problems
@@ -124,11 +141,12 @@ class CollisionSettings:
     link_radius_mm: float
     start_contact_slack_mm: float
     contact_pad_mm: float
+    separating_depth_mm: float
 
     def check(self) -> list[tuple[str, str]]:
         problems = _positive(self, "surface_step_mm", "path_step_mm", "max_samples")
         return problems + _non_negative(self, "margin_mm", "link_radius_mm", "start_contact_slack_mm",
-                                        "contact_pad_mm")
+                                        "contact_pad_mm", "separating_depth_mm")
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,14 @@ coverage:
   enough_fraction: 0.97               # this much of the reachable table seen counts as "the whole table"
   extra_views: 6                      # top-down views added at the sweep height until the table is covered
   edge_pad_mm: 30.0                   # extra views keep their camera centre this far inside the workspace x/y
+  # after the arc scan's fixed views, while something the plan needs is unseen: views (oblique ones aimed under
+  # overhangs at the cells no look has had a clear line to, and top-down ones) each adding the most cells
+  max_extra_views: 4
+  min_new_cells: 3                    # a view that would add fewer cells than this adds nothing: the search stops
+  surface_mm: 40.0                    # choosing views, a surface seen only from above may be this thin (a plate)
+  oblique_elevations_deg: [40.0, 55.0]   # oblique views look at hidden cells from this high above the table ...
+  oblique_distances_mm: [320.0, 420.0]   # ... from this far away (nearer: under a plate from the robot's side), ...
+  oblique_azimuth_step_deg: 30.0      # ... from every this many degrees round them
 
 # Grasps from geometry: how a top-down grasp is chosen from an object's parts and its observed pose.
 grasping:
@@ -31,6 +39,8 @@ grasping:
   regrasp_attempts: 1                 # regrasps of a failed or doubtful close before the planner is asked
   doubt_width_mm: 8.0                 # held, but the jaws this far from the object's width: a doubtful grasp
   regrasp_speed_mm_s: 30.0            # the regrasp's descent speed
+  pitch_deg: [0.0, 20.0, 35.0]        # tool tilts tried in turn, about the jaw axis (0: top-down), each only when
+                                      # every grasp at the tilts before it is blocked (beside a shelf's plate)
 
 # Placement that knows what is there: free space in a container or on a surface.
 placement:
@@ -45,9 +55,11 @@ placement:
   # within all of it (mm, a square's half size around the pick).
   table_window_mm: 300.0
   lowering_checks: 6                  # at most this many reachable placements get their lowering checked
-  # An object moved aside (PLACE_ON table with away_from) keeps at least this far from the objects of the move it
-  # blocked (footprint to footprint, mm): the fingers, body and camera housing then pass between them.
-  aside_clearance_mm: 100.0
+  # Into a container: beside the best free spot of each yaw, this many more spread over its free space. A spot
+  # whose column the tool does not clear (the gripper body under a shelf's plate) is passed over for the next.
+  spread_spots: 3
+  # An object moved aside (PLACE_ON table with away_from) keeps from the objects of the move it blocked as far as
+  # the fingers, body or camera housing reach when they come down to its top there (the gripper's geometry).
   # A release whose jaws stay short of the opening (a finger wedged) waits this long (s) before it is tried once
   # at the full stroke; still short, OPEN_GRIPPER fails: the object is still in the hand.
   release_settle_s: 0.5
@@ -75,6 +87,11 @@ collision:
   link_radius_mm: 48.0                # the wrist and forearm as tubes this thick (the twin's wrist link radius)
   start_contact_slack_mm: 1.0         # a move that starts touching something may leave it, never press deeper than this
   contact_pad_mm: 12.0                # around an object the step means to touch (grasped, placed on), the map is not an obstacle
+  # Two tagged estimates that already overlap where the move starts (each pose a few mm off: the held bottle and
+  # the screwdriver beside it) may be moved apart: the contact's points may go as deep as it was, never deeper,
+  # and no other point may come to touch it. Only for a start depth up to this (mm, about twice a tag pose's
+  # error); a deeper overlap keeps the point-by-point rule above.
+  separating_depth_mm: 8.0
 
 # Recovering from a refusal (docs/ROBUSTNESS.md): what the approach and the descent try before they refuse. The
 # jaws are set to the grasp's pre-grasp opening (what the fingers must pass outside, grasping above, plus
