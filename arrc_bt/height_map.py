@@ -443,6 +443,66 @@ class HeightMap:
         """Per cell, the top of what stands on the table: the base below a seen gap, else the top (NaN unknown)."""
         return np.where(np.isfinite(self.over_lo), self.base_top, self.top)
 
+    def sight_blocked(self, eye: Sequence[float], points: np.ndarray, allow_mm: float = 0.0,
+                      surface_mm: float | None = None) -> np.ndarray:
+        """Per point (N, 3): whether what the map knows stands between the camera at ``eye`` and it.
+
+        Each segment is sampled half a cell apart where it is below the highest known top. A sample is blocked
+        in a known column over ``[table, top]``, or, where a gap was seen under an overhang, over ``[table,
+        base_top]`` and ``[over_lo, top]``; unknown columns block nothing, nor does a solid topping out within
+        ``allow_mm`` of the point's own height (the point's own object tops out at it, within the depth's noise).
+        With ``surface_mm`` a column with no seen gap counts solid only that far below its top: what a view
+        *might* see under a surface seen from above only (a plate), for choosing views; counting what a view saw
+        uses the default (solid). (Read-only query: :mod:`arrc_bt.coverage`.)
+        """
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        out = np.zeros(len(p), dtype=bool)
+        if len(p) == 0 or not self.known.any():
+            return out
+        e = np.asarray(eye, dtype=float)
+        z_max = float(np.nanmax(np.where(self.known, self.top, -np.inf)))
+        d = e - p
+        rise = np.where(np.abs(d[:, 2]) < 1e-9, 1e-9, d[:, 2])
+        t_max = np.where(d[:, 2] > 0, np.clip((z_max - p[:, 2]) / rise, 0.0, 1.0), 1.0)
+        t_max = np.where(p[:, 2] > z_max, 0.0, t_max)
+        reach = np.linalg.norm(d, axis=1) * t_max
+        k = int(min(max(1.0, math.ceil(2.0 * float(reach.max()) / self.cell_mm)), 2000))
+        t = t_max[:, None] * (np.arange(k + 1) / k)[None, :]                  # (N, k + 1), from the point
+        xyz = p[:, None, :] + t[..., None] * d[:, None, :]
+        ix, iy, inside = self._index(xyz[..., :2].reshape(-1, 2))
+        ix, iy = np.clip(ix, 0, self.shape[0] - 1), np.clip(iy, 0, self.shape[1] - 1)
+        z = xyz[..., 2].reshape(-1)
+        own = np.repeat(p[:, 2], k + 1) + allow_mm                              # solids must rise above this
+        known = inside & self.known[ix, iy]
+        top = np.nan_to_num(self.top[ix, iy], nan=-np.inf)
+        under = self.over_lo[ix, iy]
+        gap = np.isfinite(under)
+        low = np.where(gap, under, self.table_z - 1.0)
+        if surface_mm is not None:
+            low = np.where(gap, low, np.fmin(top - surface_mm, self._run_bottom()[ix, iy]))
+        base = self.base_top[ix, iy]
+        upper = (top > own) & (z < top) & (z > low)
+        lower = gap & (base > own) & (z < base)
+        return (known & (upper | lower)).reshape(len(p), k + 1).any(axis=1)
+
+    def _run_bottom(self) -> np.ndarray:
+        """Per cell, the bottom of the lowest occupied voxel joined to the top by occupied or unseen voxels: how
+        far down a surface is known solid (a wall seen from the side, not a plate seen from above); NaN where
+        nothing is occupied. Cached per frame."""
+        key = (self.frames, self.scans)
+        cache = getattr(self, "_run_cache", None)
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        seen = self._vox_epoch > 0
+        occ, free = self._occ & seen, seen & ~self._occ
+        k = np.arange(self.nz)
+        k_top = np.where(occ.any(axis=2), np.max(np.where(occ, k, -1), axis=2), -1)
+        k_free = np.max(np.where(free & (k < k_top[..., None]), k, -1), axis=2)
+        k_low = np.min(np.where(occ & (k > k_free[..., None]), k, self.nz), axis=2)
+        out = np.where(k_top >= 0, self._z0 + k_low * self.cell_mm, np.nan)
+        self._run_cache = (key, out)
+        return out
+
     def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
         """x and y of every cell centre, each of the grid's shape."""
         xs = self.origin_xy[0] + self.cell_mm * np.arange(self.shape[0])
