@@ -1,21 +1,41 @@
 """Scenes as data: ``config/scenes/NAME.yaml`` says which objects stand where, or how to draw them at random.
 
-A scene has ``fixed`` placements (object, xy, yaw, rest pose) and, optionally, ``random`` placements (an
-object drawn in a region with a yaw range and one of a list of rest poses) and ``clutter`` (a count range of
-objects drawn from a pool). A rest pose other than ``upright`` is one of the object's ``objects.yaml: rests``:
-the object lies turned so, with that rest pose's tag facing up. A seed
-fixes every random choice: the same scene and seed give the same layout, on any machine, because the
-layout is computed here from a numpy ``Generator`` before any physics runs.
+A scene has ``fixed`` placements (object, xy, yaw, rest pose) and, optionally, ``groups`` (rigid arrangements
+drawn as one), ``random`` placements (an object drawn in a region with a yaw range and one of a list of rest
+poses) and ``clutter`` (a count range of objects drawn from a pool). A rest pose other than ``upright`` is one
+of the object's ``objects.yaml: rests``: the object lies turned so, with that rest pose's tag facing up.
+
+A group keeps a geometry that matters (a screwdriver's tagged butt under a shelf's plate, its handle out of
+the open side) while the whole arrangement moves: its ``members`` are placed by ``xy_mm`` and ``yaw_deg``
+*relative to the group's frame*, and the frame's origin is drawn in ``region`` (default the scene's) with its
+yaw in ``yaw_deg``. A member may carry ``jitter``, drawn per layout in the member's own frame: ``along_mm``
+slides it along its x axis, ``across_mm`` along its y axis, ``yaw_deg`` turns it about its origin::
+
+    groups:
+      - name: nook
+        region: {x_mm: [420, 520], y_mm: [-60, 60]}
+        yaw_deg: [15, 165]
+        members:
+          - {object: shelf, xy_mm: [0, 0]}
+          - {object: screwdriver, xy_mm: [0, 98], yaw_deg: 90, jitter: {along_mm: [0, 20], yaw_deg: [-4, 4]}}
+
+Members may touch or nest (part by part in 3D: a handle under a plate) but not overlap, at their nominal poses
+and at every extreme of their jitter (checked at load); against everything else a member keeps ``min_gap_mm``.
+
+A seed fixes every random choice: the same scene and seed give the same layout, on any machine, because the
+layout is computed here from a numpy ``Generator`` before any physics runs. Groups are drawn after the fixed
+placements and before the random ones (so the largest things find room first).
 
 Checks at load (file and key in the error): unknown keys and objects, fixed objects overlapping one another
-or hanging off the table, regions outside the table, grasp points below the workspace floor or outside its
-x/y range, a clutter pool smaller than the count. Random draws that cannot be placed without overlap fail
-with the scene, seed and object.
+or hanging off the table, group members overlapping one another, regions outside the table, grasp points below
+the workspace floor or outside its x/y range, a clutter pool smaller than the count. Random draws that cannot
+be placed without overlap fail with the scene, seed and object (or group).
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +82,64 @@ class RandomPlacement:
         return [] if self.rests else [("rests", "name at least one rest pose (upright, or one of the object's)")]
 
 
+def _range_problems(**ranges: tuple[float, float]) -> list[tuple[str, str]]:
+    return [(k, f"min {lo} > max {hi}") for k, (lo, hi) in ranges.items() if lo > hi]
+
+
+@dataclass(frozen=True)
+class Jitter:
+    """How a group member varies per layout, in its own frame: slid ``along_mm`` its x axis and ``across_mm``
+    its y axis, turned ``yaw_deg`` about its origin (each drawn uniformly from its range)."""
+
+    along_mm: tuple[float, float] = (0.0, 0.0)
+    across_mm: tuple[float, float] = (0.0, 0.0)
+    yaw_deg: tuple[float, float] = (0.0, 0.0)
+
+    def check(self) -> list[tuple[str, str]]:
+        return _range_problems(along_mm=self.along_mm, across_mm=self.across_mm, yaw_deg=self.yaw_deg)
+
+    def extremes(self) -> list[tuple[float, float, float]]:
+        """Every corner of the jitter box (along, across, yaw): where a member is checked against its group."""
+        return sorted(set(itertools.product(self.along_mm, self.across_mm, self.yaw_deg)))
+
+    def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
+        return (float(rng.uniform(*self.along_mm)), float(rng.uniform(*self.across_mm)),
+                float(rng.uniform(*self.yaw_deg)))
+
+
+NO_JITTER = Jitter()
+
+
+@dataclass(frozen=True)
+class GroupMember:
+    """An object of a group, at a pose in the group's frame (mm, degrees), optionally jittered."""
+
+    object: str
+    xy_mm: tuple[float, float] = (0.0, 0.0)
+    yaw_deg: float = 0.0
+    rest: str = UPRIGHT
+    jitter: Jitter | None = None
+
+
+@dataclass(frozen=True)
+class Group:
+    """Objects kept in one arrangement (``members``, relative poses) whose frame is drawn as one: origin in
+    ``region`` (default the scene's), yaw in ``yaw_deg``. ``name`` is for messages."""
+
+    members: tuple[GroupMember, ...]
+    name: str = ""
+    region: Region | None = None
+    yaw_deg: tuple[float, float] = (-180.0, 180.0)
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = _range_problems(yaw_deg=self.yaw_deg)
+        return problems + ([] if self.members else [("members", "a group needs at least one member")])
+
+    def title(self, index: int) -> str:
+        labels = ", ".join(m.object for m in self.members)
+        return f"group {self.name or index!r} ({labels})"
+
+
 @dataclass(frozen=True)
 class Clutter:
     """Between ``count[0]`` and ``count[1]`` distinct objects drawn from ``pool``, at random poses."""
@@ -85,6 +163,7 @@ class Clutter:
 class SceneSpec:
     description: str = ""
     fixed: tuple[Placement, ...] = ()
+    groups: tuple[Group, ...] = ()
     random: tuple[RandomPlacement, ...] = ()
     clutter: Clutter | None = None
     region: Region | None = None
@@ -97,11 +176,12 @@ class SceneSpec:
             problems.append(("min_gap_mm", f"must be >= 0, got {self.min_gap_mm}"))
         if self.max_tries < 1:
             problems.append(("max_tries", f"must be >= 1, got {self.max_tries}"))
-        needs_region = [i for i, r in enumerate(self.random) if r.region is None]
+        needs_region = [r for r in (*self.random, *self.groups) if r.region is None]
         if self.region is None and (needs_region or (self.clutter is not None and self.clutter.region is None)):
-            problems.append(("region", "random placements without their own region need the scene's region"))
-        if not (self.fixed or self.random or self.clutter):
-            problems.append(("", "a scene needs at least one of fixed, random, clutter"))
+            problems.append(("region", "random placements and groups without their own region need the "
+                                       "scene's region"))
+        if not (self.fixed or self.groups or self.random or self.clutter):
+            problems.append(("", "a scene needs at least one of fixed, groups, random, clutter"))
         return problems
 
 
@@ -265,6 +345,18 @@ def load_scene_spec(path: str | Path, library: ObjectLibrary, config: Config) ->
         p = _placed(library, fx.object, tuple(fx.xy_mm), fx.yaw_deg, fx.rest)
         problems += _placement_problems(key, p, placed, library, config)
         placed.append((key, p))
+    for i, group in enumerate(spec.groups):
+        key = f"groups[{i}]"
+        region_ok(f"{key}.region", group.region)
+        members_ok = True
+        for j, m in enumerate(group.members):
+            mkey = f"{key}.members[{j}]"
+            if not known(f"{mkey}.object", m.object) or not rests_ok(f"{mkey}.rest", m.object, (m.rest,)):
+                members_ok = False
+                continue
+            once(f"{mkey}.object", m.object)
+        if members_ok:
+            problems += _group_problems(key, group, library)
     for i, rp in enumerate(spec.random):
         key = f"random[{i}]"
         if known(f"{key}.object", rp.object):
@@ -291,6 +383,26 @@ def _region_problems(key: str, region: Region | None, library: ObjectLibrary) ->
             return [(key, f"region corner {list(corner)} is off the table "
                           f"(centre {list(t.center_xy_mm)}, size {list(t.size_mm[:2])})")]
     return []
+
+
+def _group_problems(key: str, group: Group, library: ObjectLibrary) -> list[tuple[str, str]]:
+    """Members may nest but not overlap: each at every extreme of its jitter against the others as declared."""
+    nominal = [_member(library, m, (0.0, 0.0), 0.0, (0.0, 0.0, 0.0)) for m in group.members]
+    problems: list[tuple[str, str]] = []
+    reported: set[tuple[int, int]] = set()
+    for j, m in enumerate(group.members):
+        for jit in (m.jitter or NO_JITTER).extremes():
+            a = _member(library, m, (0.0, 0.0), 0.0, jit)
+            for k, b in enumerate(nominal):
+                pair = (min(j, k), max(j, k))
+                if k == j or pair in reported or (g := clearance_mm(a, b)) >= 0:
+                    continue
+                reported.add(pair)
+                at = "" if jit == (0.0, 0.0, 0.0) else \
+                    f" with jitter along {jit[0]:g} mm, across {jit[1]:g} mm, yaw {jit[2]:g} deg"
+                problems.append((f"{key}.members[{j}]", f"{m.object!r} overlaps {b.label!r} (members[{k}]) "
+                                                        f"by {-g:.1f} mm{at}"))
+    return problems
 
 
 def _placement_problems(key: str, p: PlacedObject, placed: list[tuple[str, PlacedObject]], library: ObjectLibrary,
@@ -349,8 +461,8 @@ def resolve(spec: SceneSpec, library: ObjectLibrary, config: Config, seed: int, 
         if failure is None:
             return Layout(name=name, seed=seed, objects=tuple(placed), library=library)
     assert failure is not None
-    key, obj, region = failure
-    raise ConfigError(path or name, [(key, f"scene {name!r} seed {seed}: could not place {obj!r} without overlap "
+    key, what, region = failure
+    raise ConfigError(path or name, [(key, f"scene {name!r} seed {seed}: could not place {what} without overlap "
                                           f"({spec.max_tries} draws x {RESTARTS} layouts) in region x "
                                           f"{list(region.x_mm)}, y {list(region.y_mm)}; widen it or place fewer")])
 
@@ -369,6 +481,13 @@ def _draw(spec: SceneSpec, library: ObjectLibrary, config: Config, rng: np.rando
         region = c.region or spec.region
         assert region is not None
         todo += [(f"clutter.pool ({nm})", nm, region, c.yaw_deg, (UPRIGHT,)) for nm in names]
+    for i, group in enumerate(spec.groups):
+        region = group.region or spec.region
+        assert region is not None
+        members = _draw_group(spec, group, region, library, config, rng, placed)
+        if members is None:
+            return placed, (f"groups[{i}]", group.title(i), region)
+        placed += members
     for key, obj, region, yaw_range, rests in todo:
         rest = rests[int(rng.integers(len(rests)))] if len(rests) > 1 else rests[0]
         ospec = library[obj].at_rest(rest)
@@ -382,8 +501,37 @@ def _draw(spec: SceneSpec, library: ObjectLibrary, config: Config, rng: np.rando
                 placed.append(cand)
                 break
         else:
-            return placed, (key, obj, region)
+            return placed, (key, repr(obj), region)
     return placed, None
+
+
+def _draw_group(spec: SceneSpec, group: Group, region: Region, library: ObjectLibrary, config: Config,
+                rng: np.random.Generator, placed: list[PlacedObject]) -> list[PlacedObject] | None:
+    """The group's members at one drawn pose of its frame (and of their jitter), or None after max_tries."""
+    for _ in range(spec.max_tries):
+        origin = (float(rng.uniform(*region.x_mm)), float(rng.uniform(*region.y_mm)))
+        yaw = float(rng.uniform(*group.yaw_deg))
+        members = [_member(library, m, origin, yaw, m.jitter.draw(rng) if m.jitter else (0.0, 0.0, 0.0))
+                   for m in group.members]
+        if any(_off_table(m, library) is not None or _reach_problems("", m, library, config) for m in members):
+            continue
+        if any(clearance_mm(a, b) < 0 for a, b in itertools.combinations(members, 2)):
+            continue
+        if all(clearance_mm(m, q, spec.min_gap_mm) >= spec.min_gap_mm for m in members for q in placed):
+            return members
+    return None
+
+
+def _member(library: ObjectLibrary, m: GroupMember, origin: tuple[float, float], group_yaw_deg: float,
+            jitter: tuple[float, float, float]) -> PlacedObject:
+    """A group member in the world: its jitter applied in its own frame, then the group's frame."""
+    along, across, dyaw = jitter
+    c, s = math.cos(math.radians(m.yaw_deg)), math.sin(math.radians(m.yaw_deg))
+    px, py = m.xy_mm[0] + c * along - s * across, m.xy_mm[1] + s * along + c * across
+    c, s = math.cos(math.radians(group_yaw_deg)), math.sin(math.radians(group_yaw_deg))
+    xy = (origin[0] + c * px - s * py, origin[1] + s * px + c * py)
+    yaw = (group_yaw_deg + m.yaw_deg + dyaw + 180.0) % 360.0 - 180.0
+    return _placed(library, m.object, xy, yaw, m.rest)
 
 
 def _placed(library: ObjectLibrary, name: str, xy: tuple[float, float], yaw: float, rest: str) -> PlacedObject:

@@ -156,3 +156,36 @@ class GroundTruth:
                 "in_tray": bool(len(trays) == 1 and self.in_tray(label)) if b.spec.container is None else None,
             })
         return rows
+
+    def tag_visible_from(self, label: str, cameras_mm: np.ndarray, max_incidence_deg: float = 70.0) -> list[bool]:
+        """For each camera centre (N, 3 mm): could a camera there read ``label``'s tag, by line of sight alone?
+
+        True when the camera is on the tag's front side, at most ``max_incidence_deg`` off its normal, and none
+        of the four rays from the tag's printed corners to the camera centre meets a body on the way
+        (``rayTestBatch``; the robot does not count: a candidate pose is not where the arm now is). The image
+        frame is not checked. Used by the evaluation to say a target was unfindable, never by execution.
+        """
+        T = self.tag_world_pose(label)
+        h = self.spec(label).tag.size_mm / 2.0
+        normal = -T[:3, 2]                                  # the detector's z points into the tag
+        corners = (T @ np.array([[x, y, 0.0, 1.0] for x, y in ((-h, -h), (h, -h), (h, h), (-h, h))]).T).T[:, :3]
+        starts = corners + normal * 1.0                     # off the tag's own face
+        cams = np.asarray(cameras_mm, float).reshape(-1, 3)
+        to_cam = cams - T[:3, 3]
+        facing = to_cam @ normal >= np.linalg.norm(to_cam, axis=1) * math.cos(math.radians(max_incidence_deg))
+        frm = np.repeat(starts[None], len(cams), axis=0).reshape(-1, 3) / 1000.0
+        to = np.repeat(cams, 4, axis=0) / 1000.0
+        clear = np.zeros(len(frm), bool)
+        todo = np.arange(len(frm))
+        for _ in range(4):                                  # rays stopped by the robot go on past it
+            hits = pb.rayTestBatch(frm[todo].tolist(), to[todo].tolist(), physicsClientId=self._c)
+            body = np.array([hit[0] for hit in hits])
+            clear[todo[body == -1]] = True
+            robot = body == self._robot if self._robot is not None else np.zeros(len(todo), bool)
+            if not robot.any():
+                break
+            past = np.array([hit[3] for hit in hits])[robot]
+            direction = to[todo[robot]] - frm[todo[robot]]
+            frm[todo[robot]] = past + direction / np.linalg.norm(direction, axis=1, keepdims=True) * 1e-3
+            todo = todo[robot]
+        return [bool(f and c) for f, c in zip(facing, clear.reshape(-1, 4).all(axis=1))]

@@ -1,6 +1,7 @@
 """Scene families: data in config/scenes/ that draw the container's pose too, yaw over the full circle, clutter
-density, occluders and objects near the reach limits; every draw on the table, clear of its neighbours and
-with its grasp point inside the workspace (no physics: the layouts only)."""
+density, occluders (the paper's occluded case as a rigid group at a random pose) and objects near the reach
+limits; every draw on the table, clear of its neighbours and with its grasp point inside the workspace (no
+physics: the layouts only)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from arrc_bt.scene import clearance_mm, load_layout
 
 CONFIG = load_config()
 WS = CONFIG.robot.limits.workspace_mm
-FAMILIES = ["family_tray_anywhere", "family_reach_edge", "family_shelf_clutter"]
+FAMILIES = ["family_tray_anywhere", "family_reach_edge", "family_shelf_clutter", "family_occluded"]
 SEEDS = range(10)
 
 

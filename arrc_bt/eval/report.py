@@ -62,6 +62,9 @@ def sim_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "safety": _safety(ran),
         "condition_held": sum(bool(r.get("condition_held")) for r in ran),
         "failures": dict(Counter(r.get("failure_kind") or "?" for r in ran if not r["success"])),
+        # of those, the trials whose target no configured view could read (ground truth, trials.target_visible)
+        "failures_target_not_visible": dict(Counter(r.get("failure_kind") or "?" for r in ran
+                                                    if not r["success"] and r.get("target_visible") is False)),
     }
 
 
@@ -204,11 +207,13 @@ def comparison_table(comps: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def failure_table(sim: dict[str, Any]) -> list[str]:
-    lines = ["| task | condition | failure kind | trials |", "|---|---|---|---|"]
+    lines = ["| task | condition | failure kind | trials | of them, target tag in no view's line of sight |",
+             "|---|---|---|---|---|"]
     for key, s in sorted(sim.items()):
         task, cond = key.split("|", 1)
+        hidden = s.get("failures_target_not_visible", {})
         for kind, n in sorted(s["failures"].items(), key=lambda kv: -kv[1]):
-            lines.append(f"| {task} | {cond} | {kind} | {n} |")
+            lines.append(f"| {task} | {cond} | {kind} | {n} | {hidden.get(kind, 0)} |")
     return lines if len(lines) > 2 else ["No failed trials."]
 
 

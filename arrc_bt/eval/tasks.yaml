@@ -57,9 +57,12 @@ pick-place-library:
   scripted: *pick_place
   success: [{placed: {object: $target, "on": $destination}}]
 occluded:
-  description: the paper's adaptive case, the target's tag hidden from the top-down sweep
+  description: >-
+    the paper's adaptive case, the target's tag hidden from the top-down sweep; by default the family that
+    draws the shelf and the screwdriver as one group at a random pose (--scene occluded_screwdriver: the
+    paper's one fixed layout)
   instruction: "pick up the {target} and place it on the {destination}"
-  scene: occluded_screwdriver
+  scene: family_occluded
   targets: [screwdriver]
   destination: container
   measures: [scan, pick_place]

@@ -3,7 +3,9 @@
 A trial resolves the scene for its seed, draws the request (target, destination) from the same seed, applies the
 condition to the run options, runs :func:`arrc_bt.pipeline.run_task` with its record in ``OUT/runs/<trial>``, and
 reads the row off the record: plan validity, scan, approach error against ground truth, the declared success,
-replans, retries, timings, the safety report, the failure kind, and whether the record shows the condition held.
+replans, retries, timings, the safety report, the failure kind, and whether the record shows the condition held;
+and, for a failed trial, from ground truth, whether any configured view could read the target's tag at all
+(``target_visible``: false marks a target no view could find; null for successes and the scripted baseline).
 Nothing in a row depends on which process or machine ran it except the fields under ``wall`` (wall-clock
 timings), so the same seeds give the same rows serially, with ``--workers`` or on Ray.
 """
@@ -19,6 +21,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 PLAN_ONLY = "plan-only"
 #: Monitor violations that are a cap or limit of config/robot.yaml exceeded (the rest are device faults: a
@@ -130,8 +134,60 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
     except Exception as exc:          # a fault of ours in one trial (its record says ERROR): the eval goes on
         return _error(row, f"internal error: {type(exc).__name__}: {exc}", wall0)
     row.update(measure(spec, task, cond, req, outcome.summary, spec.folder))
+    # only where a failure needs explaining (a scene build costs seconds): could any view have read the target?
+    row["target_visible"] = None if row["success"] or cond.scripted else \
+        target_visible(cfg, spec.scene, spec.seed, req.target)
     row["wall"]["trial_s"] = round(time.perf_counter() - wall0, 3)
     return row
+
+
+def candidate_cameras(cfg: Any, step_mm: float = 15.0) -> np.ndarray:
+    """Camera centres (N, 3 mm) of every view the scan is configured to take: home, the sweep loop (every
+    ``step_mm``, at the home wrist yaw), the coverage grid of top-down views over the workspace, the arc views."""
+    import math
+
+    from arrc_bt import kinematics as kin
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.perception import hand_eye_matrix
+
+    H, offset = hand_eye_matrix(cfg.camera.hand_eye), cfg.gripper.tcp_offset_mm
+    home_q = np.radians(cfg.robot.poses.home_joints_deg)
+    home = kin.fk(home_q, offset)
+    yaw = math.degrees(math.atan2(home[1, 0], home[0, 0]))
+    scan, ws = cfg.robot.scan.horizontal, cfg.robot.limits.workspace_mm
+    wps = [np.array(w, float) for w in scan.waypoints_xy_mm]
+    sweep = [a + (b - a) * i / n for a, b in zip(wps, wps[1:] + wps[:1])
+             for n in [int(np.linalg.norm(b - a) // step_mm) + 1] for i in range(n)]
+    pad = manipulation(cfg).coverage.edge_pad_mm
+    grid = [(x, y) for x in np.linspace(ws.x[0] + pad, ws.x[1] - pad, 6)
+            for y in np.linspace(ws.y[0] + pad, ws.y[1] - pad, 7)]
+    flange = np.linalg.inv(kin.pose(offset, (0.0, 0.0, 0.0)))
+    cams = [(kin.down_pose((x, y, scan.height_mm), yaw) @ flange @ H)[:3, 3] for x, y in [*sweep, *grid]]
+    cams += [(kin.fk(q) @ H)[:3, 3] for q in [home_q, *(np.radians(j) for _, j in cfg.robot.scan.arc.views())]]
+    return np.array(cams)
+
+
+def target_visible(cfg: Any, scene: str, seed: int, target: str) -> bool | None:
+    """Ground truth: whether some configured view has the target's whole tag in line of sight, in the scene as
+    drawn (the scene built alone, no arm). False marks a target no view can read (under a plate, behind a
+    neighbour). None when there is no tagged target or the check could not be made."""
+    if not target:
+        return None
+    from arrc_bt.backends import make_cell
+
+    try:
+        cell = make_cell(cfg, "sim", scene=scene, seed=seed, renderer="tiny", with_robot=False)
+    except Exception:                 # the trial's own run already reported what is wrong with the scene
+        return None
+    try:
+        gt = cell.ground_truth
+        if gt is None:
+            return None
+        if target not in gt.labels() or gt.spec(target).tag is None:
+            return None
+        return any(gt.tag_visible_from(target, candidate_cameras(cfg)))
+    finally:
+        cell.close()
 
 
 def _error(row: dict[str, Any], reason: str, wall0: float) -> dict[str, Any]:
