@@ -19,12 +19,13 @@ a cell only partly covered is solid over the x/y extent of the points that fille
 
 A point within ``collision.margin_mm`` of an obstacle touches it. A move that starts touching something
 (the fingers round an object just let go) may leave it, but never press more than
-``start_contact_slack_mm`` deeper. The objects a step means to touch (the one being grasped, the one placed
-on) are left out of that step's obstacles, except a container's walls: what is placed into the tray must not
-meet them. A refusal (:class:`~arrc_bt.safety.gates.Refusal`, limit
-``collision``) names the part, the obstacle, how deep (at the deepest) and where in the move: ``the move to
-(330, 0, 140) mm would put the right finger 3 mm into the bottle at (333, 54, 150) mm (at 96 % of the move, TCP
-at (330, 0, 142) mm; within the margin from 68 %)``.
+``start_contact_slack_mm`` deeper; two tagged estimates that already overlap by no more than
+``separating_depth_mm`` may be moved apart, never deeper (:func:`_unless_separating`). The objects a step
+means to touch (the one being grasped, the one placed on) are left out of that step's obstacles, except a
+container's walls: what is placed into the tray must not meet them. A refusal
+(:class:`~arrc_bt.safety.gates.Refusal`, limit ``collision``) names the part, the obstacle, how deep (at the
+deepest) and where in the move: ``the move to (330, 0, 140) mm would put the right finger 3 mm into the
+bottle at (333, 54, 150) mm (at 96 % of the move, TCP at (330, 0, 142) mm; within the margin from 68 %)``.
 
 Unknown space below a seen surface is solid (the map's top run reaches down to the first free gap); unknown
 space with nothing seen above it is not an obstacle here (the travel height covers it: :meth:`Obstacles.clear_top`
@@ -376,11 +377,14 @@ _TOOL_LENGTH_MM = 200.0
 
 
 def first_contact(joints: Sequence[np.ndarray], tcp_offset_mm: Sequence[float], tool: ToolModel,
-                  world: Obstacles, times: np.ndarray | None = None) -> Contact | None:
+                  world: Obstacles, times: np.ndarray | None = None,
+                  separations: list[Separation] | None = None) -> Contact | None:
     """The first sample of the joint path where the tool or the arm touches an obstacle, or None.
 
     A broad phase first: the samples whose bounding box (the tool's boxes, the arm's tubes) comes near no
     obstacle are not looked at point by point (on most moves, most of the path is high above everything).
+    A contact allowed only because the move separates it (:func:`_unless_separating`) is appended to
+    ``separations``, for the record.
     """
     s = world.settings
     F = _frames(np.asarray(joints, dtype=float))                      # (K, 6, 4, 4)
@@ -392,10 +396,10 @@ def first_contact(joints: Sequence[np.ndarray], tcp_offset_mm: Sequence[float], 
     lo = np.minimum(hull.min(axis=1), arm.min(axis=1) - r) - s.margin_mm
     hi = np.maximum(hull.max(axis=1), arm.max(axis=1) + r) + s.margin_mm
     near = _near_anything(lo, hi, world)
-    near[0] = True                                                    # the start: what it already touches
-    idx = np.flatnonzero(near)
-    if len(idx) == 1:
+    if not near[1:].any():
         return None
+    near[0] = near[-1] = True                    # the start (what it already touches) and the end (left it?)
+    idx = np.flatnonzero(near)
     pts = np.concatenate([_place(tool.points, R[idx], o[idx]), arm[idx]], axis=1)
     radius = np.r_[np.zeros(len(tool.points)), np.full(arm.shape[1], r)]
     names = [*tool.names, *_LINK_NAMES]
@@ -405,6 +409,8 @@ def first_contact(joints: Sequence[np.ndarray], tcp_offset_mm: Sequence[float], 
     start = np.where(touching[0], depth[0] + s.start_contact_slack_mm, -np.inf)
     bad = touching & (depth > start[None, :])
     bad[0] = False
+    if bad.any():
+        bad = _unless_separating(bad, depth, which, touching, world, [names[i] for i in part], separations)
     if not bad.any():
         return None
     first = int(idx[int(np.argmax(bad.any(axis=1)))])
@@ -419,6 +425,58 @@ def first_contact(joints: Sequence[np.ndarray], tcp_offset_mm: Sequence[float], 
     return Contact(names[part[m]], _obstacle_name(world, int(which[j, m]), p), float(depth[j, m]),
                    tuple(float(v) for v in p), frac(k), tuple(float(v) for v in o[k]), tuple(float(v) for v in o[-1]),
                    frac(first))
+
+
+@dataclass(frozen=True)
+class Separation:
+    """A contact with a tagged object that a move starts in and only leaves: allowed, and said in the record."""
+
+    part: str
+    obstacle: str
+    start_depth_mm: float           # the contact's depth where the move starts (its deepest point)
+    depth_mm: float                 # the deepest any of its points gets along the move
+
+    def text(self) -> str:
+        return (f"the {self.part} starts {self.start_depth_mm:.1f} mm into {self.obstacle} and the move only "
+                f"separates them (never deeper than {self.depth_mm:.1f} mm)")
+
+
+def _unless_separating(bad: np.ndarray, depth: np.ndarray, which: np.ndarray, touching: np.ndarray,
+                       world: Obstacles, part_names: list[str], separations: list[Separation] | None) -> np.ndarray:
+    """``bad`` (samples x points) less what only separates two things already in contact.
+
+    Two estimates that touch where they stand (the held bottle and the screwdriver beside it: each pose a few
+    mm off, or the screwdriver leaning on the bottle while its estimate lies flat) overlap by a few mm. Rising
+    out of that overlap, a point on the bottle's base that started at the screwdriver's underside passes
+    through its middle: deeper, point by point, though the overlap never grows.
+    So, per tagged object the move starts in contact with no deeper than ``collision.separating_depth_mm``
+    (the estimates' noise), the points in that contact at the start may go as deep as the contact was
+    (``start_contact_slack_mm`` more), while they stay in that object, and the move must end shallower in it
+    than it began by more than that slack: it separates them. A point not in it at the start may not come to
+    touch it (a move that pushes a new face in, or slides through a thin wall, is refused); a move that drags
+    the overlap along is refused; a contact deeper at the start than the tolerance keeps the point-by-point
+    rule.
+    """
+    s = world.settings
+    out = bad.copy()
+    for obstacle in np.unique(which[0][touching[0]]):
+        if obstacle < 2:                          # the table and the map: only tagged estimates carry that noise
+            continue
+        members = touching[0] & (which[0] == obstacle)
+        start = float(depth[0][members].max())
+        if start > s.separating_depth_mm:
+            continue
+        ok = members[None, :] & (which == obstacle) & (depth <= start + s.start_contact_slack_mm)
+        eased = out & ok
+        end = float(np.max(np.where(members & (which[-1] == obstacle), depth[-1], -np.inf)))
+        if not eased.any() or end > start - s.start_contact_slack_mm:    # it must end shallower: it separates
+            continue
+        out &= ~ok
+        if separations is not None:
+            m = int(np.argmax(np.where(members, depth[0], -np.inf)))
+            separations.append(Separation(part_names[m], f"the {world.solids[obstacle - 2].label}", start,
+                                          float(np.max(np.where(ok, depth, -np.inf)))))
+    return out
 
 
 def _frames(q: np.ndarray) -> np.ndarray:
@@ -510,12 +568,20 @@ def _near_anything(lo: np.ndarray, hi: np.ndarray, world: Obstacles) -> np.ndarr
     return near
 
 
-def check_swept(traj: Trajectory, tcp_offset_mm: Sequence[float], tool: ToolModel, world: Obstacles) -> None:
-    """Raise :class:`Refusal` (limit ``collision``) when the planned ``traj`` would touch an obstacle."""
+def check_swept(traj: Trajectory, tcp_offset_mm: Sequence[float], tool: ToolModel, world: Obstacles,
+                on_separation: Callable[[Separation], None] | None = None) -> None:
+    """Raise :class:`Refusal` (limit ``collision``) when the planned ``traj`` would touch an obstacle.
+
+    ``on_separation`` hears of every contact the move was allowed only because it separates it (the
+    executor writes it to the record)."""
     times = sample_times(traj, world.settings, tcp_offset_mm)
-    hit = first_contact([traj.joints_at(float(t)) for t in times], tcp_offset_mm, tool, world, times)
+    separations: list[Separation] = []
+    hit = first_contact([traj.joints_at(float(t)) for t in times], tcp_offset_mm, tool, world, times, separations)
     if hit is not None:
         raise Refusal(hit.text(), limit="collision", value=hit.depth_mm, limit_value=-world.settings.margin_mm)
+    if on_separation is not None:
+        for sep in separations:
+            on_separation(sep)
 
 
 def _tubes(origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
