@@ -276,7 +276,7 @@ class CellExecutor:
         of the travel refuses it, naming the obstacle.
         """
         tallest = max((spec.height_mm() for spec in self.objects.objects.values()), default=0.0)
-        reach = self._tool_reach_mm()
+        reach = self.tool_reach_mm()
         hm = self.world.height_map
         if xy_path is None or hm is None:
             tops = [row["position_mm"][2] for row in self.world.summary(self.now())]
@@ -288,7 +288,7 @@ class CellExecutor:
         clearance = self.settings.travel_clearance_mm
         return min(max(tops) + clearance + self.held_below_mm(), self.ceiling_z_mm)
 
-    def _tool_reach_mm(self) -> float:
+    def tool_reach_mm(self) -> float:
         """How far from the TCP axis the gripper, its camera and a held object reach (x/y)."""
         geo = self.config.gripper.geometry
         mount = self.config.camera.hand_eye.xyz_mm
@@ -421,13 +421,13 @@ class CellExecutor:
         if label in self.grasp_choice:
             return [self.grasp_choice[label]]
         best = self.grasp_in_object(label)
-        rest = [g.in_object for g in grasping.grasps(self.spec(label), self.config) if g.feasible]
+        rest = [g.in_object for g in grasping.grasps(self.spec(label), self.config, pitched=False) if g.feasible]
         return [best, *[G for G in rest if not np.allclose(G, best)][:_GRASP_OPTIONS - 1]]
 
     def descent_clears(self, label: str, grasp: np.ndarray, T_obj: np.ndarray) -> bool:
-        """Whether the gripper, jaws open as this grasp needs, can come straight down onto ``grasp`` from above
-        the object's top without touching a neighbour (the table, tagged objects, the height map; ``label``
-        itself left out)."""
+        """Whether the gripper, jaws open as this grasp needs, can come along its tool axis (straight down for a
+        top-down grasp) onto ``grasp`` from above the object's top without touching a neighbour (the table,
+        tagged objects, the height map; ``label`` itself left out)."""
         from arrc_bt import grasping
         from arrc_bt.safety.collision import tool_contact
 
@@ -437,13 +437,8 @@ class CellExecutor:
         need = grasping.check(self.spec(label), np.linalg.inv(T_obj) @ grasp, self.config).opening_mm
         width = min(self.config.gripper.stroke_mm[1],
                     max(float(self.cell.gripper.state().width_mm), need + self.settings.jaw_margin_mm))
-        rise = self.spec(label).height_mm() + self.config.gripper.finger_below_tcp_mm
-        poses = []
-        for dz in np.linspace(rise, 0.0, max(2, math.ceil(rise / 8.0) + 1)):
-            P = grasp.copy()
-            P[2, 3] += dz
-            poses.append(P)
-        return tool_contact(np.array(poses), self._tool_at(width), world) is None
+        poses = grasping.descent_poses(self.spec(label), grasp, self.config)
+        return tool_contact(poses, self._tool_at(width), world) is None
 
     def _prefer(self, T: np.ndarray, flipped: np.ndarray, est: ObjectEstimate) -> np.ndarray:
         """Of two symmetric grasps, the nearer for the wrist, unless only the other's look from the hover pose can
@@ -504,7 +499,13 @@ class CellExecutor:
         return np.linalg.inv(T_flange_tcp) @ hand_eye_matrix(self.config.camera.hand_eye)
 
     def envelope(self) -> ToolEnvelope:
-        """The fingers at their opening and the held object hanging below them, for the floor check."""
+        """The fingers at their opening and the held object hanging below them, for the floor check.
+
+        The finger tips are the pads' corners (across the jaws along TCP y, the pad's width along x), all at the
+        same depth: for a tool pointing down that is the tips' depth, and for one pitched about the jaw axis
+        (:mod:`arrc_bt.grasping`) it is where the tips really are. An object held by a pitched grasp is its own
+        corners as the hand holds them (a disc along the tilted tool axis would reach far below the object),
+        raised by the slack the pick pose's floor check allows."""
         from arrc_bt.safety import ToolEnvelope
 
         width = self.cell.gripper.state().width_mm
@@ -512,8 +513,17 @@ class CellExecutor:
         if self.held and self.held in self.objects:
             below = self.held_below_mm()
             radius = self.spec(self.held).footprint_radius_mm()
-        return ToolEnvelope.gripper(width, held_below_mm=below, held_radius_mm=radius,
-                                    finger_below_mm=self.config.gripper.finger_below_tcp_mm)
+        env = ToolEnvelope.gripper(width, held_below_mm=below, held_radius_mm=radius,
+                                   finger_below_mm=self.config.gripper.finger_below_tcp_mm)
+        pad, tip = self.config.gripper.geometry.pad_width_mm / 2.0, self.config.gripper.finger_below_tcp_mm
+        tips = tuple((sx * pad, sy * width / 2.0, tip) for sx in (-1.0, 1.0) for sy in (-1.0, 1.0))
+        held = self.state.held
+        if held is None or held.in_tcp is None or held.label not in self.objects or held.in_tcp[2, 2] < -0.9998:
+            return ToolEnvelope(tips + env.points_tcp_mm[4:])
+        corners = np.concatenate([p.corners_mm() for p in self.spec(held.label).all_parts()])
+        pts = corners @ held.in_tcp[:3, :3].T + held.in_tcp[:3, 3]
+        pts = pts + held.in_tcp[:3, 2] * self.settings.held_floor_slack_mm      # up the object's own z
+        return ToolEnvelope(tips + tuple(tuple(float(v) for v in p) for p in pts))
 
     @property
     def floor_z_mm(self) -> float:
@@ -545,11 +555,19 @@ class CellExecutor:
 
     # --------------------------------------------------------------------------- collision awareness
 
-    def swept(self) -> Callable[[Any], None]:
-        """The swept-volume check of a planned trajectory against the known world, as things stand now."""
+    def swept(self, world: Any = None) -> Callable[[Any], None]:
+        """The swept-volume check of a planned trajectory against the known world as things stand now (or
+        ``world``). A contact it allows only because the move separates two estimates that overlap where they
+        stand is written to the record (``contact_separates``): a move let through an estimate says so."""
         from arrc_bt.safety.collision import check_swept
 
-        return lambda traj: check_swept(traj, self.offset, self.tool(), self.obstacles())
+        def note(sep: Any) -> None:
+            self.context.events.emit("contact_separates", part=sep.part, obstacle=sep.obstacle,
+                                     start_depth_mm=round(sep.start_depth_mm, 1), depth_mm=round(sep.depth_mm, 1),
+                                     reason=sep.text())
+
+        return lambda traj: check_swept(traj, self.offset, self.tool(), self.obstacles() if world is None else world,
+                                        note)
 
     def tool(self) -> Any:
         """The gripper at its jaw opening, with the held object where the grasp put it

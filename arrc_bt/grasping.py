@@ -1,4 +1,4 @@
-"""Top-down grasps from an object's shape: where the pads close, how wide the jaws must open to get there.
+"""Grasps from an object's shape: where the pads close, how wide the jaws must open to get there.
 
 An object's ``grasp`` hint in ``config/objects.yaml`` says where a person would grasp it; this module checks
 that hint against the gripper's fingers and proposes grasps of its own from the object's parts, so an object
@@ -20,6 +20,14 @@ end clears a can beside its middle); the pads at ``grasp_depth_mm`` under the pa
 part lower than that), and higher, over only ``high_overlap_mm`` of its top (the body then clears a neighbour
 just taller than its height above the pads). They are ranked hint
 first, then by the torque a grasp far from the centre of mass would have to resist.
+
+**Pitched grasps.** Every candidate above points straight down. Beside or under a shelf's plate the gripper
+body or the camera housing meets the plate though the fingers would fit, so each candidate is also offered
+tilted about its jaw axis (the TCP y axis) by each of ``pitch_deg`` after 0, either way: the pads still close
+across the same faces (the axis they close along stays horizontal), and the body leans out into free space.
+They rank after every grasp of a smaller tilt, and their pads sit high enough for the tilted finger tips to
+clear the table by ``descent_clearance_mm``. The hover, the descent and the way back up of any grasp run along
+its tool axis (:func:`backed_off`); for a top-down grasp that is straight up.
 """
 
 from __future__ import annotations
@@ -39,6 +47,9 @@ from arrc_bt.objects import ObjectSpec, PartSpec
 
 #: surface sampling pitch (mm): finer than any pad, finger or gap that matters
 _PITCH_MM = 4.0
+#: the jaw axis may tilt this far from level (deg): the objects rest level, so pads closing along a tilted axis
+#: would bear on edges; a tool is pitched only about the jaw axis, which keeps it level
+_LEVEL_DEG = 5.0
 
 
 @dataclass(frozen=True)
@@ -60,22 +71,43 @@ class Grasp:
     source: str
     feasible: bool = True
     why: str = ""
+    pitch_deg: float = 0.0
 
     @property
     def height_mm(self) -> float:
         return float(self.in_object[2, 3])
 
 
-def grasps(spec: ObjectSpec, config: Config) -> list[Grasp]:
-    """Every grasp considered for ``spec``, feasible ones first, best first (see the module docstring)."""
+def pitch_deg(T: np.ndarray) -> float:
+    """How far a TCP pose's tool axis leans from straight down (deg)."""
+    return math.degrees(math.acos(float(np.clip(-T[2, 2], -1.0, 1.0))))
+
+
+def backed_off(T: np.ndarray, distance_mm: float) -> np.ndarray:
+    """The TCP pose ``distance_mm`` back up the tool axis from ``T`` (straight up for a top-down pose): where a
+    grasp's hover is, and the path its descent takes."""
+    out = np.array(T, dtype=float, copy=True)
+    out[:3, 3] -= distance_mm * out[:3, 2]
+    return out
+
+
+def grasps(spec: ObjectSpec, config: Config, pitched: bool = True) -> list[Grasp]:
+    """Every grasp considered for ``spec``, feasible ones first, best first (see the module docstring); with
+    ``pitched`` False the top-down ones only (the tilted ones are worked out only when asked for)."""
     m = manipulation(config)
-    return _grasps(spec, m.fingers, m.grasping, tuple(config.gripper.stroke_mm),
-                   float(config.gripper.finger_below_tcp_mm), _body_above_tcp(config, m.fingers))
+    found: list[Grasp] = []
+    for tilt in m.grasping.pitch_deg if pitched else (0.0,):
+        found += _grasps(spec, m.fingers, m.grasping, tuple(config.gripper.stroke_mm),
+                         float(config.gripper.finger_below_tcp_mm), _body_above_tcp(config, m.fingers), float(tilt))
+    return sorted(found, key=lambda g: not g.feasible)          # stable: a smaller tilt first among the feasible
 
 
 def best(spec: ObjectSpec, config: Config) -> Grasp | None:
-    """The best feasible grasp of ``spec``, or None when the gripper cannot hold it from above."""
-    found = grasps(spec, config)
+    """The best feasible grasp of ``spec`` (top-down when one is feasible), or None when the gripper cannot hold
+    it at all."""
+    found = grasps(spec, config, pitched=False)
+    if not (found and found[0].feasible):
+        found = grasps(spec, config) or found
     return found[0] if found and found[0].feasible else None
 
 
@@ -91,7 +123,7 @@ def alternatives(spec: ObjectSpec, config: Config, after: np.ndarray) -> list[Gr
         shift = float(np.linalg.norm(g.in_object[:3, 3] - after[:3, 3]))
         if turn >= s.regrasp_yaw_deg - 1e-6 or shift >= s.regrasp_offset_mm:
             out.append(g)
-    return sorted(out, key=lambda g: -abs(math.remainder(_yaw(g.in_object) - _yaw(after), math.pi)))
+    return sorted(out, key=lambda g: (g.pitch_deg, -abs(math.remainder(_yaw(g.in_object) - _yaw(after), math.pi))))
 
 
 def check(spec: ObjectSpec, in_object: np.ndarray, config: Config) -> Grasp:
@@ -99,6 +131,23 @@ def check(spec: ObjectSpec, in_object: np.ndarray, config: Config) -> Grasp:
     m = manipulation(config)
     return _evaluate(spec, in_object, "given", m.fingers, m.grasping, tuple(config.gripper.stroke_mm),
                      float(config.gripper.finger_below_tcp_mm), _body_above_tcp(config, m.fingers))
+
+
+def level_hold(in_tcp: np.ndarray, R_world_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A held object's frame ``in_tcp`` (TCP frame) as a top-down hold would have it, and the tilt back.
+
+    Returns ``(in_level, tilt)``: the object in the frame at the TCP that points straight down and shares the
+    tool's jaw axis, and the rotation (4x4) with ``TCP = level @ tilt``. The tilt is the tool's own pitch
+    (``R_world_tcp``, its orientation now) about the jaw axis, not the object's: an object lying on its side in a
+    top-down grasp stays as it is. For a top-down tool ``in_level`` is ``in_tcp`` and ``tilt`` the identity.
+    Placement works out a down-pointing TCP pose from ``in_level``; the pose to command is that pose ``@ tilt``,
+    which sets the object down as it was picked, however the grasp was pitched.
+    """
+    in_tcp = np.asarray(in_tcp, dtype=float)
+    down = np.asarray(R_world_tcp, dtype=float).T @ np.array([0.0, 0.0, -1.0])   # world down, TCP frame
+    tilt = np.eye(4)
+    tilt[:3, :3] = _rot_y(-math.atan2(down[0], down[2]))       # the tool's pitch about its jaw axis, undone
+    return tilt @ in_tcp, tilt
 
 
 def pregrasp_opening_mm(grasp: Grasp, config: Config, jaw_margin_mm: float) -> float:
@@ -111,9 +160,10 @@ def pregrasp_opening_mm(grasp: Grasp, config: Config, jaw_margin_mm: float) -> f
 def descent_contact(spec: ObjectSpec, grasp: np.ndarray, T_obj: np.ndarray, world: Any,
                     tool_at: Callable[[float], Any], config: Config, jaw_margin_mm: float,
                     width_mm: float | None = None) -> Any:
-    """What the gripper would touch coming straight down onto ``grasp`` (base frame) from above the object's top
-    (a :class:`~arrc_bt.safety.collision.Contact`), or None: the jaws at ``width_mm`` if that is at least the
-    grasp's pre-grasp opening, else at that opening (the descent widens them to it).
+    """What the gripper would touch coming along its tool axis onto ``grasp`` (base frame: straight down for a
+    top-down grasp) from above the object's top (a :class:`~arrc_bt.safety.collision.Contact`), or None: the
+    jaws at ``width_mm`` if that is at least the grasp's pre-grasp opening, else at that opening (the descent
+    widens them to it).
 
     ``world`` is the known world with the object itself left out; ``tool_at(width)`` the tool model at a jaw
     opening. A cheap check of a candidate before any path is planned: the arm is left to the move's check."""
@@ -122,20 +172,22 @@ def descent_contact(spec: ObjectSpec, grasp: np.ndarray, T_obj: np.ndarray, worl
     width = pregrasp_opening_mm(check(spec, np.linalg.inv(T_obj) @ grasp, config), config, jaw_margin_mm)
     if width_mm is not None:
         width = min(float(config.gripper.stroke_mm[1]), max(width, float(width_mm)))
-    rise = spec.height_mm() + config.gripper.finger_below_tcp_mm
-    poses = []
-    for dz in np.linspace(rise, 0.0, max(2, math.ceil(rise / 8.0) + 1)):
-        P = grasp.copy()
-        P[2, 3] += dz
-        poses.append(P)
-    return tool_contact(np.array(poses), tool_at(width), world)
+    return tool_contact(descent_poses(spec, grasp, config), tool_at(width), world)
+
+
+def descent_poses(spec: ObjectSpec, grasp: np.ndarray, config: Config) -> np.ndarray:
+    """TCP poses (K x 4 x 4, about 8 mm apart) along the tool axis from where the finger tips are above the
+    object's top down to ``grasp``: the path a descent onto it sweeps."""
+    rise = (spec.height_mm() + config.gripper.finger_below_tcp_mm) / max(0.3, -float(grasp[2, 2]))
+    return np.array([backed_off(grasp, d) for d in np.linspace(rise, 0.0, max(2, math.ceil(rise / 8.0) + 1))])
 
 
 def describe(grasp: np.ndarray, T_obj: np.ndarray, source: str) -> str:
     """A grasp as a refusal names it: where on the object, how high and at which jaw yaw (base frame)."""
     local = np.linalg.inv(T_obj) @ grasp
+    tilt = pitch_deg(grasp)
     return (f"{source} at ({local[0, 3]:.0f}, {local[1, 3]:.0f}) mm on the object, pads {local[2, 3]:.0f} mm up, "
-            f"jaw yaw {math.degrees(_yaw(grasp)):.0f} deg")
+            f"jaw yaw {math.degrees(_yaw(grasp)):.0f} deg" + (f", tool pitched {tilt:.0f} deg" if tilt > 0.5 else ""))
 
 
 def summarise(tried: list[tuple[np.ndarray, str]], T_obj: np.ndarray) -> str:
@@ -149,10 +201,19 @@ def summarise(tried: list[tuple[np.ndarray, str]], T_obj: np.ndarray) -> str:
         xs = sorted({round(float(L[0, 3])) for L in local})
         zs = sorted({round(float(L[2, 3])) for L in local})
         yaws = sorted({round(math.degrees(_yaw(T_obj @ L))) for L in local})
+        tilts = sorted({round(pitch_deg(T_obj @ L)) for L in local})
         at = f"x {xs[0]}" if len(xs) == 1 else f"x {xs[0]}..{xs[-1]}"
+        pitched = f", pitch {'/'.join(map(str, tilts))} deg" if tilts != [0] else ""
         parts.append(f"{len(local)} grasp{'s' if len(local) > 1 else ''} (at {at} mm along the object, pads "
-                     f"{'/'.join(map(str, zs))} mm up, jaw yaw {'/'.join(map(str, yaws))} deg): {why}")
+                     f"{'/'.join(map(str, zs))} mm up, jaw yaw {'/'.join(map(str, yaws))} deg{pitched}): {why}")
     return "; ".join(parts)
+
+
+def common_obstacle(tried: list[tuple[np.ndarray, str]]) -> str | None:
+    """What every grasp tried would meet, when that is one and the same obstacle (``the shelf``, an overhang
+    seen in depth), else None: the refusal then says that nothing clears it, not only what blocked each."""
+    met = {why.split(" would meet ", 1)[1] if " would meet " in why else None for _, why in tried}
+    return met.pop() if len(met) == 1 and None not in met else None
 
 
 def max_width_mm(config: Config) -> float:
@@ -169,18 +230,20 @@ def _body_above_tcp(config: Config, fingers: FingerGeometry) -> float:
     return float(config.gripper.tcp_offset_mm[2] - fingers.body_size_mm[2])
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=128)
 def _grasps(spec: ObjectSpec, fingers: FingerGeometry, s: GraspSettings, stroke: tuple[float, float],
-            finger_below: float, body_above: float) -> list[Grasp]:
+            finger_below: float, body_above: float, tilt: float) -> list[Grasp]:
+    """The grasps of one tool tilt (``tilt`` deg about the jaw axis, either way; 0: top-down, the hint too)."""
     found: list[Grasp] = []
-    if spec.grasp is not None and spec.tag is not None:
+    if spec.grasp is not None and spec.tag is not None and tilt == 0.0:
         found.append(_evaluate(spec, spec.grasp_in_object(), "hint", fingers, s, stroke, finger_below, body_above))
     com = spec.center_of_mass_mm()
     geometric = []
     for i, part in enumerate(spec.all_parts()):
         for T, high in _part_candidates(part, s, finger_below, fingers.pad_width_mm):
-            source = f"part {i}, pads high" if high else f"part {i}"
-            geometric.append(_evaluate(spec, T, source, fingers, s, stroke, finger_below, body_above))
+            for P in _pitched(T, tilt, s, finger_below, fingers.pad_width_mm):
+                source = f"part {i}" + (f", pitched {tilt:g} deg" if tilt else "") + (", pads high" if high else "")
+                geometric.append(_evaluate(spec, P, source, fingers, s, stroke, finger_below, body_above))
     # the pads high on a part hold less of it: only when no grasp at the usual height will do
     geometric.sort(key=lambda g: (g.source.endswith("high"), float(np.linalg.norm(g.in_object[:2, 3] - com[:2])),
                                   g.opening_mm))
@@ -220,6 +283,28 @@ def _part_candidates(part: PartSpec, s: GraspSettings, finger_below: float, pad_
             at = centre + shift * along
             out += [(pose((at[0], at[1], h), (180.0, 0.0, yaw)), k > 0) for k, h in enumerate(heights)]
     return out
+
+
+def _pitched(T: np.ndarray, tilt: float, s: GraspSettings, finger_below: float, pad_mm: float) -> list[np.ndarray]:
+    """The top-down candidate ``T`` tilted about its jaw axis by ``tilt`` deg either way (``T`` itself at 0), its
+    TCP raised where the tilted finger tips would come nearer the table (object z 0) than
+    ``descent_clearance_mm``."""
+    if tilt <= 0.0:
+        return [T]
+    a = math.radians(tilt)
+    low = finger_below * math.cos(a) + pad_mm / 2.0 * math.sin(a) + s.descent_clearance_mm
+    out = []
+    for sign in (1.0, -1.0):
+        P = T.copy()
+        P[:3, :3] = T[:3, :3] @ _rot_y(sign * a)
+        P[2, 3] = max(P[2, 3], low)
+        out.append(P)
+    return out
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, si = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, si], [0.0, 1.0, 0.0], [-si, 0.0, c]])
 
 
 def _shifts(part: PartSpec, along: np.ndarray, step_mm: float, pad_mm: float) -> list[float]:
@@ -286,7 +371,11 @@ def _evaluate(spec: ObjectSpec, in_object: np.ndarray, source: str, fingers: Fin
             reach = max(reach, float(np.abs(y[swept]).max()))
     opening = 2.0 * (reach + s.position_uncertainty_mm + s.descent_clearance_mm)
     why = ""
-    if not len(at_pads) or overlap < min(s.min_pad_overlap_mm, pad_h) - 1e-6:
+    off_level = math.degrees(math.asin(min(1.0, abs(float(in_object[2, 1])))))
+    if off_level > _LEVEL_DEG:
+        why = (f"the jaws close {off_level:.0f} deg off level (at most {_LEVEL_DEG:g}): the pads would meet the "
+               "object's edges, not two faces across it")
+    elif not len(at_pads) or overlap < min(s.min_pad_overlap_mm, pad_h) - 1e-6:
         why = f"the pads meet {overlap:.0f} mm of the object's height (need {s.min_pad_overlap_mm:g})"
     elif opening > stroke[1]:
         why = f"the descent needs the jaws open {opening:.0f} mm, the stroke is {stroke[1]:g} mm"
@@ -294,7 +383,8 @@ def _evaluate(spec: ObjectSpec, in_object: np.ndarray, source: str, fingers: Fin
         why = "nothing between the pads"
     elif (P[:, 2] < -body_above).any() and _under_body(P, fingers, body_above):
         why = "the gripper body would meet the object's top"
-    return Grasp(in_object, round(width, 1), round(min(max(opening, width), stroke[1]), 1), source, not why, why)
+    return Grasp(in_object, round(width, 1), round(min(max(opening, width), stroke[1]), 1), source, not why, why,
+                 round(pitch_deg(in_object), 1))
 
 
 def _under_body(P: np.ndarray, fingers: FingerGeometry, body_above: float) -> bool:

@@ -318,6 +318,25 @@ def test_hovering_is_judged_over_the_grasp_the_executor_aimed_at():
     assert v.ok is True and v.measured["grasp"] == "aimed" and v.measured["closest_mm"] == 0.0
 
 
+def test_a_pitched_grasp_is_hovered_over_up_its_own_tool_axis():
+    """A grasp pitched 20 deg away from a shelf's plate is approached along the tilted tool axis: the judge measures
+    that hover, not one straight above the grasp (about 34 mm off at 100 mm)."""
+    T = at(450.0, 0.0)
+    truth = FakeTruth({"screwdriver": T})
+    c, s = np.cos(np.radians(20.0)), np.sin(np.radians(20.0))
+    tilt = np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])        # about the jaw axis
+    pitched = LIB["screwdriver"].grasp_in_object() @ tilt
+    G = T @ pitched
+    up_the_axis = G[:3, 3] - 100.0 * G[:3, 2]
+    item = {"hovering": {"object": "screwdriver", "height_mm": 100.0}}
+    trace = [(2.0 + 0.02 * i, up_the_axis) for i in range(30)]
+    v = verdict(item, truth, tcp=at(300.0, 0.0, 350.0), tcp_trace=trace, aimed={"screwdriver": pitched})
+    assert v.ok is True and v.measured["closest_mm"] == 0.0
+    straight_up = G[:3, 3] + [0.0, 0.0, 100.0]
+    trace = [(2.0 + 0.02 * i, straight_up) for i in range(30)]
+    assert verdict(item, truth, tcp=at(300.0, 0.0, 350.0), tcp_trace=trace, aimed={"screwdriver": pitched}).ok is False
+
+
 def test_holding():
     lifted = at(400.0, 0.0, TOP + 100.0)
     truth = FakeTruth({"box": lifted}, {"box": ["robot"]})

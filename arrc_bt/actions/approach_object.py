@@ -27,7 +27,12 @@ NO_VISION_GATING = "no-vision-gating"
 
 
 def approach_object(ex: CellExecutor, step: Step) -> Script:
-    """Hover above the target, look, and accept the estimate once it holds still (or the tag is hidden)."""
+    """Hover above the target, look, and accept the estimate once it holds still (or the tag is hidden).
+
+    The hover is ``hover_mm`` back up the grasp's tool axis: straight above a top-down grasp, leaning out with a
+    pitched one (:mod:`arrc_bt.grasping`), so the descent that follows runs along the tool axis."""
+    from arrc_bt import grasping
+
     label, hover, speed = step.target, step.params["hover_mm"], step.params["speed_mm_s"]
     _check_hover(ex, label, hover)
     d = ex.settings
@@ -35,7 +40,7 @@ def approach_object(ex: CellExecutor, step: Step) -> Script:
         est = ex.require(label)
         goal = yield from _choose_grasp(ex, label, est, hover)
         height = hover_clearing(ex, label, goal, hover)
-        goal[2, 3] += height
+        goal = grasping.backed_off(goal, height)              # up the tool axis: straight up unless pitched
         what = f"hover {hover:g} mm above {label}" if height == hover else \
             f"hover {height:.0f} mm above {label} (raised from {hover:g} mm)"
         yield from ex.travel_above(goal, speed, what)
@@ -122,7 +127,7 @@ def _choose_grasp(ex: CellExecutor, label: str, est: ObjectEstimate, hover_mm: f
 
     limit = manipulation(ex.config).recovery.descent_alternatives
     tried = [(goal, grasp_blocker(ex, label, goal, T_obj, hover_mm, tool_at) or first)]
-    for other, source in grasp_alternatives(ex, label, T_obj, goal)[:limit]:
+    for other, source in grasp_alternatives(ex, label, T_obj, goal, limit=limit):
         blocked = grasp_blocker(ex, label, other, T_obj, hover_mm, tool_at)
         if blocked is None:
             ex.grasp_choice[label] = np.linalg.inv(T_obj) @ other
@@ -131,8 +136,35 @@ def _choose_grasp(ex: CellExecutor, label: str, est: ObjectEstimate, hover_mm: f
             chosen = ex.grasp_pose(label, est)        # the choice or its other yaw, the look's preference
             return chosen if grasp_blocker(ex, label, chosen, T_obj, hover_mm, tool_at) is None else other
         tried.append((other, blocked))
-    raise ActionFailed(f"approach to '{label}' refused before moving: no grasp can be made (jaws just wide enough; "
-                       f"along it, higher, the other yaw): {grasping.summarise(tried, T_obj)}", FailureKind.REFUSED)
+    every = grasping.common_obstacle(tried)
+    headline = f"every grasp, top-down and pitched, would meet {every}: no grasp clears it" if every else \
+        "no grasp can be made"
+    under = _covered(ex, label, T_obj)
+    if under is not None and every:
+        headline = f"'{label}' is {under} {every}: no grasp, top-down or pitched, clears it"
+    raise ActionFailed(f"approach to '{label}' refused before moving: {headline} (jaws just wide enough; along it, "
+                       f"higher, the other yaw, pitched): {grasping.summarise(tried, T_obj)}", FailureKind.REFUSED)
+
+
+def _covered(ex: CellExecutor, label: str, T_obj: np.ndarray) -> str | None:
+    """How much of the object's footprint the height map shows something above its top, as the refusal says it
+    (``65 % under``; ``wholly under``), or None when under half: a shelf's plate over a box leaves no way down
+    for the fingers beside it, whatever the tool's pitch."""
+    hm = ex.world.height_map
+    if hm is None:
+        return None
+    spec = ex.spec(label)
+    lo, hi = spec.bounds_mm()
+    centre = T_obj @ np.r_[(lo[:2] + hi[:2]) / 2.0, 0.0, 1.0]
+    yaw = float(np.degrees(np.arctan2(T_obj[1, 0], T_obj[0, 0])))
+    mask = hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2.0, yaw)
+    if not mask.any():
+        return None
+    above = np.nan_to_num(hm.top[mask], nan=-np.inf) > T_obj[2, 3] + hi[2] + hm.settings.table_band_mm
+    share = float(above.mean())
+    if share < 0.5:
+        return None
+    return "wholly under" if share > 0.97 else f"{share:.0%} under"
 
 
 def hover_clearing(ex: CellExecutor, label: str, goal: np.ndarray, hover_mm: float) -> float:
@@ -140,22 +172,23 @@ def hover_clearing(ex: CellExecutor, label: str, goal: np.ndarray, hover_mm: flo
     touch a neighbour; then high enough for the tool's lowest point to pass ``recovery.hover_clearance_mm`` above
     the tallest thing under its footprint (:meth:`~arrc_bt.safety.collision.Obstacles.top_under`), within the
     ceiling. The target is left out (the hover floor, :func:`_check_hover`, is its own)."""
+    from arrc_bt.grasping import backed_off
     from arrc_bt.manipulation import manipulation
     from arrc_bt.safety.collision import tool_contact
 
     world, tool = ex.obstacles(contact={label}), ex.tool()
-    at = goal.copy()
-    at[2, 3] += hover_mm
+    at = backed_off(goal, hover_mm)
     hit = tool_contact(at[None], tool, world)
     if hit is None:
         return hover_mm
     foot = (tool.points @ at[:3, :3].T + at[:3, 3])[:, :2]
     top, what = world.top_under(foot, world.settings.margin_mm)
-    lowest = float(tool.points[:, 2].max())                       # TCP frame: z points down the tool
-    need = top + manipulation(ex.config).recovery.hover_clearance_mm + lowest - goal[2, 3]
-    if goal[2, 3] + need > ex.ceiling_z_mm:
+    lowest = -float((tool.points @ goal[:3, :3].T)[:, 2].min())   # how far the tool reaches below the TCP
+    rise = top + manipulation(ex.config).recovery.hover_clearance_mm + lowest - goal[2, 3]
+    need = rise / max(0.3, -float(goal[2, 2]))                     # along the tool axis (a pitched one leans)
+    if goal[2, 3] + rise > ex.ceiling_z_mm:
         raise ActionFailed(f"hover {hover_mm:g} mm above '{label}' would put the {hit.part} into {hit.obstacle}; "
-                           f"clearing {what} (top z {top:.0f} mm) needs the TCP at z {goal[2, 3] + need:.0f} mm, "
+                           f"clearing {what} (top z {top:.0f} mm) needs the TCP at z {goal[2, 3] + rise:.0f} mm, "
                            f"above the ceiling {ex.ceiling_z_mm:.0f} mm (workspace z max less "
                            "executor.ceiling_margin_mm)", FailureKind.REFUSED)
     ex.context.events.emit("hover_raised", target=label, from_mm=hover_mm, to_mm=round(need, 1),

@@ -119,18 +119,51 @@ def _regrasp(ex: CellExecutor, label: str) -> Script:
     ex.begin_scan()                             # the close may have pushed it: this look replaces the old map
     yield from _look(ex, label)                 # a moved object stays disputed until enough looks agree
     est = ex.require(label)
-    tried = ex.grasp_in_object(label)
-    others = grasping.alternatives(ex.spec(label), ex.config, tried)
-    if others:
-        ex.grasp_choice[label] = others[0].in_object
-    goal = ex.grasp_pose(label, est)
+    goal = _regrasp_pose(ex, label, est, ex.grasp_in_object(label))
     target = ex.state.target(label)
     target.grasp, target.pose = goal, ex.object_pose(label, est)
-    above = goal.copy()
-    above[2, 3] = max(goal[2, 3] + d.hover_mm, ex.tcp()[2, 3])
-    yield from ex.travel_above(above, d.speed_mm_s, f"hover above {label} for a regrasp")
-    yield from open_for(ex, label, goal)
+    hover = max(d.hover_mm, float(ex.tcp()[2, 3] - goal[2, 3]) / max(0.3, -float(goal[2, 2])))
+    yield from ex.travel_above(grasping.backed_off(goal, hover), d.speed_mm_s, f"hover above {label} for a regrasp")
+    yield from open_for(ex, label, goal, narrow=True)
     yield from ex.move(ex.gated_line(goal, s.regrasp_speed_mm_s), f"descend to regrasp {label}")
+
+
+def _regrasp_pose(ex: CellExecutor, label: str, est: Any, tried: np.ndarray) -> np.ndarray:
+    """The grasp (base frame) the regrasp descends onto: the first of the object's other grasps
+    (:func:`arrc_bt.grasping.alternatives`: turned, shifted, then pitched) whose hover and descent, jaws at its
+    pre-grasp opening, clear what is known around it (a regrasp beside an overhang takes another), kept as the
+    object's grasp (``ex.grasp_choice``); a refusal before anything moves, naming what blocks each, when none
+    does."""
+    import functools
+
+    from arrc_bt import grasping
+    from arrc_bt.actions.descend_to_grasp import grasp_blocker, pitch_worth_it
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.safety.collision import ToolModel
+
+    T_obj = ex.object_pose(label, est)
+    hover = float(ex.config.robot.defaults.hover_mm)
+    tool_at = functools.lru_cache(maxsize=8)(functools.partial(ToolModel.build, ex.config))
+    limit = manipulation(ex.config).recovery.descent_alternatives
+    others = [g for g in grasping.alternatives(ex.spec(label), ex.config, tried)
+              if g.pitch_deg == 0.0 or pitch_worth_it(ex, label, T_obj)]
+    if not others:
+        return ex.grasp_pose(label, est)
+    blocked: list[tuple[np.ndarray, str]] = []
+    per_pitch: dict[float, int] = {}
+    for g in others:
+        per_pitch[g.pitch_deg] = per_pitch.get(g.pitch_deg, 0) + 1
+        if per_pitch[g.pitch_deg] > limit:                # at most so many of each tilt
+            continue
+        ex.grasp_choice[label] = g.in_object
+        goal = ex.grasp_pose(label, est)                 # of its two yaws, the one whose descent clears
+        why = grasp_blocker(ex, label, goal, T_obj, hover, tool_at)
+        if why is None:
+            return goal
+        blocked.append((goal, why))
+    ex.grasp_choice[label] = others[0].in_object
+    raise ActionFailed(f"regrasp of '{label}' refused before moving: none of its other grasps (turned, along it, "
+                       f"pitched) clears: {grasping.summarise(blocked, T_obj)}", FailureKind.REFUSED)
 
 
 def _hold(ex: CellExecutor, label: str) -> None:

@@ -1,4 +1,5 @@
-"""DESCEND_TO_GRASP: straight down from the hover pose to the grasp pose confirmed by the approach."""
+"""DESCEND_TO_GRASP: from the hover pose down the tool axis (straight down unless the grasp is pitched) to the
+grasp pose confirmed by the approach."""
 
 from __future__ import annotations
 
@@ -100,12 +101,12 @@ def _another_grasp(ex: CellExecutor, step: Step, refused: np.ndarray, why: str) 
     target = ex.state.target(label)
     T_obj = target.pose if target.pose is not None else ex.object_pose(label, ex.require(label))
     tried: list[tuple[np.ndarray, str]] = []
-    hover = float(ex.tcp()[2, 3] - refused[2, 3])
+    hover = float(np.linalg.norm(ex.tcp()[:3, 3] - refused[:3, 3]))        # along the tool axis
     limit = manipulation(ex.config).recovery.descent_alternatives
     tool_at = functools.lru_cache(maxsize=8)(functools.partial(ToolModel.build, ex.config))
     offset = step.params["offset_mm"]
     same = [(refused, "the chosen grasp, the jaws just wide enough")]
-    for goal, source in [*same, *grasp_alternatives(ex, label, T_obj, refused, offset)[:limit]]:
+    for goal, source in [*same, *grasp_alternatives(ex, label, T_obj, refused, offset, limit)]:
         blocked = grasp_blocker(ex, label, goal, T_obj, hover, tool_at)
         if blocked is not None:
             tried.append((goal, blocked))
@@ -124,22 +125,23 @@ def _another_grasp(ex: CellExecutor, step: Step, refused: np.ndarray, why: str) 
         ex.context.events.emit("grasp_recovered", target=label, grasp=grasping.describe(goal, T_obj, source),
                                tried=grasping.summarise(tried, T_obj))
         return
-    others = f"; the {len(tried)} grasps tried instead (jaws just wide enough; along it, higher, the other yaw) " \
+    others = f"; the {len(tried)} grasps tried instead (jaws just wide enough; along it, higher, the other yaw, " \
+        "pitched) " \
         f"do not clear either: {grasping.summarise(tried, T_obj)}" if tried else "; no other grasp to try"
     raise ActionFailed(f"{why}{others}", FailureKind.REFUSED)
 
 
 def grasp_blocker(ex: CellExecutor, label: str, goal: np.ndarray, T_obj: np.ndarray, hover_mm: float,
                   tool_at: Callable[[float], Any], width_mm: float | None = None) -> str | None:
-    """Why the grasp at ``goal`` (base frame) cannot be reached from ``hover_mm`` above it, or None: its hover or
-    grasp point outside the workspace box, no joint solution for it, or the gripper coming straight down with
-    the jaws at ``width_mm`` (None: its pre-grasp opening) would meet a neighbour
+    """Why the grasp at ``goal`` (base frame) cannot be reached from ``hover_mm`` up its tool axis, or None: its
+    hover or grasp point outside the workspace box, no joint solution for it or its hover, or the gripper
+    coming down the tool axis with the jaws at ``width_mm`` (None: its pre-grasp opening) would meet a neighbour
     (:func:`arrc_bt.grasping.descent_contact`)."""
     from arrc_bt import grasping
     from arrc_bt import kinematics as kin
     from arrc_bt.safety.bounds import workspace_breach
 
-    above = goal[:3, 3] + np.array([0.0, 0.0, hover_mm])
+    above = grasping.backed_off(goal, hover_mm)[:3, 3]
     for what, xyz in (("its hover", above), ("its grasp point", goal[:3, 3])):
         breach = workspace_breach(xyz, ex.config)
         if breach is not None:
@@ -149,19 +151,59 @@ def grasp_blocker(ex: CellExecutor, label: str, goal: np.ndarray, T_obj: np.ndar
         return "no joint solution reaches it within the joint limits"
     hit = grasping.descent_contact(ex.spec(label), goal, T_obj, ex.obstacles(contact={label}), tool_at,
                                    ex.config, ex.settings.jaw_margin_mm, width_mm)
-    return None if hit is None else f"the {hit.part} would meet {hit.obstacle}"
+    if hit is not None:
+        return f"the {hit.part} would meet {hit.obstacle}"
+    return _pitched_path_problem(ex, goal, hover_mm) if grasping.pitch_deg(goal) > 0.5 else None
 
 
-def grasp_alternatives(ex: CellExecutor, label: str, T_obj: np.ndarray, refused: np.ndarray, offset_mm: float = 0.0
-                       ) -> list[tuple[np.ndarray, str]]:
+def _pitched_path_problem(ex: CellExecutor, goal: np.ndarray, hover_mm: float) -> str | None:
+    """Why the arm could not take a pitched grasp's last legs (down from the travel height to the hover, then
+    down the tool axis to the grasp) or rise straight up from it (the lift, and the emergency retreat, which
+    keeps the orientation), or None: a tilted wrist near the base can pass close to a singularity, where the
+    joint caps would crawl the move or the wrist race at its cap. Planned as the moves will be (the motion caps,
+    the envelope); what the tool would touch is the descent check's."""
+    from arrc_bt import grasping
+    from arrc_bt import kinematics as kin
+    from arrc_bt.motion import MotionError
+    from arrc_bt.safety import gate_linear, plan_retreat
+
+    above = grasping.backed_off(goal, hover_mm)
+    via = above.copy()
+    via[2, 3] = max(above[2, 3], ex.clear_height(np.array([above[:2, 3], above[:2, 3]])))
+    speed = ex.config.robot.defaults.speed_mm_s
+    for (start, end), what in (((via, above), "down to its hover"), ((above, goal), "its descent")):
+        if np.linalg.norm(end[:3, 3] - start[:3, 3]) < ex.settings.min_rise_mm:
+            continue
+        q = kin.ik(start, ex.q(), ex.offset)
+        if not q.ok:
+            return "no joint solution reaches its hover within the joint limits"
+        try:
+            gate_linear(q.q, end, ex.config, speed, ex.offset, envelope=ex.envelope(), floor_z_mm=ex.floor_z_mm,
+                        mode=ex.mode)
+        except MotionError as err:
+            return f"the move {what} would be refused: {err}"
+    q = kin.ik(goal, kin.ik(above, ex.q(), ex.offset).q, ex.offset)
+    try:
+        rise = plan_retreat(q.q, ex.config, ex.offset, mode=ex.mode)
+    except MotionError as err:
+        return f"no straight rise from it can be planned: {err}"
+    if getattr(getattr(rise, "info", None), "binding", None) == "joint_speed":
+        return "the straight rise from it would run a joint at its speed cap (the tilted wrist near a singularity)"
+    return None
+
+
+def grasp_alternatives(ex: CellExecutor, label: str, T_obj: np.ndarray, refused: np.ndarray, offset_mm: float = 0.0,
+                       limit: int | None = None) -> list[tuple[np.ndarray, str]]:
     """The target's other feasible grasps (base frame) with their source, each with the other yaw of the
-    symmetric grasp, the refused one left out; those nearest the object's centre of mass first (the order of
-    :func:`arrc_bt.grasping.grasps`)."""
+    symmetric grasp, the refused one left out: the top-down ones first, then those of each tool pitch in turn
+    (``grasping.pitch_deg``); within a pitch, the wrist's turn least, then nearest the object's centre of mass
+    (the order of :func:`arrc_bt.grasping.grasps`); at most ``limit`` of each pitch."""
     from arrc_bt import grasping
     from arrc_bt import kinematics as kin
 
     out: list[tuple[np.ndarray, str]] = []
-    for g in grasping.grasps(ex.spec(label), ex.config):
+    pitched = pitch_worth_it(ex, label, T_obj)
+    for g in grasping.grasps(ex.spec(label), ex.config, pitched=pitched):
         if not g.feasible:
             continue
         G = T_obj @ g.in_object
@@ -172,7 +214,47 @@ def grasp_alternatives(ex: CellExecutor, label: str, T_obj: np.ndarray, refused:
             if any(_same(option, o) for o, _ in out) or _same(option, refused):
                 continue
             out.append((option, what))
-    return sorted(out, key=lambda o: round(math.degrees(_turn(o[0], refused)) / 30.0))   # the wrist turns least
+    out.sort(key=lambda o: (round(grasping.pitch_deg(o[0])),                   # a smaller tilt first
+                            round(math.degrees(_turn(o[0], refused)) / 30.0)))  # the wrist turns least
+    if limit is None:
+        return out
+    seen: dict[int, int] = {}
+    limited = []
+    for option in out:
+        tilt = round(grasping.pitch_deg(option[0]))
+        seen[tilt] = seen.get(tilt, 0) + 1
+        if seen[tilt] <= limit:
+            limited.append(option)
+    return limited
+
+
+#: the roles of bystanders the planner can move aside (``offline.move_aside``); a container or fixture stays put
+MOVABLE_ROLES = ("object", "clutter")
+
+
+def pitch_worth_it(ex: CellExecutor, label: str, T_obj: np.ndarray) -> bool:
+    """Whether pitched grasps are worth their cost here: beside an overhang the height map has seen (a plate with
+    free space under it), or with no tagged neighbour within the tool's reach (the blocker is then the workspace's
+    edge or something untagged, which nothing can move). Among tagged neighbours a tilted wrist swings the arm
+    through long, slow joint moves, and a bystander in the way is better moved aside by the planner."""
+    lo, hi = ex.spec(label).bounds_mm()
+    reach = ex.tool_reach_mm() + float(np.linalg.norm(hi[:2] - lo[:2])) / 2
+    hm = ex.world.height_map
+    if hm is not None and np.isfinite(hm.over_lo).any():
+        gx, gy = hm.cell_centres()
+        if (np.isfinite(hm.over_lo) & (np.hypot(gx - T_obj[0, 3], gy - T_obj[1, 3]) <= reach)).any():
+            return True
+    now = ex.now()
+    for other in ex.world.labels():
+        est = ex.world.estimate(other, now)
+        spec = ex.objects.objects.get(other)
+        if other == label or est is None or spec is None or spec.tag is None or spec.role not in MOVABLE_ROLES:
+            continue
+        lo, hi = spec.bounds_mm()
+        near = reach + float(np.linalg.norm(hi[:2] - lo[:2])) / 2
+        if float(np.hypot(*(ex.object_pose(other, est)[:2, 3] - T_obj[:2, 3]))) <= near:
+            return False
+    return True
 
 
 def _turn(a: np.ndarray, b: np.ndarray) -> float:
@@ -187,8 +269,9 @@ def _rehover(ex: CellExecutor, label: str, T_obj: np.ndarray, goal: np.ndarray, 
              ) -> Script:
     """From the hover of a refused grasp to the hover of another: up to where the fingers clear the target and
     its neighbours, level, and down (the target is no obstacle to this step's moves: it means to touch it)."""
-    above = goal.copy()
-    above[2, 3] += hover_mm
+    from arrc_bt.grasping import backed_off
+
+    above = backed_off(goal, hover_mm)
     top = T_obj[2, 3] + ex.spec(label).height_mm()
     clear_z = top + ex.config.gripper.finger_below_tcp_mm + ex.settings.travel_clearance_mm
     path = np.array([ex.tcp()[:2, 3], above[:2, 3]])

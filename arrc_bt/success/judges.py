@@ -18,6 +18,9 @@ from arrc_bt.success.conditions import TABLE, Declaration, thresholds
 from arrc_bt.success.declarations import _require_valid
 from arrc_bt.success.verdicts import _NO_TRUTH, JudgeInputs, TaskVerdict, Verdict, _r, _rs, _unjudged, _verdict
 
+#: an aimed grasp whose tool axis leans more than this from the vertical is a pitched one: its hover is up that axis
+_PITCHED_DEG = 5.0
+
 
 def _missing(inputs: JudgeInputs, *labels: str) -> str | None:
     """Why ``labels`` cannot be looked at, or None."""
@@ -238,7 +241,9 @@ def judge_hovering(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
 
     The grasp point is the one the executor aimed at when the object's shape admits it (``inputs.aimed``): a
     screwdriver is graspable anywhere along its shaft, and hovering over the declared point instead of the one
-    whose descent clears the neighbours would be the worse behaviour, not the better."""
+    whose descent clears the neighbours would be the worse behaviour, not the better. The hover lies up the aimed
+    grasp's tool axis (straight up for a top-down grasp; tilted for one pitched away from a shelf's plate), and
+    straight up from a declared point."""
     obj, tol = args["object"], args["tolerance_mm"]
     height = args.get("height_mm")
     cond = f"hovering {height:g} mm above '{obj}'" if height is not None else f"hovering above '{obj}'"
@@ -251,9 +256,11 @@ def judge_hovering(args: Mapping[str, Any], inputs: JudgeInputs) -> Verdict:
     spec = _spec(inputs, obj)
     if spec.grasp is None or spec.tag is None:
         return _verdict("hovering", cond, [(False, f"'{obj}' has no grasp point to hover over")], {})
-    grasp = inputs.aimed.get(obj)
-    grasp = spec.grasp_in_object() if grasp is None else np.asarray(grasp, dtype=float)
-    target = (inputs.truth.object_T(obj) @ grasp)[:3, 3] + np.array([0.0, 0.0, height])
+    aimed = inputs.aimed.get(obj)
+    grasp = spec.grasp_in_object() if aimed is None else np.asarray(aimed, dtype=float)
+    G = inputs.truth.object_T(obj) @ grasp
+    pitched = aimed is not None and float(-G[2, 2]) < math.cos(math.radians(_PITCHED_DEG))
+    target = G[:3, 3] + (-height * G[:3, 2] if pitched else np.array([0.0, 0.0, height]))
     samples = [(float(t), _xyz(p)) for t, p in inputs.tcp_trace]
     if inputs.tcp is not None:
         samples.append((float(inputs.now), _xyz(inputs.tcp)))
