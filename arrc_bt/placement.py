@@ -71,6 +71,10 @@ class Fingers:
 #: measured 0.1 degrees off its axes takes a few hundredths of that away.
 _EPS_MM = 0.5
 
+#: Spots whose clearances round to the same tenth of a millimetre rank the same (``free_spots``' ``prefer_yaw``
+#: then orders them): far finer than the grid, far coarser than the rounding noise between equivalent yaws.
+TIE_MM = 0.1
+
 
 def occupant(label: str, T_dest_obj: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Occupant:
     """The footprint (object-frame bounds ``lo``/``hi``) of an object at ``T_dest_obj`` in the container frame;
@@ -86,9 +90,14 @@ def inside(occ: Occupant, half_inner: np.ndarray) -> bool:
 
 
 def free_spots(footprints: list[tuple[float, np.ndarray]], half_inner: np.ndarray, occupants: list[Occupant],
-               cell_mm: float, pack: float | None = None, fingers: Fingers | None = None) -> list[Spot]:
+               cell_mm: float, pack: float | None = None, fingers: Fingers | None = None,
+               spread: tuple[int, float] = (0, 0.0), prefer_yaw: float | None = None) -> list[Spot]:
     """Placements ranked by clearance, best first; with ``pack`` (a clearance), the spots with at least that
     clearance ranked by how far towards a wall they sit (leaving the rest of the container in one piece).
+    With ``spread`` ``(n, clearance)``, up to ``n`` more spots per yaw with at least that clearance follow all
+    of those, each as far as it goes from the yaw's spots before it: what the footprints cannot tell (the
+    gripper body under a shelf's plate over one end of the tray) the lowering's check may rule out in the best
+    spots, and another part of the free space is then tried.
 
     Args:
         footprints: per candidate TCP yaw, the held footprint's corners (4, 2) relative to its centre, in the
@@ -98,11 +107,18 @@ def free_spots(footprints: list[tuple[float, np.ndarray]], half_inner: np.ndarra
         cell_mm: the grid pitch of footprint centres.
         fingers: with it, an occupant (or the walls) lower than the open fingers by ``margin_mm`` is kept clear
             of the held object's own footprint only, not of the fingers around it.
+        prefer_yaw: the TCP's yaw now (rad): of spots that rank the same (to :data:`TIE_MM`), the one at the
+            smaller wrist turn from it comes first. A symmetric footprint (a bottle's square, a cube) fits
+            equally at yaws 90 degrees apart; left to rounding noise, the pick after the look from above could
+            differ from the hover's by a quarter turn, and the lowering then turned the wrist with the object
+            held all the way down (slowed to the joints' accelerations, and in the twin the pads' kept contacts
+            then let a bottle's neck squeeze out: docs/PLACEMENT_SLIPS.md).
     """
     xs = np.arange(-half_inner[0], half_inner[0] + 1e-9, cell_mm)
     ys = np.arange(-half_inner[1], half_inner[1] + 1e-9, cell_mm)
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
     spots: list[Spot] = []
+    more: list[Spot] = []
     for i, (yaw, corners) in enumerate(footprints):
         walls = _against(fingers, i, corners, fingers.wall_top_mm if fingers is not None else None)
         at = walls[None, :, :] + grid[:, None, :]                          # (M, 4, 2)
@@ -116,11 +132,36 @@ def free_spots(footprints: list[tuple[float, np.ndarray]], half_inner: np.ndarra
         else:                                   # equal clearance: the spot nearer the middle
             k = int(np.argmax(np.round(clearance, 0) - 1e-3 * np.linalg.norm(grid, axis=1)))
         spots.append(Spot(grid[k], yaw, float(clearance[k])))
+        more += _spread(grid, clearance, k, yaw, *spread, cell_mm)
+    def turn(s: Spot) -> float:
+        return 0.0 if prefer_yaw is None else abs(math.remainder(s.yaw - prefer_yaw, math.tau))
+
+    def roomy(s: Spot) -> float:
+        return -round(s.clearance_mm / TIE_MM)
+
     if pack is not None:
-        return sorted(spots, key=lambda s: (s.clearance_mm < pack,
-                                            -round(float(_towards_a_wall(s.xy[None], half_inner)[0]), 2),
-                                            -s.clearance_mm))
-    return sorted(spots, key=lambda s: -s.clearance_mm)
+        ranked = sorted(spots, key=lambda s: (s.clearance_mm < pack,
+                                              -round(float(_towards_a_wall(s.xy[None], half_inner)[0]), 2),
+                                              roomy(s), turn(s)))
+    else:
+        ranked = sorted(spots, key=lambda s: (roomy(s), turn(s)))
+    return ranked + sorted(more, key=lambda s: (roomy(s), turn(s)))
+
+
+def _spread(grid: np.ndarray, clearance: np.ndarray, first: int, yaw: float, count: int, at_least: float,
+            cell_mm: float) -> list[Spot]:
+    """Up to ``count`` grid positions with ``at_least`` clearance, each the farthest from ``first`` and those
+    picked before it (more than a cell away)."""
+    ok = np.flatnonzero(clearance >= at_least)
+    picked, out = [grid[first]], []
+    for _ in range(count if len(ok) else 0):
+        d = np.min(np.linalg.norm(grid[ok][:, None, :] - np.asarray(picked)[None], axis=-1), axis=1)
+        j = int(np.argmax(d))
+        if d[j] <= cell_mm:
+            break
+        picked.append(grid[ok[j]])
+        out.append(Spot(grid[ok[j]], yaw, float(clearance[ok[j]])))
+    return out
 
 
 def _towards_a_wall(xy: np.ndarray, half_inner: np.ndarray) -> np.ndarray:
@@ -223,11 +264,80 @@ def depth_occupants(cells_xy: np.ndarray, cell_mm: float, min_cells: int = 2,
         if len(group) < min_cells:
             continue
         g = np.asarray(group, float) * cell_mm + cells_xy.min(axis=0)
-        lo, hi = g.min(axis=0) - cell_mm / 2, g.max(axis=0) + cell_mm / 2
-        centre = (lo + hi) / 2
-        out.append(Occupant(f"something seen in depth at ({centre[0]:.0f}, {centre[1]:.0f}) mm {where}",
-                            centre, np.eye(2), (hi - lo) / 2))
+        middle = (g.min(axis=0) + g.max(axis=0)) / 2
+        name = f"something seen in depth at ({middle[0]:.0f}, {middle[1]:.0f}) mm {where}"
+        origin = np.asarray(group).min(axis=0)
+        for a, b in _rectangles(np.asarray(group) - origin):
+            lo = (a + origin) * cell_mm + cells_xy.min(axis=0) - cell_mm / 2
+            hi = (b + origin) * cell_mm + cells_xy.min(axis=0) + cell_mm / 2
+            out.append(Occupant(name, (lo + hi) / 2, np.eye(2), (hi - lo) / 2))
     return out
+
+
+#: A depth cluster's rectangle must be at least this full of its cells, else it is split in two: the shelf's
+#: plate and the tray's walls beside it are one cluster, and its bounding box took the free table around both.
+_MIN_FILL = 0.9
+
+
+def _rectangles(idx: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Cell-index rectangles (inclusive corners) covering one cluster's cells (``idx``, from 0) and what they
+    enclose (a tray's walls enclose its floor: no table spot), each at least ``_MIN_FILL`` full: the cluster's
+    bounding box, halved across its longer side until each part is full enough or a few cells across. The
+    one-cell notches of its outline are closed first: cells taken into a container's turned frame fall on a
+    turned lattice, and rounded back onto the grid a straight edge comes out jagged."""
+    solid = np.zeros(idx.max(axis=0) + 3, bool)
+    solid[idx[:, 0] + 1, idx[:, 1] + 1] = True
+    solid = (solid | _erode(_dilate(solid)))[1:-1, 1:-1]
+    solid |= ~_outside(~solid)
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    todo = [(np.zeros(2, int), np.array(solid.shape) - 1)]
+    while todo:
+        a, b = todo.pop()
+        part = solid[a[0]:b[0] + 1, a[1]:b[1] + 1]
+        if not part.any():
+            continue
+        rows, cols = np.flatnonzero(part.any(axis=1)), np.flatnonzero(part.any(axis=0))
+        a, b = a + np.array([rows[0], cols[0]]), a + np.array([rows[-1], cols[-1]])     # trimmed to its cells
+        size = b - a + 1
+        if solid[a[0]:b[0] + 1, a[1]:b[1] + 1].mean() >= _MIN_FILL or size.max() <= 3:
+            out.append((a, b))
+            continue
+        k = int(np.argmax(size))
+        cut = a[k] + size[k] // 2
+        b1, a2 = b.copy(), a.copy()
+        b1[k], a2[k] = cut - 1, cut
+        todo += [(a, b1), (a2, b)]
+    return out
+
+
+def _dilate(m: np.ndarray) -> np.ndarray:
+    """A raster grown by one cell (8-neighbours)."""
+    out = m.copy()
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            out |= np.roll(np.roll(m, di, axis=0), dj, axis=1)
+    return out
+
+
+def _erode(m: np.ndarray) -> np.ndarray:
+    """A raster shrunk by one cell (8-neighbours); nothing comes in past its border."""
+    return ~_dilate(~m)
+
+
+def _outside(free: np.ndarray) -> np.ndarray:
+    """The free cells of a raster connected (4-neighbours) to its border: the rest are enclosed."""
+    out = np.zeros_like(free)
+    out[[0, -1], :], out[:, [0, -1]] = free[[0, -1], :], free[:, [0, -1]]
+    while True:
+        grown = out.copy()
+        grown[1:, :] |= out[:-1, :]
+        grown[:-1, :] |= out[1:, :]
+        grown[:, 1:] |= out[:, :-1]
+        grown[:, :-1] |= out[:, 1:]
+        grown &= free
+        if (grown == out).all():
+            return out
+        out = grown
 
 
 def release_opening_mm(spec: ObjectSpec, in_object: np.ndarray, config: Config,
@@ -326,6 +436,31 @@ def pack(items: Sequence[tuple[str, np.ndarray, np.ndarray, float, float]], half
     return out
 
 
+@dataclass(frozen=True)
+class ToolPart:
+    """A part of what the arm wears (the fingers, the gripper body, the camera housing) as a move-aside sees it:
+    how high its lowest point is above the TCP (negative: below it) and how far it reaches from the tool axis."""
+
+    name: str
+    low_mm: float
+    reach_mm: float
+
+
+def work_clearance_mm(parts: Sequence[ToolPart], tcp_z_mm: float, top_z_mm: float,
+                      margin_mm: float) -> tuple[float, str | None]:
+    """How far something whose top is at ``top_z_mm`` must stand from an object's footprint for the tool to work
+    there with its TCP as low as ``tcp_z_mm`` (its grasp, or its release into a container), and the part that
+    decides it: the reach of the farthest-reaching part whose lowest point comes within ``margin_mm`` of that
+    top (0 and None when none does: the tool passes above it). The TCP is over the footprint, so no part reaches
+    farther than that beyond it. A box set down beside a bottle held at its neck is under the open fingers; a
+    bottle beside a screwdriver is in the way of the camera housing."""
+    low = [p for p in parts if tcp_z_mm + p.low_mm < top_z_mm + margin_mm]
+    if not low:
+        return 0.0, None
+    far = max(low, key=lambda p: p.reach_mm)
+    return far.reach_mm, far.name
+
+
 def surface_spots(footprints: list[tuple[float, np.ndarray]], near_xy: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   occupants: Sequence[Occupant], cell_mm: float, gap_mm: float, window_mm: float) -> list[Spot]:
     """Free spots on a plain surface (the table: base frame x/y), the nearest to ``near_xy`` first, one per yaw.
@@ -347,8 +482,11 @@ def surface_spots(footprints: list[tuple[float, np.ndarray]], near_xy: np.ndarra
         at = corners[None, :, :] + grid[:, None, :]
         clearance = np.minimum(np.min(at - lo, axis=(1, 2)), np.min(hi - at, axis=(1, 2)))
         edge = _edge_points(corners)
-        for occ in occupants:
-            clearance = np.minimum(clearance, _gap(grid, edge, corners, occ))
+        for occ in occupants:                   # only where it may still fit: the whole table is searched too
+            alive = np.flatnonzero(clearance >= gap_mm)
+            if len(alive) == 0:
+                break
+            clearance[alive] = np.minimum(clearance[alive], _gap(grid[alive], edge, corners, occ))
         ok = clearance >= gap_mm
         if ok.any():
             k = int(np.argmin(np.where(ok, far, np.inf)))

@@ -153,6 +153,7 @@ def test_place_on_the_table_goes_down_at_the_nearest_free_spot_upright_and_reach
 
     monkeypatch.setattr(place_on, "_lowering_clear", lambda *_: True)
     monkeypatch.setattr(place_on, "_rise_clear", lambda *_: True)
+    monkeypatch.setattr(place_on, "_column_clear", lambda *_: True)
 
     def est(label, x, y):
         tag = LIBRARY[label].tag_in_object()
@@ -207,24 +208,29 @@ def test_a_second_object_onto_a_lid_goes_beside_what_already_stands_there():
 
 
 def test_an_object_moved_aside_goes_down_clear_of_the_move_it_blocked(monkeypatch):
-    """The move-aside replan puts a blocker on the table with ``away_from``: the spot keeps
-    ``placement.aside_clearance_mm`` from that object's footprint (here the tray, picked from right beside it),
-    where without it the box goes down at the nearest free spot, next to the tray."""
+    """The move-aside replan puts a blocker on the table with ``away_from``: the spot keeps from that object's
+    footprint (here the tray, picked from right beside it) the reach of the part of the tool that comes down to
+    the box's top there (the gripper body: the box's 90 mm top is under the camera housing), where without it
+    the box goes down at the nearest free spot, next to the tray."""
     from types import SimpleNamespace
 
     from arrc_bt.actions import place_on
-    from arrc_bt.actions.place_on import table_pose
-    from arrc_bt.placement import _edge_points, _gap, occupant
+    from arrc_bt.actions.place_on import _tool_parts, table_pose
+    from arrc_bt.placement import _edge_points, _gap, occupant, work_clearance_mm
 
     monkeypatch.setattr(place_on, "_lowering_clear", lambda *_: True)
     monkeypatch.setattr(place_on, "_rise_clear", lambda *_: True)
+    monkeypatch.setattr(place_on, "_column_clear", lambda *_: True)
 
     def est(label, x, y):
         tag = LIBRARY[label].tag_in_object()
-        return SimpleNamespace(position=np.array([x, y, 0.0]) + tag[:3, 3], yaw_deg=0.0, last_seen=0.0)
+        return SimpleNamespace(position=np.array([x, y, LIBRARY.table.top_z_mm]) + tag[:3, 3], yaw_deg=0.0,
+                               last_seen=0.0)
 
     near = np.array([450.0, -40.0])                                       # just beside the tray's +y side
-    aside = manipulation(CONFIG).placement.aside_clearance_mm
+    top = LIBRARY.table.top_z_mm
+    aside, part = work_clearance_mm(_tool_parts(CONFIG), top, top + LIBRARY["box"].height_mm(), GAP)
+    assert part == "gripper body"
     gaps = {}
     for away in (None, "tray"):
         ex = _Executor({"tray": est("tray", 450.0, -180.0)})
@@ -239,8 +245,7 @@ def test_an_object_moved_aside_goes_down_clear_of_the_move_it_blocked(monkeypatc
     assert gaps["tray"] >= aside - 1.0                                     # moved aside: clear of it
 
 
-@pytest.mark.parametrize("key, value", [("table_window_mm", -5), ("lowering_checks", 0), ("aside_clearance_mm", 0),
-                                        ("release_settle_s", 0)])
+@pytest.mark.parametrize("key, value", [("table_window_mm", -5), ("lowering_checks", 0), ("release_settle_s", 0)])
 def test_the_placement_keys_are_checked_naming_the_file_and_the_key(tmp_path, key, value):
     import shutil
     from pathlib import Path
@@ -270,6 +275,7 @@ def test_onto_a_lid_that_already_holds_something_the_placement_keeps_clear_of_it
 
     monkeypatch.setattr(place_on, "_lowering_clear", lambda *_: True)
     monkeypatch.setattr(place_on, "_rise_clear", lambda *_: True)
+    monkeypatch.setattr(place_on, "_column_clear", lambda *_: True)
     tag = LIBRARY["tea_box"].tag_in_object()
     top = LIBRARY.table.top_z_mm
     est = SimpleNamespace(position=np.array([420.0, 0.0, top]) + tag[:3, 3], yaw_deg=0.0, last_seen=0.0)

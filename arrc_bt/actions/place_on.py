@@ -8,8 +8,9 @@ footprint best; the release is the OPEN_GRIPPER that follows.
 How far a placement on the table may go from where the object was picked (``placement.table_window_mm``) and
 how many reachable placements have their lowering checked (``placement.lowering_checks``) are in
 ``config/manipulation.yaml``. With ``away_from`` (the offline planner's move-aside after a collision refusal) a
-placement on the table keeps ``placement.aside_clearance_mm`` from that object and from every object the rest
-of the plan approaches or places onto, so what was in the way is out of it.
+placement on the table keeps from that object and from every object the rest of the plan approaches or places
+onto what the tool needs to work there (the reach of the fingers, body or camera housing that would come down to
+the put-down object's top), so what was in the way is out of it.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
     surface = dest.container.floor_mm if dest.container is not None else dest.height_mm()
     T_dest = ex.object_pose(step.target, est)
     d = ex.settings
-    candidates = fit_in(ex.tcp(), held_spec, T_dest, dest, ex.state.held.in_tcp, d.place_yaw_step_deg,
+    candidates = fit_in(ex.tcp(), held_spec, T_dest, dest, held_level(ex, held_spec)[0], d.place_yaw_step_deg,
                         d.place_yaw_count)
     known = _occupants(ex, step.target, T_dest)
     depth = _seen_in_depth(ex, dest, T_dest, known)
@@ -102,15 +103,17 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
         spots = beside(ex, held_spec, dest, T_dest, known + depth, pack=more, clearance_mm=gap, opening_mm=opening)
         if not spots and depth:
             # Depth cannot tell a thing on the floor from one above it (a shelf's plate overhanging the tray):
-            # what only depth sees is avoided where there is room; the swept-volume check of the lowering still
-            # refuses it, naming the obstacle, if it really is in the way.
-            ex.context.events.emit("place_depth_ignored", target=step.target, occupants=[o.label for o in depth])
-            spots = beside(ex, held_spec, dest, T_dest, known, pack=more, clearance_mm=gap,
-                           opening_mm=opening) if known or more else candidates
+            # what only depth sees is avoided where there is room; else the free space is searched without it
+            # and the tool's own check of each spot (_first_placeable) passes over those under the plate.
+            ex.context.events.emit("place_depth_ignored", target=step.target, occupants=_names(depth))
+            spots = beside(ex, held_spec, dest, T_dest, known, pack=more, clearance_mm=gap, opening_mm=opening)
         if not spots:
             raise ActionFailed(f"no free space in '{step.target}' for '{ex.state.held.label}' beside "
-                               f"{', '.join(repr(o.label) for o in known + depth)}", FailureKind.REFUSED)
+                               f"{', '.join(map(repr, _names(known + depth)))}", FailureKind.REFUSED)
         candidates = spots
+    elif dest.container is not None:        # centred first; the free space spread out if the tool clears none
+        candidates += beside(ex, held_spec, dest, T_dest, [], clearance_mm=step.params["clearance_mm"],
+                             opening_mm=release_opening(ex, step))
     if dest.container is None:
         on_top = _on_top(ex, step.target, T_dest)
         if on_top:
@@ -118,11 +121,12 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
                                  release_opening(ex, step))
             if not candidates:
                 raise ActionFailed(f"no free space on '{step.target}' for '{ex.state.held.label}' beside "
-                                   f"{', '.join(repr(o.label) for o in on_top)}", FailureKind.REFUSED)
+                                   f"{', '.join(map(repr, _names(on_top)))}", FailureKind.REFUSED)
         candidates = standing(ex, step.target, T_dest, candidates)
     for T in candidates:
         T[2, 3] = T_dest[2, 3] + surface + ex.held_below_mm() + step.params["clearance_mm"]
-    return _first_placeable(ex, step, candidates)
+    tilt = held_level(ex, held_spec)[1]
+    return _first_placeable(ex, step, [T @ tilt for T in candidates])
 
 
 def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray]) -> np.ndarray:
@@ -130,25 +134,70 @@ def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray])
     from above clears what the world knows (:func:`_lowering_clear`: beside a tall object already placed, one
     yaw puts the camera housing into it and another does not); else the first reachable one, else the first:
     the gate of the move then says why it cannot be done. The fingers opened for the release and rising from
-    there must clear it too (:func:`_rise_clear`)."""
-    from arrc_bt.manipulation import manipulation
+    there must clear it too (:func:`_rise_clear`). A candidate whose column from the hover down is not clear
+    for the tool as it is now, held object included (:func:`_column_clear`: under a shelf's plate the gripper
+    body or the camera housing meets it, or the hover itself is in it), is passed over first, before it takes
+    one of the ``placement.lowering_checks``; those passed over are tried last, as before, when none clears."""
     from arrc_bt.safety.collision import ToolModel
+
+    released = ToolModel.build(ex.config, release_opening(ex, step))
+    seen: dict[int, bool] = {}
+
+    def clear(T: np.ndarray) -> bool:                   # looked at when first needed, once
+        if id(T) not in seen:
+            seen[id(T)] = _column_clear(ex, T, step.params["hover_mm"])
+        return seen[id(T)]
+
+    found, lowered, reachable = _gated(ex, step, candidates, released, clear)
+    if found is None:
+        found, low2, reach2 = _gated(ex, step, candidates, released, lambda T: not clear(T))
+        lowered, reachable = lowered + low2, reachable + reach2
+    return found if found is not None else (lowered or reachable or candidates)[0]
+
+
+def _gated(ex: CellExecutor, step: Step, candidates: list[np.ndarray], released: object,
+           admit: Any) -> tuple[np.ndarray | None, list[np.ndarray], list[np.ndarray]]:
+    """:func:`_first_placeable`'s search over the ``candidates`` that ``admit`` lets in: the first whose lowering and
+    rise clear (or None), the reachable ones whose lowering clears, and all the reachable ones."""
+    from arrc_bt.manipulation import manipulation
 
     checks = manipulation(ex.config).placement.lowering_checks
     margin = math.radians(ex.settings.place_yaw_step_deg)
-    released = ToolModel.build(ex.config, release_opening(ex, step))
-    reachable, lowered = [], []
+    reachable: list[np.ndarray] = []
+    lowered: list[np.ndarray] = []
     for inset in (margin, 0.0):
         for T in candidates:
+            if not admit(T):
+                continue
             above = T.copy()
             above[2, 3] += step.params["hover_mm"]
             if not any(T is R for R in reachable) and _reachable(ex, (above, T), inset):
                 if len(reachable) < checks and _lowering_clear(ex, above, T, step.params["speed_mm_s"]):
                     if _rise_clear(ex, T, above, released):
-                        return T
+                        return T, lowered, reachable
                     lowered.append(T)           # the retreat's own gate judges the open fingers again
                 reachable.append(T)
-    return (lowered or reachable or candidates)[0]
+    return None, lowered, reachable
+
+
+def _column_clear(ex: CellExecutor, T: np.ndarray, hover_mm: float) -> bool:
+    """Whether the tool as it is now (the jaws on the held object, :meth:`CellExecutor.tool`) clears the known
+    world at the hover ``hover_mm`` above ``T`` and all the way straight down to ``T``: a cheap look
+    (:func:`~arrc_bt.safety.collision.tool_contact`, no path planned) at what the lowering's gate will check,
+    which also sees a hover inside an obstacle (the gate lets a move that leaves a contact start in it)."""
+    from arrc_bt.safety.collision import tool_contact
+
+    return tool_contact(_column(T, hover_mm), ex.tool(), ex.obstacles()) is None
+
+
+def _column(T: np.ndarray, rise_mm: float) -> np.ndarray:
+    """TCP poses from ``T`` straight up ``rise_mm``, about 8 mm apart."""
+    poses = []
+    for dz in np.linspace(0.0, rise_mm, max(2, math.ceil(rise_mm / 8.0) + 1)):
+        P = T.copy()
+        P[2, 3] += dz
+        poses.append(P)
+    return np.array(poses)
 
 
 def _rise_clear(ex: CellExecutor, T: np.ndarray, above: np.ndarray, released: object) -> bool:
@@ -157,13 +206,7 @@ def _rise_clear(ex: CellExecutor, T: np.ndarray, above: np.ndarray, released: ob
     and on the way straight up to ``above``: the retreat after the release, whose own gate checks it again."""
     from arrc_bt.safety.collision import tool_contact
 
-    rise = float(above[2, 3] - T[2, 3])
-    poses = []
-    for dz in np.linspace(0.0, rise, max(2, math.ceil(rise / 8.0) + 1)):
-        P = T.copy()
-        P[2, 3] += dz
-        poses.append(P)
-    return tool_contact(np.array(poses), released, ex.obstacles()) is None
+    return tool_contact(_column(T, float(above[2, 3] - T[2, 3])), released, ex.obstacles()) is None
 
 
 def _lowering_clear(ex: CellExecutor, above: np.ndarray, T: np.ndarray, speed: float) -> bool:
@@ -199,7 +242,7 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
     assert ex.state.held is not None
     label, m, d = ex.state.held.label, manipulation(ex.config), ex.settings
     held = ex.spec(label)
-    T_tcp_obj = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    T_tcp_obj = held_level(ex, held)[0]
     box, centre = _placement_box(ex, held, T_tcp_obj, release_opening(ex, step))
     lo, hi = _table_region(ex)
     occupants = _table_occupants(ex, label, lo, hi) + _keep_clear(ex, step, label)
@@ -208,17 +251,21 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
     footprints = [(y, (box - centre) @ _tcp_xy(y).T) for y in yaws]
     spots = []
     reach = m.placement.table_window_mm
-    for window in (reach / 2, reach):          # near first; farther only when nothing is near
+    # Near first; farther only when nothing is near. Something moved out of the way may go anywhere on the
+    # reachable table: near its old place is near the move it blocked.
+    windows = (reach / 2, reach, *((float(np.max(hi - lo)),) if step.params.get("away_from") else ()))
+    for window in windows:
         spots = surface_spots(footprints, near_xy, lo, hi, occupants, max(m.placement.cell_mm, 10.0),
                               m.placement.gap_mm, window)
         if spots:
             break
-    ex.context.events.emit("place_free_space", target=TABLE, occupants=[o.label for o in occupants],
+    ex.context.events.emit("place_free_space", target=TABLE, occupants=_names(occupants),
                            clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
     if not spots:
-        raise ActionFailed(f"no free spot on the table for '{label}' within {reach:g} mm of "
-                           f"({near_xy[0]:.0f}, {near_xy[1]:.0f}) mm beside "
-                           f"{', '.join(repr(o.label) for o in occupants) or 'nothing'}", FailureKind.REFUSED)
+        where = "anywhere on the table" if len(windows) > 2 else (
+            f"within {reach:g} mm of ({near_xy[0]:.0f}, {near_xy[1]:.0f}) mm")
+        raise ActionFailed(f"no free spot on the table for '{label}' {where} beside "
+                           f"{', '.join(map(repr, _names(occupants))) or 'nothing'}", FailureKind.REFUSED)
     table = ex.objects.table
     support = table_support(table)
     z = table.top_z_mm + ex.held_below_mm() + step.params["clearance_mm"]
@@ -236,7 +283,21 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
             candidates.append(T)
     if not candidates:
         raise ActionFailed(f"'{label}' would not stand on the table: {st.why}", FailureKind.REFUSED)
-    return _first_placeable(ex, step, candidates)
+    tilt = held_level(ex, held)[1]
+    return _first_placeable(ex, step, [T @ tilt for T in candidates])
+
+
+def held_level(ex: CellExecutor, held: ObjectSpec) -> tuple[np.ndarray, np.ndarray]:
+    """How the held object sits in a top-down TCP frame, and the tilt back to the real tool (identity unless it
+    was taken with a pitched grasp: :func:`arrc_bt.grasping.level_hold`). Placements are worked out for a TCP
+    pointing straight down, so that the object is set down level; the pose commanded is that pose ``@ tilt``.
+    Without a recorded hold, the object's declared grasp."""
+    from arrc_bt import grasping
+
+    assert ex.state.held is not None
+    if ex.state.held.in_tcp is None:
+        return np.linalg.inv(held.grasp_in_object()), np.eye(4)
+    return grasping.level_hold(ex.state.held.in_tcp, ex.tcp()[:3, :3])
 
 
 def release_opening(ex: CellExecutor, step: Step | None) -> float:
@@ -316,32 +377,86 @@ def _table_occupants(ex: CellExecutor, held: str, lo: np.ndarray, hi: np.ndarray
 
 def _keep_clear(ex: CellExecutor, step: Step, held: str) -> list[Occupant]:
     """With ``away_from`` (an object moved aside): the footprints of that object and of every object the rest
-    of the plan approaches, grasps or places onto, each grown so that the spot keeps
-    ``placement.aside_clearance_mm`` from it (the free-space search keeps ``placement.gap_mm`` from an occupant
+    of the plan approaches, grasps or places onto, each grown by what the tool needs to work there beside the
+    held object once it stands on the table (:func:`arrc_bt.placement.work_clearance_mm`: the reach of the
+    fingers, the gripper body or the camera housing, whichever comes down to the held object's top at that
+    object's lowest grasp or release; the free-space search keeps ``placement.gap_mm`` from an occupant
     already); none otherwise. Only objects the world knows the pose of count."""
     from arrc_bt.manipulation import manipulation
-    from arrc_bt.placement import Occupant, occupant
+    from arrc_bt.placement import Occupant, occupant, work_clearance_mm
 
     away = step.params.get("away_from")
     if not away:
         return []
     plan = ex.state.plans[-1] if ex.state.plans else None
     later = plan.steps[step.index + 1:] if plan is not None and step.index < len(plan.steps) else []
-    labels = [away, *(s.target for s in later if s.action in ("APPROACH_OBJECT", "DESCEND_TO_GRASP", "PLACE_ON"))]
     s = manipulation(ex.config).placement
-    grow = max(0.0, s.aside_clearance_mm - s.gap_mm)
+    top = ex.objects.table.top_z_mm + ex.spec(held).height_mm()          # the held object, standing on the table
+    parts = _tool_parts(ex.config)
     out: list[Occupant] = []
-    for label in dict.fromkeys(x for x in labels if x and x not in (held, TABLE) and x in ex.objects):
+    for label, above in _work_heights(ex, away, later, held).items():
         T = ex.placed.get(label)
         if T is None:
             est = ex.world.estimate(label, ex.now())
             T = ex.object_pose(label, est) if est is not None else None
         if T is None:
             continue
+        reach, part = work_clearance_mm(parts, float(T[2, 3]) + above, top, s.gap_mm)
+        if part is None:
+            continue                          # the tool passes above it there: the gap alone (an occupant already)
         occ = occupant(label, T, *ex.objects[label].bounds_mm())
-        out.append(Occupant(f"{label} (kept {s.aside_clearance_mm:g} mm clear: '{held}' is moved out of its way)",
-                            occ.centre, occ.rotation, occ.half + grow, occ.top_mm))
+        out.append(Occupant(f"{label} (kept {reach:.0f} mm clear for the {part}: '{held}' is moved out of its way)",
+                            occ.centre, occ.rotation, occ.half + max(0.0, reach - s.gap_mm), occ.top_mm))
     return out
+
+
+def _work_heights(ex: CellExecutor, away: str, later: list[Step], held: str) -> dict[str, float]:
+    """How low (mm above each object's base) the TCP goes at the objects the rest of the plan works at: the
+    lowest feasible top-down grasp of what it grasps; at a destination its surface plus the grasp height of what
+    is then held and the step's clearance. ``away`` with no later step: at its base (every part counts)."""
+    out: dict[str, float] = {}
+    holding: str | None = None
+
+    def keep(label: str | None, z: float) -> None:
+        if label and label not in (held, TABLE) and label in ex.objects:
+            out[label] = min(z, out.get(label, math.inf))
+
+    for s in later:
+        label = s.params.get("target")
+        if s.action in ("APPROACH_OBJECT", "DESCEND_TO_GRASP") and label in ex.objects:
+            keep(label, _lowest_grasp_mm(ex, label))
+            holding = label if s.action == "DESCEND_TO_GRASP" else holding
+        elif s.action == "PLACE_ON" and label in ex.objects:
+            dest = ex.spec(label)
+            surface = dest.container.floor_mm if dest.container is not None else dest.height_mm()
+            below = _lowest_grasp_mm(ex, holding) if holding in ex.objects else 0.0
+            keep(label, surface + below + float(s.params.get("clearance_mm") or 0.0))
+    if away not in out:
+        keep(away, 0.0)
+    return out
+
+
+def _lowest_grasp_mm(ex: CellExecutor, label: str) -> float:
+    """The lowest TCP height above its base of the feasible top-down grasps of ``label`` (0 when none)."""
+    from arrc_bt import grasping
+
+    heights = [g.height_mm for g in grasping.grasps(ex.spec(label), ex.config)
+               if g.feasible and abs(getattr(g, "pitch_deg", 0.0)) < 1e-6]
+    return min(heights, default=0.0)
+
+
+def _tool_parts(config: Any) -> list[Any]:
+    """The fingers at the full stroke, the gripper body and the camera housing as
+    :class:`~arrc_bt.placement.ToolPart` (the collision model's geometry; its TCP frame's z points down)."""
+    from arrc_bt.placement import ToolPart
+    from arrc_bt.safety.collision import ToolModel
+
+    tool = ToolModel.build(config, float(config.gripper.stroke_mm[1]))
+    parts = []
+    for i, name in enumerate(tool.names):
+        p = tool.points[tool.part == i]
+        parts.append(ToolPart(name, -float(p[:, 2].max()), float(np.hypot(p[:, 0], p[:, 1]).max())))
+    return parts
 
 
 def _reachable(ex: CellExecutor, poses: tuple[np.ndarray, ...], inset_rad: float) -> bool:
@@ -381,7 +496,7 @@ def standing(ex: CellExecutor, dest: str, T_dest: np.ndarray, candidates: list[n
     held = ex.spec(label)
     m = manipulation(ex.config)
     support = object_support(dest, ex.spec(dest), T_dest)
-    in_tcp = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    in_tcp = held_level(ex, held)[0]
     T_inv = np.linalg.inv(T_dest)
     judged = [(T, stability(held, T_inv @ T @ in_tcp, support, min_fraction=m.placement.stack_support_fraction,
                             min_margin_mm=m.grasping.position_uncertainty_mm,
@@ -462,7 +577,7 @@ def on_face(ex: CellExecutor, held: ObjectSpec, dest: str, T_dest: np.ndarray, o
 
     assert ex.state.held is not None
     s = manipulation(ex.config).placement
-    T_tcp_obj = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    T_tcp_obj = held_level(ex, held)[0]
     in_tcp, centre = _placement_box(ex, held, T_tcp_obj, opening_mm)
     body = (T_tcp_obj @ np.c_[held.footprint_corners_mm(), np.zeros(4), np.ones(4)].T).T[:, :2]
     R_dest, here = T_dest[:2, :2], ex.tcp()
@@ -473,7 +588,7 @@ def on_face(ex: CellExecutor, held: ObjectSpec, dest: str, T_dest: np.ndarray, o
     footprints = [(y, (in_tcp - centre) @ _tcp_xy(y).T @ R_dest) for y in yaws]
     spots = face_spots(footprints, np.asarray(face.face[:2]), np.asarray(face.face[2:]), occupants, s.cell_mm,
                        s.gap_mm, fingers)
-    ex.context.events.emit("place_free_space", target=dest, occupants=[o.label for o in occupants],
+    ex.context.events.emit("place_free_space", target=dest, occupants=_names(occupants),
                            clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
     return _spot_poses(spots, here, T_dest, R_dest, centre)
 
@@ -537,7 +652,7 @@ def beside(ex: CellExecutor, held: ObjectSpec, dest: ObjectSpec, T_dest: np.ndar
     s = manipulation(ex.config).placement
     assert dest.container is not None and ex.state.held is not None
     opening_mm = float(ex.config.gripper.max_width_mm) if opening_mm is None else opening_mm
-    T_tcp_obj = ex.state.held.in_tcp if ex.state.held.in_tcp is not None else np.linalg.inv(held.grasp_in_object())
+    T_tcp_obj = held_level(ex, held)[0]
     in_tcp, centre = _placement_box(ex, held, T_tcp_obj, opening_mm)
     body = (T_tcp_obj @ np.c_[held.footprint_corners_mm(), np.zeros(4), np.ones(4)].T).T[:, :2]
     R_dest = T_dest[:2, :2]
@@ -549,9 +664,10 @@ def beside(ex: CellExecutor, held: ObjectSpec, dest: ObjectSpec, T_dest: np.ndar
                       dest.container.wall_height_mm, s.gap_mm)
     half = np.asarray(dest.container.inner_size_mm, float) / 2.0
     spots = [sp for sp in free_spots(footprints, half, occupants, s.cell_mm, pack=s.gap_mm if pack else None,
-                                     fingers=fingers)
+                                     fingers=fingers, spread=(s.spread_spots, s.gap_mm),
+                                     prefer_yaw=math.atan2(here[1, 0], here[0, 0]))   # no turn as it is lowered
              if sp.clearance_mm >= s.gap_mm]
-    ex.context.events.emit("place_free_space", occupants=[o.label for o in occupants],
+    ex.context.events.emit("place_free_space", occupants=_names(occupants),
                            clearance_mm=round(spots[0].clearance_mm, 1) if spots else None)
     return _spot_poses(spots, here, T_dest, R_dest, centre)
 
@@ -596,6 +712,11 @@ def fit_in(current: np.ndarray, held: ObjectSpec, T_dest: np.ndarray, dest: Obje
     return [pose(k) for k in sorted(range(yaw_count), key=score, reverse=True)]
 
 
+def _names(occupants: list[Occupant]) -> list[str]:
+    """The occupants' labels, each once (what depth sees of one thing may be several rectangles)."""
+    return list(dict.fromkeys(o.label for o in occupants))
+
+
 def _tcp_xy(yaw: float) -> np.ndarray:
     """Base-frame xy of a TCP-frame point for a down-pointing TCP at ``yaw`` (its y axis is mirrored)."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -614,7 +735,7 @@ ACTION = ActionDef(
                               "plan_bounds.place_clearance_mm", default_key="defaults.place_clearance_mm"),
            speed_mm_s=SPEED,
            away_from=target("onto the table only: an object (and the rest of the plan's) to keep clear of, "
-                            "placement.aside_clearance_mm away: moving a blocker aside", required=False)),
+                            "as far as the tool needs to work there: moving a blocker aside", required=False)),
     place_on, success=_placed)
 
 

@@ -5,9 +5,10 @@ screwdriver 31 mm into the can at (609, 22, 97) mm ..."). The actions have alrea
 (other hover heights, openings, grasp offsets); what is left to the planner is what the plan language allows:
 when the obstacle is a tagged, graspable object that the plan is not about (not one of its targets, not a
 destination), pick it up, put it down on the table away from the blocked move (``PLACE_ON`` the table with
-``away_from``: ``placement.aside_clearance_mm`` from that move's object and from everything the rest of the
-plan needs), and try the blocked part of the plan again. If the gripper holds something at the refusal (the
-lowering into the tray was blocked), that is put down on the table first and picked up again afterwards.
+``away_from``: as far from that move's object and from everything the rest of the plan needs as the fingers,
+body or camera housing reach where they come down to its top there), and try the blocked part of the plan
+again. If the gripper holds something at the refusal (the lowering into the tray was blocked), that is put down
+on the table first and picked up again afterwards.
 
 Bounded by ``config/planning.yaml`` ``offline.move_aside`` (on/off) and ``offline.move_aside_max`` (how many
 objects one run may move); an object already moved is never moved again. Every refusal to move one says why,

@@ -943,8 +943,8 @@ class OfflinePlanner:
         notes = [f"{aside.MOVED_NOTE} {', '.join([*moved, label])}",         # first: the reasoning may be cut short
                  f"replan {failure.attempt} after 'refused'{where}: {failure.reason}",
                  f"recovery: move the {label} aside (it is in the way; not a target, not a destination): onto the "
-                 f"table, placement.aside_clearance_mm from the {away or 'blocked move'} and from what the plan "
-                 f"still needs, then "
+                 f"table, as far from the {away or 'blocked move'} and from what the plan still needs as the "
+                 f"gripper needs to work there, then "
                  + (f"put the {held} down first and pick it up again, " if held else "")
                  + f"retry from the {steps[start if start >= 0 else idx]['action']} "
                  f"(config/planning.yaml offline.move_aside, {len(moved) + 1} of offline.move_aside_max "
