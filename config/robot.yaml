@@ -40,7 +40,10 @@ control:
 defaults:
   retries: 1                          # extra attempts after a step's first failure
   step_timeout_s: 30.0
-  plan_timeout_s: 600.0
+  # The sum of a plan's step timeouts (x attempts) must fit this. Two objects with a bystander moved aside while
+  # one is held is ~32 steps, four of them scans whose timeouts cover the whole search: ~670 s at honest
+  # timeouts, though such a run takes ~100 s. Every step keeps its own timeout; this bounds the plan as a whole.
+  plan_timeout_s: 900.0
   retreat_timeout_s: 60.0            # the emergency retreat's own bound
   speed_mm_s: 100.0
   hover_mm: 120.0

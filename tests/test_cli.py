@@ -47,7 +47,7 @@ def test_render_shows_guards_with_their_parameters(capsys, tmp_path):
     dot = tmp_path / "tree.dot"
     code, out, _ = run(capsys, "render", str(EXAMPLES / "place_bottle_on_tray.json"), "--dot", str(dot))
     assert code == 0
-    for text in ("ARRC task", "Plan timeout 600 s", "Replan ≤2", "SafetyGate", "Retry ×1", "Timeout 40 s",
+    for text in ("ARRC task", "Plan timeout 900 s", "Replan ≤2", "SafetyGate", "Retry ×1", "Timeout 40 s",
                  "[1] SCAN_HORIZONTAL", "[1] SCAN_ARC", "EmergencyRetreat", "[10] GO_HOME"):
         assert text in out, text
     assert dot.read_text().startswith(("digraph", "strict digraph"))

@@ -23,15 +23,51 @@ if TYPE_CHECKING:
 
 
 def go_home(ex: CellExecutor, step: Step) -> Script:
-    """Safety-gated joint legs to home; the home configuration is config, not a plan parameter."""
-    from arrc_bt.actions.scan_area import joint_legs
-
+    """Safety-gated joint legs to home (after a straight rise when they would not clear from here); the home
+    configuration is config, not a plan parameter."""
     home = np.radians(ex.config.robot.poses.home_joints_deg)
-    limit = ex.settings.single_move_leg_factor * ex.config.limits.max_single_move_mm
-    legs = joint_legs(ex.q(), home, ex.offset, limit)
+    speed = step.params["joint_speed_deg_s"]
+    if not _legs_clear(ex, home, speed):
+        yield from _rise_for_home(ex, home)
+    legs = _legs(ex, ex.q(), home)
     for i, q in enumerate(legs):
         what = "go home" if len(legs) == 1 else f"go home ({i + 1}/{len(legs)})"
-        yield from ex.move(ex.gated_joint(q, step.params["joint_speed_deg_s"]), what)
+        yield from ex.move(ex.gated_joint(q, speed), what)
+
+
+def _legs(ex: CellExecutor, q0: np.ndarray, home: np.ndarray) -> list[np.ndarray]:
+    from arrc_bt.actions.scan_area import joint_legs
+
+    limit = ex.settings.single_move_leg_factor * ex.config.limits.max_single_move_mm
+    return joint_legs(q0, home, ex.offset, limit)
+
+
+def _legs_clear(ex: CellExecutor, home: np.ndarray, speed: float) -> bool:
+    """Whether every leg home from the arm's joints now passes its gate (planned, nothing moved)."""
+    from arrc_bt.motion import MotionError
+
+    q = ex.q()
+    for leg in _legs(ex, q, home):
+        try:
+            ex.gated_joint(leg, speed)(q)
+        except MotionError:
+            return False
+        q = leg
+    return True
+
+
+def _rise_for_home(ex: CellExecutor, home: np.ndarray) -> Script:
+    """Straight up to the clear height over the way from here to home; a rise that is itself blocked is refused
+    by its own gate, naming what is in the way."""
+    from arrc_bt import kinematics as kin
+
+    here = ex.tcp()
+    path = np.array([here[:2, 3], kin.fk(home, ex.offset)[:2, 3]])
+    up = here.copy()
+    up[2, 3] = max(here[2, 3], ex.clear_height(path))
+    if up[2, 3] > here[2, 3] + ex.settings.min_rise_mm:
+        speed = ex.config.robot.defaults.speed_mm_s
+        yield from ex.move(ex.gated_line(up, speed), f"go home: rise to {up[2, 3]:.0f} mm")
 
 
 def _at_home(step: Step, held: str | None) -> dict[str, Any]:
