@@ -275,6 +275,30 @@ def fk(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
     return frame_stack(q)[5] @ _tool(tcp_offset_mm)
 
 
+def fk_batch(Q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """:func:`fk` for K joint vectors at once: (K, 4, 4), the same chain composed over arrays.
+
+    For screening many samples of a trajectory (one numpy pass instead of K calls); it agrees with
+    :func:`fk` to rounding (~1e-13 mm), so a caller that must decide exactly near a bound re-checks those
+    samples with :func:`fk`.
+    """
+    Q = np.asarray(Q, dtype=float).reshape(-1, 6)
+    K = len(Q)
+    R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
+    p = np.zeros((K, 3))
+    for (a, b, z, t), qi in zip(_ORIGIN_FLOATS, Q.T):
+        c, s = np.cos(qi)[:, None], np.sin(qi)[:, None]
+        a, b = np.asarray(a), np.asarray(b)
+        cols = np.stack([c * a + s * b, c * b - s * a, np.broadcast_to(np.asarray(z), (K, 3))], axis=-1)
+        p = R @ np.asarray(t) + p
+        R = R @ cols
+    T = np.zeros((K, 4, 4))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = R @ np.asarray(tcp_offset_mm, dtype=float).reshape(3) + p
+    T[:, 3, 3] = 1.0
+    return T
+
+
 def fk_mdh(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
     """FK from the modified-DH table: an independent check of :func:`fk`, not used for control."""
     q = _check_q(q)
@@ -294,11 +318,15 @@ def jacobian(q: ArrayLike, tcp_offset_mm: ArrayLike = (0.0, 0.0, 0.0)) -> np.nda
     """Geometric Jacobian at the TCP in the base frame: rows 0-2 linear (mm/rad), rows 3-5 angular (1)."""
     fr = frame_stack(q)
     p = (fr[5] @ _tool(tcp_offset_mm))[:3, 3]
-    J = np.zeros((6, 6))
-    for i, F in enumerate(fr):
-        z = F[:3, 2]
-        J[:3, i] = np.cross(z, p - F[:3, 3])
-        J[3:, i] = z
+    J = np.empty((6, 6))
+    z = fr[:, :3, 2]
+    r = p - fr[:, :3, 3]
+    # z x r for the six columns at once, written out: the products np.cross forms, without its axis handling
+    # (which cost more than the arithmetic on IK's every iteration).
+    J[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
+    J[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
+    J[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
+    J[3:] = z.T
     return J
 
 
@@ -375,7 +403,7 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
     e = _error(frame_stack(q)[5] @ tool, target)
     cost = _weighted_norm(e)
     lam = 1e-2 * _ROT_WEIGHT_MM**2
-    best_q, best_e = q.copy(), e
+    best_q, best_e, best_cost = q.copy(), e, cost
     for _ in range(max_iter):
         if np.linalg.norm(e[:3]) <= pos_tol_mm and np.linalg.norm(e[3:]) <= rot_tol:
             return q, e, True
@@ -396,8 +424,8 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
                 improved = True
                 break
             lam *= 4.0
-        if _weighted_norm(e) < _weighted_norm(best_e):
-            best_q, best_e = q.copy(), e
+        if cost < best_cost:                   # cost is always _weighted_norm(e)
+            best_q, best_e, best_cost = q.copy(), e, cost
         if not improved:
             break
     return best_q, best_e, False

@@ -172,7 +172,7 @@ class Session:
 
         ``observers`` watch each tick after those (e.g. a film of the run).
         """
-        watch: list[Observer] = [_sampler(self.cell, self.config, self.record, self.period, self.tcp_trace)]
+        watch: list[Observer] = [_sampler(self.cell, self.record, self.period, self.tcp_trace, self.monitor)]
         if say is not None:
             watch.append(_progress(say))
         return Runner(task, self.cell.advance, self.period, monitor=CellMonitor(self.monitor, self.cell),
@@ -470,21 +470,24 @@ def _dry_run(session: Session, plan: Plan, say: Callable[[str], None]) -> RunRes
                             f"({len(plan.steps)} steps); nothing moved")
 
 
-def _sampler(cell: Cell, config: Config, record: RunRecord, period: float,
-             tcp_trace: list[tuple[float, np.ndarray]]) -> Observer:
-    """Each tick: one trace.csv row, and the TCP sample the success judge reads (``hovering``)."""
-    offset = tuple(config.gripper.tcp_offset_mm)
-    last: list[np.ndarray] = []
+def _sampler(cell: Cell, record: RunRecord, period: float, tcp_trace: list[tuple[float, np.ndarray]],
+             monitor: Any) -> Observer:
+    """Each tick: one trace.csv row, and the TCP sample the success judge reads (``hovering``).
+
+    The TCP position is the monitor's for the reading it judged this tick (``SafetyMonitor.tcp``): the same
+    joints, so composing the chain again would only repeat its arithmetic.
+    """
+    last: list[tuple[float, float, float]] = []
 
     def sample(runner: Runner) -> None:
-        q = np.asarray(cell.arm.joint_positions(), dtype=float)
-        p = kin.fk(q, offset)[:3, 3]
-        speed = float(np.linalg.norm(p - last[0]) / period) if last else 0.0
+        q = cell.arm.joint_positions()
+        p = monitor.tcp(q)
+        speed = math.dist(p, last[0]) / period if last else 0.0
         last[:] = [p]
         now = cell.clock.now()
-        tcp_trace.append((now, p))
+        tcp_trace.append((now, np.array(p)))
         g = cell.gripper.state()
-        record.trace([now, *p.tolist(), *map(math.degrees, q.tolist()), float(g.width_mm), float(g.load), speed])
+        record.trace([now, *p, *map(math.degrees, q), float(g.width_mm), float(g.load), speed])
 
     return sample
 

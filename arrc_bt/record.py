@@ -10,9 +10,10 @@ A record must survive the run that writes it being killed, and must never mix tw
   the marker :data:`MARKER` exclusively (a second run racing for the same folder loses);
 * the marker says the record is incomplete until ``summary.json`` lands (written last, atomically), then
   goes; a record with no summary is one whose run did not finish (killed, or still running);
-* ``events.jsonl`` and ``trace.csv`` grow by whole lines, each flushed as it is written, and the JSON files
-  are written to a temporary file and renamed into place, so a kill at any moment leaves valid lines and
-  valid JSON.
+* ``events.jsonl`` and ``snapshots.txt`` grow by whole lines, each flushed as it is written; ``trace.csv``
+  (a row every tick) grows by whole lines written together at most :data:`TRACE_FLUSH_S` apart and before each
+  event; the JSON files are written to a temporary file and renamed into place, so
+  a kill at any moment leaves valid lines and valid JSON.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import time
 from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
@@ -31,6 +33,9 @@ TRACE_COLUMNS = ["t", "tcp_x_mm", "tcp_y_mm", "tcp_z_mm", *[f"q{i}_deg" for i in
                  "gripper_width_mm", "gripper_load", "tcp_speed_mm_s"]
 
 _TRACE_ROW = ",".join(["%.4f"] * len(TRACE_COLUMNS))
+
+#: Longest wall time (s) trace rows wait before they are written: a flush per tick cost more than its row.
+TRACE_FLUSH_S = 0.25
 
 #: The file that marks a record as incomplete (and claims its folder) until ``summary.json`` is written.
 MARKER = "INCOMPLETE"
@@ -77,6 +82,8 @@ class RunRecord:
         self._trace_file = (self.folder / "trace.csv").open("w", encoding="utf-8", newline="")
         self._line(self._trace_file, ",".join(TRACE_COLUMNS))
         self._snapshots = (self.folder / "snapshots.txt").open("w", encoding="utf-8")
+        self._rows: list[str] = []
+        self._rows_since = time.monotonic()
         self.plans: list[dict[str, Any]] = []
 
     def _claim(self) -> None:
@@ -101,13 +108,25 @@ class RunRecord:
         f.flush()
 
     def event(self, event: dict[str, Any]) -> None:
+        self._flush_trace()
         self._line(self._events, json.dumps(event, default=str))
 
     def trace(self, row: Sequence[float]) -> None:
         if len(row) == len(TRACE_COLUMNS) and all(type(v) is float for v in row):
-            self._line(self._trace_file, _TRACE_ROW % tuple(row))      # every tick: one format, the same text
+            self._rows.append(_TRACE_ROW % tuple(row))      # every tick: one format, the same text
         else:
-            self._line(self._trace_file, ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row))
+            self._rows.append(",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row))
+        if time.monotonic() - self._rows_since >= TRACE_FLUSH_S:
+            self._flush_trace()
+
+    def _flush_trace(self) -> None:
+        """Write the waiting trace rows as one block of whole lines."""
+        if self._rows:
+            self._rows.append("")
+            self._trace_file.write("\n".join(self._rows))
+            self._trace_file.flush()
+            self._rows.clear()
+        self._rows_since = time.monotonic()
 
     def snapshot(self, text: str) -> None:
         self._line(self._snapshots, text)
@@ -123,6 +142,7 @@ class RunRecord:
 
     def finish(self, summary: dict[str, Any]) -> Path:
         """Close the streams, write ``summary.json`` (atomically) and drop the incomplete marker."""
+        self._flush_trace()
         for f in (self._events, self._trace_file, self._snapshots):
             f.close()
         path = self.folder / "summary.json"

@@ -126,9 +126,37 @@ def check_trajectory(traj: Trajectory, config: Config, tcp_offset_mm: Vec3, enve
     the boundary rule allows them ``limits.boundary_tolerance_mm`` past a face the exact target respected.
     """
     n = max(2, math.ceil(traj.duration / dt) + 1)
-    for t in np.linspace(0.0, traj.duration, n):
-        T = kin.fk(traj.joints_at(float(t)), tcp_offset_mm)
-        check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={t:.2f} s: TCP", realised=True)
+    ts = np.linspace(0.0, traj.duration, n)
+    Q = np.array([traj.joints_at(float(t)) for t in ts])
+    # Every sample is screened at once; only those not clearly inside get the one rule's own check, in order,
+    # so the first refusal (and its text) is the one a sample-by-sample check would give.
+    for k in _doubtful(kin.fk_batch(Q, tcp_offset_mm), config, envelope, floor_z_mm):
+        T = kin.fk(Q[k], tcp_offset_mm)
+        check_pose(T, config, envelope, floor_z_mm, what=f"trajectory at t={ts[k]:.2f} s: TCP", realised=True)
+
+
+#: How far inside every bound (mm) a screened sample must be to skip the exact check: far more than the
+#: batched forward kinematics' rounding (~1e-13 mm), far less than anything physical.
+_CLEAR_MM = 1e-6
+
+
+def _doubtful(T: np.ndarray, config: Config, envelope: ToolEnvelope | None, floor_z_mm: float | None
+              ) -> np.ndarray:
+    """Indices of the TCP poses ``T`` (K x 4 x 4) that are not clearly inside the box and above the floor as
+    :func:`check_pose` judges a realised point (NaN is never clear)."""
+    lim = config.robot.limits
+    ws = lim.workspace_mm
+    allowed = bounds.allowance(config, realised=True)
+    lo = np.array([ws.x[0], ws.y[0], ws.z[0]], dtype=float) - allowed + _CLEAR_MM
+    hi = np.array([ws.x[1], ws.y[1], ws.z[1]], dtype=float) + allowed - _CLEAR_MM
+    p = T[:, :3, 3]
+    clear = np.all((p >= lo) & (p <= hi), axis=1)
+    if envelope is not None and envelope.points_tcp_mm:
+        floor = ws.z[0] if floor_z_mm is None else float(floor_z_mm)
+        P = np.asarray(envelope.points_tcp_mm, dtype=float)
+        low = np.minimum(p[:, 2], np.min(T[:, 2, :3] @ P.T, axis=1) + p[:, 2])
+        clear &= low >= floor - allowed + _CLEAR_MM
+    return np.flatnonzero(~clear)
 
 
 def _fence_dt(mode: SafetyMode, config: Config) -> float:

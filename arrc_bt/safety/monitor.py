@@ -193,6 +193,16 @@ class SafetyMonitor:
     def end_move(self) -> None:
         self._move_start = None
 
+    def tcp(self, q: Any) -> Vec3:
+        """The TCP position (mm) at joints ``q``: the last update's own when ``q`` is that reading.
+
+        The run's trace samples the same reading the monitor judged that tick (no physics step between them),
+        so it takes the position from here instead of composing the joint chain again.
+        """
+        q = tuple(map(float, q))
+        prev = self._prev
+        return prev[2] if prev is not None and q == prev[1] else self._tcp(q)
+
     def check_timeout(self, now: float, started_at: float, timeout_s: float, kind: str = "step_timeout",
                       name: str = "") -> Violation | None:
         """A ``step_timeout`` / ``plan_timeout`` violation (recorded) once ``now - started_at > timeout_s``."""
