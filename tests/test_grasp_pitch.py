@@ -106,3 +106,25 @@ def test_a_pitched_descent_runs_along_the_tool_axis_and_the_hold_levels_back():
     level, tilt = grasping.level_hold(np.linalg.inv(G) @ T_obj, G[:3, :3])
     assert abs(grasping.pitch_deg(G @ np.linalg.inv(tilt)) - 0.0) < 1e-6            # the frame it levels to
     assert np.allclose(level[:3, 2], [0.0, 0.0, -1.0])                              # the object upright in it
+
+
+def test_the_hold_levels_back_by_the_grasp_s_pitch_not_the_tool_s_pitch_now():
+    """An arc view on the way to the tray tilts the tool 50 deg with a bottle held top-down: the placement must
+    still set it down as it was picked (no tilt), and a grasp pitched 20 deg levels back by exactly 20 deg."""
+    from types import SimpleNamespace
+
+    from arrc_bt.actions.place_on import held_level
+    from arrc_bt.state import Held, TaskState
+
+    spec = LIBRARY["bottle"]
+    T_obj = kin.pose((420.0, -60.0, TABLE_Z), (0.0, 0.0, 30.0))
+    arc_view = kin.pose((300.0, 0.0, 300.0), (0.0, 180.0 - 50.0, 0.0))           # the tool tilted for a look
+    for g in (next(g for g in grasping.grasps(spec, CONFIG) if g.feasible and g.pitch_deg == p) for p in (0.0, 20.0)):
+        G = T_obj @ g.in_object
+        state = TaskState()
+        state.held = Held("bottle", 100.0, np.linalg.inv(G) @ T_obj)
+        state.target("bottle").grasp = G
+        ex = SimpleNamespace(state=state, tcp=lambda view=arc_view: view)
+        level, tilt = held_level(ex, spec)
+        assert abs(math.degrees(math.acos(np.clip(tilt[0, 0], -1, 1))) - g.pitch_deg) < 1e-6
+        assert np.allclose(level[:3, 2], [0.0, 0.0, -1.0])          # the bottle upright in the level frame

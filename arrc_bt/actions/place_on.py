@@ -290,14 +290,18 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
 def held_level(ex: CellExecutor, held: ObjectSpec) -> tuple[np.ndarray, np.ndarray]:
     """How the held object sits in a top-down TCP frame, and the tilt back to the real tool (identity unless it
     was taken with a pitched grasp: :func:`arrc_bt.grasping.level_hold`). Placements are worked out for a TCP
-    pointing straight down, so that the object is set down level; the pose commanded is that pose ``@ tilt``.
-    Without a recorded hold, the object's declared grasp."""
+    pointing straight down, so that the object is set down as it stood; the pose commanded is that pose
+    ``@ tilt``. The pitch is the tool's at the grasp (the grasp pose the descent went to), not now: an arc view
+    on the way tilts the camera, not the hold. Without a recorded hold, the object's declared grasp."""
     from arrc_bt import grasping
 
     assert ex.state.held is not None
     if ex.state.held.in_tcp is None:
         return np.linalg.inv(held.grasp_in_object()), np.eye(4)
-    return grasping.level_hold(ex.state.held.in_tcp, ex.tcp()[:3, :3])
+    grasp = ex.state.target(ex.state.held.label).grasp
+    if grasp is None:
+        return ex.state.held.in_tcp, np.eye(4)
+    return grasping.level_hold(ex.state.held.in_tcp, np.asarray(grasp)[:3, :3])
 
 
 def release_opening(ex: CellExecutor, step: Step | None) -> float:
