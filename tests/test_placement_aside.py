@@ -35,7 +35,8 @@ class _Executor:
         self.offset, self.placed, self.events = tuple(CONFIG.gripper.tcp_offset_mm), {}, []
         in_tcp = np.linalg.inv(LIBRARY[held].grasp_in_object())
         self.state = SimpleNamespace(held=Held(held, below_mm=float(in_tcp[2, 3]), in_tcp=in_tcp),
-                                     plans=[SimpleNamespace(steps=steps)])
+                                     plans=[SimpleNamespace(steps=steps)],
+                                     target=lambda label: SimpleNamespace(grasp=None))
         self.cell = SimpleNamespace(gripper=SimpleNamespace(state=lambda: SimpleNamespace(width_mm=50.0)))
         self.world = SimpleNamespace(labels=lambda: list(estimates), estimate=lambda label, now: estimates.get(label),
                                      height_map=None)

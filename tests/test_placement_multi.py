@@ -109,7 +109,8 @@ class _Executor:
         self.config, self.settings, self.objects = CONFIG, CONFIG.robot.executor, LIBRARY
         self.offset, self.placed, self.events = tuple(CONFIG.gripper.tcp_offset_mm), {}, []
         in_tcp = np.linalg.inv(LIBRARY["box"].grasp_in_object())
-        self.state = SimpleNamespace(held=Held("box", below_mm=65.0, in_tcp=in_tcp), plans=[])
+        self.state = SimpleNamespace(held=Held("box", below_mm=65.0, in_tcp=in_tcp), plans=[],
+                                     target=lambda label: SimpleNamespace(grasp=None))
         self.cell = SimpleNamespace(gripper=SimpleNamespace(state=lambda: SimpleNamespace(width_mm=50.0)))
         self.world = SimpleNamespace(labels=lambda: list(estimates), estimate=lambda label, now: estimates.get(label),
                                      height_map=None)
