@@ -111,12 +111,13 @@ def best(spec: ObjectSpec, config: Config) -> Grasp | None:
     return found[0] if found and found[0].feasible else None
 
 
-def alternatives(spec: ObjectSpec, config: Config, after: np.ndarray) -> list[Grasp]:
+def alternatives(spec: ObjectSpec, config: Config, after: np.ndarray, pitched: bool = True) -> list[Grasp]:
     """Feasible grasps other than ``after`` (an ``in_object`` pose tried already), the most different first:
-    turned by at least ``regrasp_yaw_deg`` or moved by ``regrasp_offset_mm``."""
+    turned by at least ``regrasp_yaw_deg`` or moved by ``regrasp_offset_mm``; the pitched ones only with
+    ``pitched``."""
     s = manipulation(config).grasping
     out = []
-    for g in grasps(spec, config):
+    for g in grasps(spec, config, pitched=pitched):
         if not g.feasible:
             continue
         turn = abs(math.degrees(math.remainder(_yaw(g.in_object) - _yaw(after), math.pi)))

@@ -145,8 +145,7 @@ def _regrasp_pose(ex: CellExecutor, label: str, est: Any, tried: np.ndarray) -> 
     hover = float(ex.config.robot.defaults.hover_mm)
     tool_at = functools.lru_cache(maxsize=8)(functools.partial(ToolModel.build, ex.config))
     limit = manipulation(ex.config).recovery.descent_alternatives
-    others = [g for g in grasping.alternatives(ex.spec(label), ex.config, tried)
-              if g.pitch_deg == 0.0 or pitch_worth_it(ex, label, T_obj)]
+    others = grasping.alternatives(ex.spec(label), ex.config, tried, pitched=pitch_worth_it(ex, label, T_obj))
     if not others:
         return ex.grasp_pose(label, est)
     blocked: list[tuple[np.ndarray, str]] = []
