@@ -221,7 +221,8 @@ def _run(args: argparse.Namespace, cfg: Config) -> int:
         rag=not args.no_rag, k=args.k, max_replans=args.max_replans, knowledge=args.knowledge,
         kb_store=args.kb_store, timeout_s=args.timeout, max_reprompts=args.max_reprompts,
         record_dir=Path(args.record) if args.record else None, gui=args.gui, confirm=args.confirm,
-        rate_hz=args.rate, plan_file=Path(args.plan) if args.plan else None,
+        pace=args.pace if args.pace is not None else (1.0 if args.gui else None), rate_hz=args.rate,
+        plan_file=Path(args.plan) if args.plan else None,
         video=Path(args.video) if args.video else None, caps_off=args.safety_caps_off, renderer=args.renderer,
         chroma_url=args.chroma_url, llm_url=args.llm_url, model=args.model, max_ticks=args.max_ticks,
         robot_ip=args.robot_ip, gripper_port=args.gripper_port, camera=args.camera, emulate=args.emulate,
@@ -249,6 +250,11 @@ def _check_run_arguments(args: argparse.Namespace, cfg: Config) -> None:
     row = get_backend(args.backend)
     if "scene" in row.run_options:
         _check_scene(cfg, args.scene)
+    if args.pace is not None:
+        if row.hardware:
+            raise UsageError(f"--pace: only the twin can be paced; the {row.name} cell runs at real time")
+        if not 0 < args.pace <= 1000:
+            raise UsageError(f"--pace {args.pace:g}: out of range (0, 1000] (simulated seconds per wall second)")
     if args.rate is not None:                   # the same bounds as control.rate_hz in robot.yaml
         for _, why in Control(rate_hz=args.rate).check():
             raise UsageError(f"--rate {args.rate:g}: {why} (as control.rate_hz in robot.yaml)")
@@ -448,6 +454,9 @@ def _add_run_command(sub: Any) -> None:
                                                                "the plan and retreat timeouts)")
     p.add_argument("--record", metavar="DIR", help="run record folder (default: runs/<timestamp>)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet window (needs a display)")
+    p.add_argument("--pace", type=float, metavar="X",
+                   help="hold the twin to X times real time (1: as the real arm would move; default: as fast as "
+                        "the machine runs it, or 1 with --gui)")
     p.add_argument("--confirm", action="store_true", help="ask before steps the validator marks high-risk")
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: config control.rate_hz)")
     p.add_argument("--video", metavar="FILE", help="write an mp4 or gif of the run from a fixed scene camera")

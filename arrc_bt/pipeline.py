@@ -31,7 +31,7 @@ from arrc_bt.plan import Plan, Step, validate
 from arrc_bt.ports import Cell
 from arrc_bt.record import RunRecord, default_run_dir
 from arrc_bt.render import review_text
-from arrc_bt.runner import Observer, Runner, RunResult, StopRequest
+from arrc_bt.runner import Observer, Pacer, Runner, RunResult, StopRequest
 from arrc_bt.success import TaskVerdict
 
 
@@ -49,6 +49,7 @@ class RunOptions:
     max_replans: int | None = None
     record_dir: Path | None = None
     gui: bool = False
+    pace: float | None = None         # simulated seconds per wall-clock second (1.0: real time); None: flat out
     confirm: bool = False
     rate_hz: float | None = None
     plan_file: Path | None = None
@@ -170,13 +171,15 @@ class Session:
                observers: Sequence[Observer] = ()) -> Runner:
         """A runner wired to the monitor, the trace, the snapshots file and progress lines (with ``say``).
 
-        ``observers`` watch each tick after those (e.g. a film of the run).
+        ``observers`` watch each tick after those (e.g. a film of the run); with ``options.pace`` a simulated
+        run is then held to that pace (a real cell keeps the wall clock's own).
         """
         watch: list[Observer] = [_sampler(self.cell, self.record, self.period, self.tcp_trace, self.monitor)]
         if say is not None:
             watch.append(_progress(say))
+        pace: list[Observer] = [Pacer(self.options.pace)] if self.options.pace and not self.cell.is_hardware else []
         return Runner(task, self.cell.advance, self.period, monitor=CellMonitor(self.monitor, self.cell),
-                      observers=[*watch, *observers], on_interrupt=self.executor.hold,
+                      observers=[*watch, *observers, *pace], on_interrupt=self.executor.hold,
                       on_snapshot=lambda snap: self.record.snapshot(snap.text), stop=self.stop)
 
     def max_ticks(self) -> int:

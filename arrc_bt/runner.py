@@ -66,6 +66,37 @@ class StopRequest:
 Observer: TypeAlias = Callable[["Runner"], None]
 
 
+@dataclass
+class Pacer:
+    """An observer that holds a simulated run to ``rate`` × the wall clock (1.0: real time).
+
+    The twin otherwise runs as fast as the machine allows, twenty times real time on a laptop: right for tests
+    and evaluations, wrong for a person watching the station or reaching for Stop, who should see the arm move as
+    the real one would. It sleeps after each tick until the wall clock has caught up with the simulated one. When
+    the run falls behind (a planner call, a confirmation, a slow render), it takes the new pace from there
+    instead of rushing to catch up.
+    """
+
+    rate: float = 1.0
+    max_lag_s: float = 0.25
+    _anchor: tuple[float, float] | None = None       # (wall, simulated) time the pace counts from
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0:
+            raise ValueError(f"pace {self.rate!r}: must be > 0 (simulated seconds per wall-clock second)")
+
+    def __call__(self, runner: Runner) -> None:
+        sim, wall = runner.context.clock.now(), time.perf_counter()
+        if self._anchor is None:
+            self._anchor = (wall, sim)
+            return
+        ahead = self._anchor[0] + (sim - self._anchor[1]) / self.rate - wall
+        if ahead > 0:
+            time.sleep(ahead)
+        elif ahead < -self.max_lag_s:
+            self._anchor = (wall, sim)
+
+
 class Monitor(Protocol):
     """What the runner needs from the safety monitor: a verdict on each tick (None when all is well)."""
 

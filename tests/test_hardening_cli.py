@@ -116,6 +116,18 @@ def test_rate_has_the_config_bounds(capsys, no_cell, rate):
     assert code == 2 and "--rate" in err and "[1, 1000] Hz" in err
 
 
+@pytest.mark.parametrize("pace", ["0", "-1", "nan", "1e6"])
+def test_pace_is_positive_and_bounded(capsys, no_cell, pace):
+    code, _, err = run(capsys, "run", "pick up the screwdriver", "--pace", pace)
+    assert code == 2 and f"--pace {float(pace):g}: out of range" in err
+
+
+def test_a_real_cell_cannot_be_paced(capsys, no_cell):
+    code, _, err = run(capsys, "run", "pick up the screwdriver", "--cell", "xarm", "--robot-ip", "192.168.1.10",
+                       "--pace", "1")
+    assert code == 2 and "only the twin can be paced" in err
+
+
 @pytest.mark.parametrize("instruction", ["   ", "", "\t\n"])
 def test_blank_instruction_is_refused_before_the_simulator(capsys, no_cell, instruction):
     code, _, err = run(capsys, "run", instruction)

@@ -37,7 +37,8 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Any:
     from arrc_bt.serve.app import create_app
     from arrc_bt.serve.station import Station, StationSettings
 
-    station = Station(load_config(None), StationSettings(runs=tmp_path_factory.mktemp("runs")))
+    # at real time, as `arrc serve` runs the twin: a Stop from a page lands mid-move as it would on the arm
+    station = Station(load_config(None), StationSettings(runs=tmp_path_factory.mktemp("runs"), pace=1.0))
     station.warm()
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -89,7 +90,7 @@ def test_operator_plans_runs_confirms_stops_and_replays(server: Any, browser: An
     page.click("#paste summary")
     page.fill("#plan-text", json.dumps({"goal": "open, go down, then wait", "steps": [
         {"action": "OPEN_GRIPPER", "params": {"width_mm": 80}},
-        {"action": "MOVE_TO_POSE", "params": {"xyz_mm": [330, 0, 100], "speed_mm_s": 40}},
+        {"action": "MOVE_TO_POSE", "params": {"xyz_mm": [300, 0, 100], "speed_mm_s": 40}},   # clear below
         {"action": "WAIT", "params": {"duration_sec": 20}}]}))
     page.click("#validate")
     page.wait_for_selector("#tree g.node[data-flagged='yes'][data-name*='MOVE_TO_POSE']", timeout=10_000)

@@ -32,6 +32,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--kb-store", default=None, help="embedded Chroma store folder")
     p.add_argument("--confirm", action="store_true", help="ask on the page before every high-risk step")
     p.add_argument("--rate-hz", type=float, default=20.0, help="most live updates per second per page (≤ 60)")
+    p.add_argument("--pace", type=float, default=1.0,
+                   help="the twin's speed against the wall clock (default 1: as the real arm would move, so what the "
+                        "page shows and Stop act in real time; 0: as fast as the machine runs it)")
     p.set_defaults(func=cmd_serve)
 
 
@@ -44,6 +47,8 @@ def cmd_serve(args: argparse.Namespace, cfg: Any) -> int:
         why = f"--port {args.port}: out of range 1..65535"
     if why is None and not 0 < args.rate_hz <= 60:
         why = f"--rate-hz {args.rate_hz:g}: out of range (0, 60]"
+    if why is None and not 0 <= args.pace <= 1000:
+        why = f"--pace {args.pace:g}: out of range [0, 1000] (0: as fast as the machine runs the twin)"
     if why is None and args.scene not in cfg.scene_names():
         why = f"--scene {args.scene!r}: unknown (known: {', '.join(cfg.scene_names())})"
     if why is not None:
@@ -61,7 +66,7 @@ def cmd_serve(args: argparse.Namespace, cfg: Any) -> int:
     settings = StationSettings(runs=Path(args.runs), backend=args.backend, scene=args.scene, seed=args.seed,
                                planner=args.planner, knowledge=Path(args.knowledge) if args.knowledge else None,
                                kb_store=Path(args.kb_store) if args.kb_store else None, confirm=args.confirm,
-                               rate_hz=args.rate_hz)
+                               rate_hz=args.rate_hz, pace=args.pace or None)
     station = Station(cfg, settings)
     print("arrc serve: warming the embedding model, the knowledge store and the planner ...", flush=True)
     timings = station.warm()

@@ -53,6 +53,7 @@ class StationSettings:
     confirm: bool = False
     rate_hz: float = 20.0
     max_ticks: int | None = None
+    pace: float | None = None        # the twin held to this × real time (``arrc serve`` default 1); None: flat out
 
 
 @dataclass
@@ -264,7 +265,7 @@ class Station:
         options = RunOptions(instruction=preview.instruction, backend=s.backend, scene=preview.scene, seed=s.seed,
                              planner=s.planner, record_dir=folder, confirm=confirm,
                              plan_file=reviewed, knowledge=s.knowledge, kb_store=s.kb_store,
-                             video=folder / "run.mp4" if film else None, max_ticks=s.max_ticks)
+                             video=folder / "run.mp4" if film else None, max_ticks=s.max_ticks, pace=s.pace)
         feeds: list[LiveFeed] = []
 
         def watch(session: Any) -> list[Any]:
