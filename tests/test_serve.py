@@ -33,7 +33,7 @@ def down_and_wait_plan(goal: str = "go down slowly, then wait") -> str:
     """A high-risk straight move down (MOVE_TO_POSE is always flagged), then a long wait: a run that is still
     moving, below the safe height, when the test stops it."""
     return json.dumps({"goal": goal, "steps": [
-        {"action": "MOVE_TO_POSE", "params": {"xyz_mm": [330, 0, 140], "speed_mm_s": 50}},
+        {"action": "MOVE_TO_POSE", "params": {"xyz_mm": [300, 0, 140], "speed_mm_s": 50}},   # clear below
         {"action": "WAIT", "params": {"duration_sec": 20}},
     ]})
 
