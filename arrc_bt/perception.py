@@ -30,6 +30,8 @@ Nothing here knows which camera produced a frame: the sim camera and the RealSen
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -39,11 +41,12 @@ from typing import Any
 import cv2
 import numpy as np
 from pupil_apriltags import Detector
+from pupil_apriltags.bindings import _ApriltagDetector, _ApriltagFamily
 
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config, ConfigError, MountConfig, PerceptionOptions, read_yaml
 from arrc_bt.ports import Frame, Intrinsics
-from arrc_bt.tags import FAMILY, pose_tag_size_mm, tag_corners_mm
+from arrc_bt.tags import FAMILY, _library_path, pose_tag_size_mm, tag_corners_mm
 
 #: libapriltag's pixel centres sit at +0.5 relative to OpenCV's.
 APRILTAG_PIXEL_OFFSET = 0.5
@@ -394,13 +397,56 @@ def yaw_of(R_base_tag: np.ndarray) -> float:
 
 
 class SafeDetector(Detector):
-    """pupil-apriltags' Detector with its teardown in the right order.
+    """pupil-apriltags' Detector with its teardown in the right order, and a decode table no larger than used.
 
     ``Detector.__del__`` (1.0.4) destroys the tag family *before* the detector, whose destructor then
     clears the family's quick-decode table through the freed family: a use-after-free that segfaults now
     and then when a detector is garbage-collected (seen here in about one test run in five). Destroying
     the detector first, then the family, is libapriltag's documented order.
+
+    ``Detector.__init__`` always builds the quick-decode table for 2 corrected bits: for tagStandard41h12
+    that is ~1.8 M entries and ~0.17 CPU-s, paid inside the first look of a run. ``corrected_bits`` (at
+    most 2, pupil's) builds it for fewer: a run that accepts at most 1 corrected bit (``max_hamming``) gets
+    the same accepted detections from a table built in ~5 ms. The two tables decode every code within one
+    bit of a codeword to the same id (the family's codewords are 12 bits apart, so each such code has one
+    nearest codeword), and a candidate only the bigger table decodes has 2 corrected bits: dropped by the
+    ``max_hamming`` gate, and never preferred over an overlapping detection with fewer (libapriltag keeps
+    the one with the lower hamming).
+
+    Args:
+        families: one tag family name (pupil's own names).
+        nthreads, quad_decimate, quad_sigma, refine_edges, decode_sharpening, debug: as pupil's, set the same
+            way (pupil stores ``decode_sharpening`` truncated to an integer; so does this).
+        corrected_bits: the decode table's reach in corrected bits (0..2).
     """
+
+    def __init__(self, families: str = "tag36h11", nthreads: int = 1, quad_decimate: float = 2.0,
+                 quad_sigma: float = 0.0, refine_edges: int = 1, decode_sharpening: float = 0.25, debug: int = 0,
+                 corrected_bits: int = 2):
+        if not 0 <= corrected_bits <= 2:
+            raise ValueError(f"corrected_bits must be in [0, 2] (pupil-apriltags builds 2), got {corrected_bits}")
+        names = families.split()
+        if len(names) != 1:
+            raise ValueError(f"one tag family, got {families!r}")
+        self.params = {"families": names, "nthreads": nthreads, "quad_decimate": quad_decimate,
+                       "quad_sigma": quad_sigma, "refine_edges": refine_edges,
+                       "decode_sharpening": decode_sharpening, "debug": debug}
+        self.tag_detector_ptr = None
+        self.tag_families: dict = {}
+        self.libc = _libapriltag()
+        create = getattr(self.libc, f"{names[0]}_create", None)
+        if create is None:
+            raise ValueError(f"unknown tag family {names[0]!r} (libapriltag has no {names[0]}_create)")
+        self.libc.apriltag_detector_create.restype = ctypes.POINTER(_ApriltagDetector)
+        self.tag_detector_ptr = self.libc.apriltag_detector_create()
+        create.restype = ctypes.POINTER(_ApriltagFamily)
+        self.tag_families[names[0]] = create()
+        self.libc.apriltag_detector_add_family_bits.restype = None
+        self.libc.apriltag_detector_add_family_bits(self.tag_detector_ptr, self.tag_families[names[0]],
+                                                    int(corrected_bits))
+        td = self.tag_detector_ptr.contents
+        td.nthreads, td.quad_decimate, td.quad_sigma = int(nthreads), float(quad_decimate), float(quad_sigma)
+        td.refine_edges, td.decode_sharpening, td.debug = int(refine_edges), int(decode_sharpening), int(debug)
 
     def __del__(self) -> None:
         ptr = getattr(self, "tag_detector_ptr", None)
@@ -416,11 +462,19 @@ class SafeDetector(Detector):
         self.tag_families = {}
 
 
+@functools.cache
+def _libapriltag() -> ctypes.CDLL:
+    """libapriltag as pupil-apriltags ships it (the file ``arrc_bt.tags`` draws the bitmaps with)."""
+    return ctypes.CDLL(str(_library_path()))
+
+
 def make_detector(options: PerceptionOptions) -> Detector:
-    """A tagStandard41h12 detector with ``options``' settings (safe to garbage-collect)."""
+    """A tagStandard41h12 detector with ``options``' settings (safe to garbage-collect), its decode table
+    built for the corrected bits ``options.max_hamming`` accepts (pupil's 2 at most)."""
     return SafeDetector(families=FAMILY, nthreads=options.nthreads, quad_decimate=options.quad_decimate,
                         quad_sigma=options.quad_sigma, refine_edges=int(options.refine_edges),
-                        decode_sharpening=options.decode_sharpening)
+                        decode_sharpening=options.decode_sharpening,
+                        corrected_bits=min(options.max_hamming, 2))
 
 
 # pupil-apriltags' pose frame has y down and z into the tag; ours (arrc_bt.tags) has y up, z out.
@@ -460,8 +514,9 @@ class TagPerception:
 
     @property
     def _detector(self) -> Detector:
-        """The detector, built at the first detection: its decode tables take a few tenths of a second to
-        build, which a run need not spend before its first tick (its first look comes later)."""
+        """The detector, built at the first detection, which a run need not spend before its first tick (its
+        first look comes later): ~5 ms for the 1-bit decode table the shipped ``max_hamming`` needs, a few
+        tenths of a second for 2 bits."""
         if self._built is None:
             self._built = make_detector(self.options)
         return self._built

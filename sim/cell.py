@@ -195,6 +195,7 @@ def _build_objects(client: int, layout: Layout, meshes: MeshDir) -> dict[str, Bu
 
 def _load_robot(client: int, config: Config, stepper: PhysicsStepper, physics: PhysicsSettings) -> SimRobot:
     robot = load_robot(client, config, physics_hz=physics.rate_hz, gains=physics.motors)
+    robot.share_readings(stepper.clock)
     robot.reset_joints(np.radians(config.robot.poses.home_joints_deg), config.gripper.stroke_mm[1])
     stepper.before_step(robot.apply_controls)
     return robot

@@ -44,6 +44,10 @@ PHYSICS_HZ = 240.0
 _ZERO6 = [0.0] * 6
 
 
+def _nothing() -> None:
+    return None
+
+
 @dataclass(frozen=True)
 class MotorGains:
     """The twin's motor gains per second of sim time (``motors`` of ``config/physics.yaml``).
@@ -145,6 +149,36 @@ class PhysicsStepper:
         return n
 
 
+class JointReadings:
+    """A robot's joint states (``getJointStates`` of its eight joints), read from PyBullet once per physics step.
+
+    Between two steps only a reset moves the joints (``SimRobot.reset_joints`` and the gripper's reset call
+    :meth:`forget`), so within a step the monitor, the trace, the executor, the camera and the next step's
+    motor commands all see the one reading a fresh read would give.
+
+    Args:
+        client, body: PyBullet client and robot body.
+        joints: the joint indices, in the order the states are returned.
+        clock: the clock the stepper counts steps on.
+    """
+
+    def __init__(self, client: int, body: int, joints: Sequence[int], clock: SimClock):
+        self._c, self._b, self._j, self._clock = client, body, tuple(joints), clock
+        self._step = -1
+        self._states: tuple = ()
+
+    def read(self) -> tuple:
+        step = self._clock.steps
+        if step != self._step:
+            self._states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
+            self._step = step
+        return self._states
+
+    def forget(self) -> None:
+        """The joints were set from outside physics: the next read asks PyBullet again."""
+        self._step = -1
+
+
 # ------------------------------------------------------------------------------------------------ arm
 
 
@@ -180,17 +214,20 @@ class SimArm:
         self._max_err = float(max_following_error_rad)
         self._gains = ([gains.per_step(gains.arm_position_per_s, physics_hz)] * 6, [1.0] * 6)
         self._fault: str | None = None
+        self._read: Callable[[], Sequence[Sequence[float]]] = self._read_own
+        self._sent: tuple[list[float] | None, list[float] | None] = (None, None)   # the motors' last command
         q = self.joint_positions()
         self._hold(q, q, 0.0)
 
+    def _read_own(self) -> Sequence[Sequence[float]]:
+        return pb.getJointStates(self._b, self._j, physicsClientId=self._c)
+
     # --- the port
     def joint_positions(self) -> np.ndarray:
-        states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
-        return np.array([s[0] for s in states])
+        return np.array([s[0] for s in self._read()])
 
     def joint_velocities(self) -> np.ndarray:
-        states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
-        return np.array([s[1] for s in states])
+        return np.array([s[1] for s in self._read()])
 
     def command_joints(self, q: np.ndarray) -> None:
         """Take one setpoint (rad). A setpoint outside the limits or too fast faults the arm instead.
@@ -263,6 +300,7 @@ class SimArm:
 
     def _reset(self, q: np.ndarray) -> None:
         self._hold(q, q, self._period)
+        self._sent = (None, None)            # after a teleport, command the motors afresh
 
     def apply(self, states: Sequence[Sequence[float]] | None = None) -> None:
         """Before one physics step: check the following error, send the interpolated target to the motors.
@@ -271,7 +309,7 @@ class SimArm:
         """
         if self._fault is None:
             if states is None:
-                states = pb.getJointStates(self._b, self._j, physicsClientId=self._c)
+                states = self._read()
             err = [abs(st[0] - t) for st, t in zip(states, self._target())]
             i = max(range(6), key=err.__getitem__)
             if err[i] > self._max_err:
@@ -282,9 +320,12 @@ class SimArm:
         if self._vel_period != self._period:         # the horizon was changed (sim/emulators/twin.py)
             self._vel_f, self._vel_period = self._velocity(), self._period
         vel = self._vel_f if self._since < self._period else _ZERO6
+        if target == self._sent[0] and vel == self._sent[1]:
+            return                       # PyBullet's motors keep their last command: holding, nothing to send
         pb.setJointMotorControlArray(
             self._b, self._j, pb.POSITION_CONTROL, targetPositions=target, targetVelocities=vel, forces=self._tau,
             positionGains=self._gains[0], velocityGains=self._gains[1], physicsClientId=self._c)
+        self._sent = (target, vel)
 
 
 # -------------------------------------------------------------------------------------------- gripper
@@ -315,6 +356,9 @@ class SimGripper:
                  physics_hz: float = PHYSICS_HZ, gains: MotorGains = DEFAULT_GAINS):
         self._c, self._b = client, body
         self._f = list(fingers)
+        self._read: Callable[[], Sequence[Sequence[float]]] = self._read_own
+        self._on_reset: Callable[[], None] = _nothing
+        self._sent: tuple[float, float] | None = None       # the motors' last (target, force)
         kp = gains.per_step(gains.finger_position_per_s, physics_hz)
         self._gains = ([kp, kp], [1.0, 1.0])
         self._cfg = cfg
@@ -329,6 +373,9 @@ class SimGripper:
         self._fault: str | None = None
         self._renewing: list[tuple[int, int, int]] = []   # (finger, body, link) pairs filtered for one step
         self._renew_after = 0
+
+    def _read_own(self) -> Sequence[Sequence[float]]:
+        return pb.getJointStates(self._b, self._f, physicsClientId=self._c)
 
     def command(self, width_mm: float, speed: float, force: float) -> None:
         """Go to ``width_mm`` (clamped into the stroke) at ``speed``, squeezing with at most ``force``.
@@ -373,7 +420,7 @@ class SimGripper:
         self._renew_after = 1
 
     def state(self) -> GripperState:
-        states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+        states = self._read()
         width = (states[0][0] + states[1][0]) * 1000.0
         vel = (states[0][1] + states[1][1]) * 1000.0
         ramping = abs(self._setpoint_mm - self._target_mm) > 1e-6
@@ -385,13 +432,15 @@ class SimGripper:
         self.command(self._hi, self._lim.gripper_max_speed, 1.0)
 
     def width_mm(self) -> float:
-        states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+        states = self._read()
         return (states[0][0] + states[1][0]) * 1000.0
 
     def _reset(self, width_mm: float) -> None:
         w = min(max(float(width_mm), self._lo), self._hi)
         for j in self._f:
             pb.resetJointState(self._b, j, w / 2000.0, 0.0, physicsClientId=self._c)
+        self._on_reset()
+        self._sent = None
         self._target_mm = self._setpoint_mm = w
         self._load = 0.0
 
@@ -407,12 +456,14 @@ class SimGripper:
         d = self._target_mm - self._setpoint_mm
         self._setpoint_mm = self._target_mm if abs(d) <= step else self._setpoint_mm + math.copysign(step, d)
         half_m = self._setpoint_mm / 2000.0
-        pb.setJointMotorControlArray(
-            self._b, self._f, pb.POSITION_CONTROL, targetPositions=[half_m, half_m],
-            forces=[self._force_n, self._force_n], positionGains=self._gains[0], velocityGains=self._gains[1],
-            physicsClientId=self._c)
+        if (half_m, self._force_n) != self._sent:          # PyBullet's motors keep their last command
+            pb.setJointMotorControlArray(
+                self._b, self._f, pb.POSITION_CONTROL, targetPositions=[half_m, half_m],
+                forces=[self._force_n, self._force_n], positionGains=self._gains[0], velocityGains=self._gains[1],
+                physicsClientId=self._c)
+            self._sent = (half_m, self._force_n)
         if states is None:
-            states = pb.getJointStates(self._b, self._f, physicsClientId=self._c)
+            states = self._read()
         applied = 0.5 * (abs(states[0][3]) + abs(states[1][3])) / self._cfg.sdk_force_to_n
         a = self._dt / (self._LOAD_TAU_S + self._dt)
         self._load += a * (applied - self._load)

@@ -78,7 +78,7 @@ import pybullet as pb
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
 from arrc_bt.config.gripper import GripperGeometry
-from arrc_bt.sim.ports import DEFAULT_GAINS, PHYSICS_HZ, MotorGains, SimArm, SimGripper
+from arrc_bt.sim.ports import DEFAULT_GAINS, PHYSICS_HZ, JointReadings, MotorGains, SimArm, SimClock, SimGripper
 
 #: Rated joint speed of the UF850 (URDF velocity limit; the published spec says 180 deg/s).
 JOINT_MAX_VELOCITY_RAD_S = 3.14
@@ -130,6 +130,7 @@ class SimRobot:
     arm: SimArm
     gripper: SimGripper
     tcp_offset_mm: tuple[float, float, float]
+    readings: JointReadings | None = None   # shared once per step: :meth:`share_readings`
 
     def reset_joints(self, q_rad: Sequence[float], gripper_width_mm: float | None = None) -> None:
         """Teleport the arm (and optionally the jaws) with zero velocity: for scene setup only.
@@ -147,6 +148,8 @@ class SimRobot:
             raise ValueError(f"reset_joints: J{i + 1} = {q[i]:.4f} rad outside [{lim[i, 0]:.4f}, {lim[i, 1]:.4f}]")
         for j, v in zip(self.arm_joints, q):
             pb.resetJointState(self.body_id, j, float(v), 0.0, physicsClientId=self.client)
+        if self.readings is not None:
+            self.readings.forget()
         self.arm._reset(q)
         if gripper_width_mm is not None:
             self.gripper._reset(gripper_width_mm)
@@ -156,9 +159,22 @@ class SimRobot:
 
         The eight joints are read in one call (this runs at the physics rate).
         """
-        states = pb.getJointStates(self.body_id, (*self.arm_joints, *self.finger_links), physicsClientId=self.client)
+        if self.readings is not None:
+            states = self.readings.read()
+        else:
+            states = pb.getJointStates(self.body_id, (*self.arm_joints, *self.finger_links),
+                                       physicsClientId=self.client)
         self.arm.apply(states[:6])
         self.gripper.apply(states[6:])
+
+    def share_readings(self, clock: SimClock) -> None:
+        """Read the eight joints once per physics step (``clock``'s), for the ports and the motor commands alike
+        (:class:`~sim.ports.JointReadings`): the monitor, the trace and the executor each read them every tick."""
+        readings = JointReadings(self.client, self.body_id, (*self.arm_joints, *self.finger_links), clock)
+        self.readings = readings
+        self.arm._read = lambda: readings.read()[:6]
+        self.gripper._read = lambda: readings.read()[6:]
+        self.gripper._on_reset = readings.forget
 
     def link_pose_mm(self, link: int) -> np.ndarray:
         """4x4 pose (mm) of a link's URDF frame in the world (= robot base frame when the base is at 0)."""
