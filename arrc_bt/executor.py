@@ -12,6 +12,7 @@ The action lifecycle (:class:`~arrc_bt.lifecycle.Action`, :class:`~arrc_bt.lifec
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Generator, Mapping
 from typing import TYPE_CHECKING, Any
@@ -400,18 +401,38 @@ class CellExecutor:
         return chosen
 
     def _choose_grasp(self, label: str, est: ObjectEstimate, T_obj: np.ndarray) -> np.ndarray:
+        """The first grasp (best first, both yaws) whose descent clears what is known and passes through no column
+        whose top no look saw (:meth:`HeightMap.top_unseen <arrc_bt.height_map.HeightMap.top_unseen>`: the check
+        lets a tool through unseen space, and a shelf's plate no look saw from above stood there in the shelf
+        family, seed 21); else the first whose descent clears what is known; else the best."""
         options = [T_obj @ g for g in self._grasp_options(label)]
         pairs = [(T, _flip(T)) for T in options]
-        for T, flipped in pairs:
-            clear = [G for G in (T, flipped) if self.descent_clears(label, G, T_obj)]
-            if len(clear) == 2:
-                return self._prefer(T, flipped, est)
-            if clear:
-                if T is not options[0]:
-                    self.context.events.emit("grasp_clears", target=label, yaw_deg=round(_yaw_deg(clear[0]), 1))
-                return clear[0]
+        unseen = self._unseen_solid(label)
+        for world in ([unseen] if unseen is not None else []) + [None]:
+            for i, (T, flipped) in enumerate(pairs):
+                clear = [G for G in (T, flipped) if self.descent_clears(label, G, T_obj, world)]
+                if not clear:
+                    continue
+                chosen = self._prefer(T, flipped, est) if len(clear) == 2 else clear[0]
+                if i > 0 and (len(clear) == 1 or world is not None):
+                    self.context.events.emit("grasp_clears", target=label, yaw_deg=round(_yaw_deg(chosen), 1),
+                                             option=i, unseen_avoided=world is not None)
+                return chosen
         T, flipped = pairs[0]
         return self._prefer(T, flipped, est)
+
+    def _unseen_solid(self, label: str) -> Any:
+        """The known world for ``label``'s descent with every column whose top no look saw made solid (the cells
+        a tagged object explains left as they are), or None when the map has no such column."""
+        world = self.obstacles(contact={label})
+        hm = world.height_map
+        if hm is None or not hm.top_unseen().any():
+            return None
+        out = copy.copy(world)
+        explained = None if world.explained is None else world.explained > hm.table_z + hm.settings.table_band_mm
+        out.height_map = hm.with_unseen_solid(keep=explained)
+        out._grid, out._cells, out._layers = None, None, None
+        return out
 
     def _grasp_options(self, label: str) -> list[np.ndarray]:
         """The grasps of ``label`` to choose from (object frame): a regrasp's choice alone, else the feasible ones
@@ -424,14 +445,14 @@ class CellExecutor:
         rest = [g.in_object for g in grasping.grasps(self.spec(label), self.config, pitched=False) if g.feasible]
         return [best, *[G for G in rest if not np.allclose(G, best)][:_GRASP_OPTIONS - 1]]
 
-    def descent_clears(self, label: str, grasp: np.ndarray, T_obj: np.ndarray) -> bool:
+    def descent_clears(self, label: str, grasp: np.ndarray, T_obj: np.ndarray, world: Any = None) -> bool:
         """Whether the gripper, jaws open as this grasp needs, can come along its tool axis (straight down for a
         top-down grasp) onto ``grasp`` from above the object's top without touching a neighbour (the table,
-        tagged objects, the height map; ``label`` itself left out)."""
+        tagged objects, the height map; ``label`` itself left out; or ``world``)."""
         from arrc_bt import grasping
         from arrc_bt.safety.collision import tool_contact
 
-        world = self.obstacles(contact={label})
+        world = self.obstacles(contact={label}) if world is None else world
         if not world.solids and world.obstacle_grid() is None:
             return True
         need = grasping.check(self.spec(label), np.linalg.inv(T_obj) @ grasp, self.config).opening_mm

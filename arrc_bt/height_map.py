@@ -56,6 +56,7 @@ seen gap (``over_lo`` NaN) and no extent (NaN) is solid from the table to its to
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -136,6 +137,8 @@ class HeightMap:
         self._vtop = np.full((nx, ny, self.nz), np.nan, dtype=np.float32)   # its min_points-th highest point
         self._ext_epoch = np.zeros(self.shape, dtype=int)
         self._seen_top = self._z0                      # the highest occupied point so far (carving stops above)
+        self._floor_ceiling = np.zeros(self.shape)     # per cell: the top (voxels) its frames could carve to
+        self._carve_top = 0.0                          # the last frame's carving top (voxels)
 
     @classmethod
     def for_table(cls, config: Config, table_center_xy: Sequence[float], table_size_xy: Sequence[float],
@@ -175,6 +178,8 @@ class HeightMap:
         scan = max(1, self.scans)
         hit_vox, hit_top, cells = self._hits(pts, scan)
         free = self._carve(pts[rays], T_base_cam[:3, 3])
+        seen_x, seen_y = np.unravel_index(cells, self.shape)
+        self._floor_ceiling[seen_x, seen_y] = np.maximum(self._floor_ceiling[seen_x, seen_y], self._carve_top)
         self._fuse(hit_vox, hit_top, free, scan)
         self._layers(np.unique(np.r_[cells, free // self.nz, hit_vox // self.nz]))
         self._widen()
@@ -313,6 +318,7 @@ class HeightMap:
         corner = np.array([self.origin_xy[0] - cell / 2, self.origin_xy[1] - cell / 2, self._z0])
         e = (np.asarray(eye, dtype=float) - corner) / cell                   # the eye, in voxels
         top = min(float(self.nz), (max(self._seen_top, float(p[:, 2].max())) - self._z0) / cell + 1.0)
+        self._carve_top = top
         v = (p - corner) / cell - e                                          # each ray, in voxels
         length = np.linalg.norm(v, axis=1)
         vz = np.where(np.abs(v[:, 2]) < 1e-9, 1e-9, v[:, 2])
@@ -437,6 +443,50 @@ class HeightMap:
             ext[..., side] = np.where(occ & across, centre + sign * h, ext[..., side])
         self._solid_cache = (key, ext)
         return ext
+
+    def top_unseen(self) -> np.ndarray:
+        """Per cell: no look has seen the column's top from above. A cell no point fell in, or a cell whose only
+        evidence is its floor, seen by a slanting ray from the side (under a shelf's plate edge), while the voxels
+        above that floor stayed unseen: not even a gap's worth (``_MIN_GAP_CELLS`` voxels) of the column right
+        above the floor was seen free before two unseen voxels in a row, though its frames could carve higher (the
+        highest thing seen by then). The rays to a floor seen from above, and to the cells beyond it, carve the
+        space just above it; a view under a plate's edge reaches the floor but barely the space above it. A map no
+        frame went into (its layers written directly, as tests do) knows no voxels: only its unknown cells count.
+        Cached per frame."""
+        if not self.frames:
+            return ~self.known
+        key = (self.frames, self.scans)
+        cache = getattr(self, "_unseen_cache", None)
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        out = ~self.known
+        floor = self.known & ~self._occ.any(axis=2)
+        ceiling = np.floor(self._floor_ceiling[floor])              # per column: how high its rays could carve
+        if floor.any() and ceiling.max() > _MIN_GAP_CELLS:
+            k = np.arange(self.nz)[None, :]
+            unseen = (self._vox_epoch[floor] <= 0) & (k < ceiling[:, None])
+            pair = unseen[:, :-1] & unseen[:, 1:]
+            reach = np.where(pair.any(axis=1), np.argmax(pair, axis=1), ceiling)
+            out[floor] = (ceiling > _MIN_GAP_CELLS) & (reach < _MIN_GAP_CELLS)
+        self._unseen_cache = (key, out)
+        return out
+
+    def with_unseen_solid(self, keep: np.ndarray | None = None) -> HeightMap:
+        """A copy in which every column whose top no look saw (:meth:`top_unseen`; ``keep`` cells left as they
+        are) is solid from the table to the ceiling: the conservative reading a choice between moves may prefer
+        (a grasp whose tool passes through nothing unseen), never the check's own, which would then refuse every
+        move near a part of the table no look reached."""
+        solid = self.top_unseen()
+        if keep is not None:
+            solid = solid & ~keep
+        out = copy.copy(self)
+        out.known = self.known | solid
+        out.top = np.where(solid, self.ceiling_z, self.top)
+        out.over_lo = np.where(solid, np.nan, self.over_lo)
+        out.base_top = np.where(solid, self.table_z, self.base_top)
+        out.extent = np.where(solid[..., None], np.nan, self.extent)
+        out._solid_cache = out._unseen_cache = None
+        return out
 
     @property
     def standing_top(self) -> np.ndarray:

@@ -6,12 +6,16 @@ seen: the object slides along its own length through the volume it filled itself
 (whatever the height map could see of it), and on into space ahead of it, which the looks saw. A higher lift
 would need the space above the object, and a look from the shelf's back (the arc scan's view from the far
 side) sees neither that nor the space beside the object under the plate: the map keeps both solid (unknown
-below a seen surface), and the check refuses them.
+below a seen surface), and the check refuses them. Where a look did see free space above the object under the
+overhang, the slide may go that much higher (over a tray's wall beside it); it goes on until the object has left
+the overhang's footprint, not just the usual distance, and, stopped under the overhang by the workspace's face,
+on sideways (:func:`_first_clear`), so nothing rises while the held object is still under it.
 """
 
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -63,19 +67,23 @@ def _extract(ex: CellExecutor, step: Step) -> Script:
         return
     why = above or f"the straight rise was refused: {refused.reason}"
     slow = min(speed, ex.settings.overhang_speed_mm_s)
-    found = _first_clear(ex, held, q0, _turns(out), slow, distance, speed)
+    tried: list[str] = []
+    found = _first_clear(ex, held, q0, _turns(out), slow, distance, speed, tried)
     if found is None:                  # none clears the rise too: the noted way, as far as the workspace allows
         lift = kin.fk(q0, ex.offset)
         lift[2, 3] += ex.settings.overhang_lift_mm
         length = _inside_length(ex, lift[:2, 3], out, ex.settings.overhang_extract_mm)
         slide = lift.copy()
         slide[:2, 3] += out * (length if length > 0 else ex.settings.overhang_extract_mm)
-        found = (out, lift, slide)
-    direction, lift, slide = found
+        found = (out, lift, [slide])
+    direction, lift, slides = found
     ex.context.events.emit("extract", target=held, direction=[round(float(v), 3) for v in direction],
-                           distance_mm=round(float(np.linalg.norm(slide[:2, 3] - lift[:2, 3])), 1), reason=why)
+                           distance_mm=_path_mm(lift, slides), legs=len(slides),
+                           lift_mm=round(float(lift[2, 3] - kin.fk(q0, ex.offset)[2, 3]), 1), reason=why,
+                           refused=tried)
     yield from ex.move(_vacated_line(ex, held, lift, slow), "lift clear of the table")
-    yield from ex.move(_vacated_line(ex, held, slide, slow), f"draw {held} out from under the overhang")
+    for slide in slides:
+        yield from ex.move(_vacated_line(ex, held, slide, slow), f"draw {held} out from under the overhang")
 
 
 def _mapped_above(ex: CellExecutor, held: str, shift_xy: np.ndarray | None = None) -> str | None:
@@ -115,8 +123,10 @@ def _rise_refusal(ex: CellExecutor, q0: np.ndarray, distance: float, speed: floa
 
 
 def _turns(out: np.ndarray) -> list[np.ndarray]:
-    """The noted way out first, then turned 45 and 90 degrees either side: the open directions tried in turn."""
-    return [kin.rot_z(math.radians(a))[:2, :2] @ out for a in (0.0, 45.0, -45.0, 90.0, -90.0)]
+    """The noted way out first, then turned ever farther either side, 30 degrees a step, to straight back: among
+    clutter the open way may lie between the four a coarser fan tries (shelf family, seed 74)."""
+    angles = [0.0, *(sign * a for a in (30.0, 60.0, 90.0, 120.0, 150.0) for sign in (1.0, -1.0)), 180.0]
+    return [kin.rot_z(math.radians(a))[:2, :2] @ out for a in angles]
 
 
 def _inside_length(ex: CellExecutor, xy: np.ndarray, direction: np.ndarray, length: float) -> float:
@@ -134,24 +144,153 @@ def _inside_length(ex: CellExecutor, xy: np.ndarray, direction: np.ndarray, leng
 
 
 def _first_clear(ex: CellExecutor, held: str, q0: np.ndarray, directions: list[np.ndarray], slow: float,
-                 distance: float, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The first of ``directions`` (each at the full draw-out, or as far as the workspace allows when that is
-    shorter) whose lift, draw-out and the rise after them all plan and clear: (direction, lift, slide goals).
-    One that leaves the object under nothing the map knows is preferred (a shortened draw-out may stop under
-    the plate, where a rise shorter than the gap still clears but the carry after it would not)."""
+                 distance: float, speed: float, tried: list[str] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]] | None:
+    """The first way out whose lift, draw-out and the rise after them all plan and clear: (direction, lift goal,
+    the draw-out's goals: one, or two legs).
+
+    Each of ``directions`` is tried at the full draw-out (as far as the workspace allows when that is shorter)
+    and, when that leaves the object under something the map knows, as far as it takes to leave it
+    (:func:`_leaving_length`: a long object held near one end reaches farther under the plate than the full
+    draw-out), each at the usual lift and at the heights the seen space under the overhang allows
+    (:func:`_lift_heights`: a slide just above the table drags the fingers through a tray's wall beside it).
+    Ways that leave the object under nothing the map knows come first, then lower lifts: a draw-out that stops
+    under the plate lets a rise shorter than the gap clear, but not the carry after it. When no straight way
+    clears, a way whose slide cleared but whose rise did not (the workspace's face stopped it under the plate)
+    goes on sideways until the object leaves the overhang (:func:`_second_leg`). Why each way tried was refused
+    is appended to ``tried`` (the record's ``extract`` event)."""
     from arrc_bt.safety import Refusal
 
     full, start = ex.settings.overhang_extract_mm, kin.fk(q0, ex.offset)[:2, 3]
-    ways = [(out, _inside_length(ex, start, out, full)) for out in directions]
-    ways = [(out, length) for out, length in ways if length >= ex.settings.arrival_tolerance_mm]
-    cleared = [(out, length) for out, length in ways if _mapped_above(ex, held, out * length) is None]
-    for out, length in [*cleared, *(w for w in ways if not any(w is c for c in cleared))]:
-        try:
-            lift, slide = _draw_out_plan(ex, held, q0, out, slow, distance, speed, length)
-        except Refusal:
+    ways: list[tuple[bool, int, np.ndarray, float]] = []
+    for i, out in enumerate(directions):
+        length = _inside_length(ex, start, out, full)
+        if length < ex.settings.arrival_tolerance_mm:
             continue
-        return out, lift, slide
+        leaves = _mapped_above(ex, held, out * length) is None
+        ways.append((leaves, i, out, length))
+        longer = None if leaves else _leaving_length(ex, held, start, out, length)
+        if longer is not None:
+            ways.append((True, i, out, longer))
+    lifts = _lift_heights(ex, held)
+    order = sorted(((not leaves, h, i, out, length) for leaves, i, out, length in ways for h in range(len(lifts))),
+                   key=lambda w: w[:3])
+    lifted: dict[int, tuple[np.ndarray, np.ndarray] | Refusal] = {}
+    stuck: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []   # slid, but the rise was refused
+
+    def note(out: np.ndarray, length: float, h: float, err: Refusal) -> None:
+        if tried is not None:
+            tried.append(f"({out[0]:.2f}, {out[1]:.2f}) {length:.0f} mm at {h:.0f} mm up: {err.reason}")
+
+    for _, h, _, out, length in order:
+        if h not in lifted:
+            lifted[h] = _lift_plan(ex, held, q0, slow, lifts[h])
+            if isinstance(lifted[h], Refusal):
+                note(out, 0.0, lifts[h], lifted[h])
+        if isinstance(lifted[h], Refusal):
+            continue
+        lift, q1 = lifted[h]
+        slide = lift.copy()
+        slide[:2, 3] += out * length
+        try:
+            q2 = _end(_vacated_line(ex, held, slide, slow)(q1))
+        except Refusal as err:
+            note(out, length, lifts[h], err)
+            continue
+        try:
+            ex.gated_line(_above(ex, slide, distance), speed)(q2)
+        except Refusal as err:
+            note(out, length, lifts[h], err)
+            if _mapped_above(ex, held, slide[:2, 3] - start) is not None:
+                stuck.append((out, lift, slide, q2))
+            continue
+        return out, lift, [slide]
+    for out, lift, slide, q2 in stuck:
+        second = _second_leg(ex, held, start, slide, q2, out, slow, distance, speed, tried)
+        if second is not None:
+            return out, lift, [slide, second]
     return None
+
+
+def _lift_plan(ex: CellExecutor, held: str, q0: np.ndarray, slow: float, lift_mm: float) -> Any:
+    """The lift ``lift_mm`` straight up from joints ``q0``, checked: (goal, end joints), or its refusal."""
+    from arrc_bt.safety import Refusal
+
+    lift = kin.fk(q0, ex.offset)
+    lift[2, 3] += lift_mm
+    try:
+        return lift, _end(_vacated_line(ex, held, lift, slow)(q0))
+    except Refusal as err:
+        return err
+
+
+def _second_leg(ex: CellExecutor, held: str, start: np.ndarray, slide: np.ndarray, q2: np.ndarray,
+                out: np.ndarray, slow: float, distance: float, speed: float,
+                tried: list[str] | None) -> np.ndarray | None:
+    """From the end of a draw-out that leaves the object under the overhang, a second slide sideways (turned
+    90 degrees either way, then 60), as far as it takes to leave it, after which the rise clears; its goal, or
+    None."""
+    from arrc_bt.safety import Refusal
+
+    for angle in (90.0, -90.0, 60.0, -60.0):
+        way = kin.rot_z(math.radians(angle))[:2, :2] @ out
+        length = _leaving_length(ex, held, slide[:2, 3], way, 0.0, shift0=slide[:2, 3] - start)
+        if length is None:
+            continue
+        goal = slide.copy()
+        goal[:2, 3] += way * length
+        try:
+            q3 = _end(_vacated_line(ex, held, goal, slow)(q2))
+            ex.gated_line(_above(ex, goal, distance), speed)(q3)
+        except Refusal as err:
+            if tried is not None:
+                tried.append(f"then ({way[0]:.2f}, {way[1]:.2f}) {length:.0f} mm: {err.reason}")
+            continue
+        return goal
+    return None
+
+
+def _leaving_length(ex: CellExecutor, held: str, start: np.ndarray, out: np.ndarray, beyond: float,
+                    shift0: np.ndarray | None = None) -> float | None:
+    """The shortest draw-out from ``start`` along ``out``, longer than ``beyond``, after which the map knows
+    nothing above the held object (moved by ``shift0`` already; in steps of two map cells), within the workspace
+    and one move's limit; None when there is none."""
+    hm = ex.world.height_map
+    step = 2.0 * (hm.cell_mm if hm is not None else 5.0)
+    most = _inside_length(ex, start, out, ex.settings.single_move_leg_factor * ex.config.limits.max_single_move_mm)
+    base = np.zeros(2) if shift0 is None else shift0
+    length = beyond + step
+    while length <= most + 1e-6:
+        if _mapped_above(ex, held, base + out * length) is None:
+            return length
+        length += step
+    return None
+
+
+def _lift_heights(ex: CellExecutor, held: str) -> list[float]:
+    """How high the held object may be lifted before it slides out: the usual ``overhang_lift_mm``, and, where a
+    look saw free space between the object's top and the overhang above it, half that room and all of it (less
+    the check's margin). Only the map's seen gap can hold a higher lift: unseen space above the object is solid
+    to the check, and such a lift is refused."""
+    base = float(ex.settings.overhang_lift_mm)
+    world, pose = ex.obstacles(), ex.state.target(held).pose
+    layers, hm = world.obstacle_layers(), world.height_map
+    if layers is None or hm is None or pose is None or held not in ex.objects:
+        return [base]
+    _, under, _ = layers
+    psi = math.degrees(math.atan2(pose[1, 0], pose[0, 0]))
+    room = math.inf
+    for part in ex.spec(held).all_parts():
+        c = part.corners_mm()
+        lo, hi = c.min(axis=0), c.max(axis=0)
+        centre = pose @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
+        cells = under[hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2, psi)]
+        cells = cells[np.isfinite(cells)]
+        if len(cells):
+            room = min(room, float(cells.min()) - float(pose[2, 3] + hi[2]) - world.settings.margin_mm)
+    if not math.isfinite(room) or room < base + hm.cell_mm:
+        return [base]
+    return [base, base + (room - base) / 2.0, room]
 
 
 def _draw_out_if_blocked(ex: CellExecutor, step: Step) -> Script:
@@ -173,26 +312,19 @@ def _draw_out_if_blocked(ex: CellExecutor, step: Step) -> Script:
     found = _first_clear(ex, held, q0, [axis, -axis], slow, distance, speed)
     if found is None:
         return
-    out, lift, slide = found
+    out, lift, slides = found
     ex.context.events.emit("extract", target=held, direction=[round(float(v), 3) for v in out],
-                           distance_mm=round(float(np.linalg.norm(slide[:2, 3] - lift[:2, 3])), 1),
+                           distance_mm=_path_mm(lift, slides), legs=len(slides),
                            reason=f"the straight rise was refused: {err.reason}")
     yield from ex.move(_vacated_line(ex, held, lift, slow), "lift clear of the table")
-    yield from ex.move(_vacated_line(ex, held, slide, slow), f"draw {held} out along its length")
+    for slide in slides:
+        yield from ex.move(_vacated_line(ex, held, slide, slow), f"draw {held} out along its length")
 
 
-def _draw_out_plan(ex: CellExecutor, held: str, q0: np.ndarray, out: np.ndarray, slow: float, distance: float,
-                   speed: float, length: float) -> tuple[np.ndarray, np.ndarray]:
-    """The lift and draw-out (``length`` along ``out``) goals from joints ``q0``, once the lift, the draw-out
-    and the rise after them all plan and pass their checks (else :class:`~arrc_bt.safety.Refusal`)."""
-    lift = kin.fk(q0, ex.offset)
-    lift[2, 3] += ex.settings.overhang_lift_mm
-    q1 = _end(_vacated_line(ex, held, lift, slow)(q0))
-    slide = lift.copy()
-    slide[:2, 3] += out * length
-    q2 = _end(_vacated_line(ex, held, slide, slow)(q1))
-    ex.gated_line(_above(ex, slide, distance), speed)(q2)
-    return lift, slide
+def _path_mm(lift: np.ndarray, slides: list[np.ndarray]) -> float:
+    """How far the draw-out's legs go (x/y), for the record."""
+    pts = [lift[:2, 3], *(g[:2, 3] for g in slides)]
+    return round(float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(pts))), 1)
 
 
 def _above(ex: CellExecutor, here: np.ndarray, distance: float) -> np.ndarray:
