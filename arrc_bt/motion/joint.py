@@ -13,7 +13,7 @@ from ruckig import Trajectory as RuckigTrajectory
 from arrc_bt import kinematics as kin
 from arrc_bt.config import Config
 from arrc_bt.motion.caps import MotionCaps, MotionError, check_joints, check_speed_request, resolve_caps
-from arrc_bt.motion.path import jacobian
+from arrc_bt.motion.path import tcp_velocities
 from arrc_bt.motion.trajectory import HoldTrajectory, JointTrajectory, MoveInfo, sample_times
 
 Vec3 = tuple[float, float, float]
@@ -39,10 +39,8 @@ def _ruckig_joint(q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray
 def _tcp_peaks(traj: RuckigTrajectory, offset: Vec3) -> tuple[float, float]:
     """Peak TCP speed (mm/s, exact from J q̇) and acceleration (finite difference of those) of a joint profile."""
     ts = sample_times(traj.duration, n_min=100, dt_max=0.01)
-    vel = np.empty((len(ts), 3))
-    for i, t in enumerate(ts):
-        p, v, _ = traj.at_time(float(t))
-        vel[i] = jacobian(np.array(p), offset)[:3] @ np.array(v)
+    states = [traj.at_time(t)[:2] for t in ts.tolist()]
+    vel = tcp_velocities(np.array([p for p, _ in states]), np.array([v for _, v in states]), offset)
     speed = np.linalg.norm(vel, axis=1)
     acc = np.linalg.norm(np.diff(vel, axis=0), axis=1) / np.diff(ts) if len(ts) > 1 else np.zeros(1)
     return float(np.max(speed)), float(np.max(acc))

@@ -27,6 +27,30 @@ def jacobian(q: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
     return J
 
 
+def linear_jacobians(Q: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
+    """The translational rows ``jacobian(q)[:3]`` of every row of ``Q`` at once: (K, 3, 6).
+
+    The same frames (:func:`kinematics.frame_stack`) and the same element-wise arithmetic as :func:`jacobian`,
+    stacked, so each slice equals its single-configuration rows exactly; the planners' peak checks ask for
+    hundreds per move, where numpy's per-call overhead, not the arithmetic, was the cost.
+    """
+    F = np.array([kin.frame_stack(q) for q in Q]).reshape(-1, 6, 4, 4)
+    z, o = F[:, :, :3, 2], F[:, :, :3, 3]
+    p = F[:, 5, :3, :3] @ np.asarray(tcp_offset_mm, dtype=float) + F[:, 5, :3, 3]
+    r = p[:, None, :] - o
+    J = np.empty((len(F), 3, 6))
+    J[:, 0] = z[:, :, 1] * r[:, :, 2] - z[:, :, 2] * r[:, :, 1]
+    J[:, 1] = z[:, :, 2] * r[:, :, 0] - z[:, :, 0] * r[:, :, 2]
+    J[:, 2] = z[:, :, 0] * r[:, :, 1] - z[:, :, 1] * r[:, :, 0]
+    return J
+
+
+def tcp_velocities(Q: np.ndarray, Qd: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
+    """``jacobian(q)[:3] @ qd`` for every row pair of ``Q`` and ``Qd``: (K, 3) TCP velocities."""
+    Qd = np.asarray(Qd, dtype=float)
+    return np.matmul(linear_jacobians(Q, tcp_offset_mm), Qd[:, :, None])[:, :, 0]
+
+
 def so3_exp(w: np.ndarray) -> np.ndarray:
     th = float(np.linalg.norm(w))
     if th < 1e-12:
@@ -148,6 +172,15 @@ class LinePath:
         u = u[:, None]
         return ((d[k] * u + c[k]) * u + b[k]) * u + a[k]
 
+    def q_each(self, s: np.ndarray) -> np.ndarray:
+        """:meth:`q` of each of the path positions ``s``, (n, 6): the scalar branch's arithmetic on arrays, so
+        row k is exactly ``q(s[k])`` (the fence check samples a whole move this way in one pass)."""
+        a, b, c, d = self._coef
+        x = np.clip(np.asarray(s, dtype=float), 0.0, self.S) / self.h
+        k = np.minimum(x.astype(int), len(a) - 1)
+        u = (x - k)[:, None]
+        return ((d[k] * u + c[k]) * u + b[k]) * u + a[k]
+
     def dq(self, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """First and second derivatives dq/ds (rad/mm) and d2q/ds2 at path positions ``s`` (arrays)."""
         k, u = self._seg(np.atleast_1d(s))
@@ -174,5 +207,5 @@ class LinePath:
             raise MotionError(f"the path needs J{i + 1} = {math.degrees(q[k, i]):.2f} deg at {s[k]:.1f} mm, outside "
                               f"the joint limits [{math.degrees(lo[i]):.2f}, {math.degrees(hi[i]):.2f}] deg",
                               limit="joint_limits", value=math.degrees(q[k, i]))
-        g_tcp = max(float(np.linalg.norm(jacobian(qk, self.tcp_offset_mm)[:3] @ dk)) for qk, dk in zip(q, d1))
+        g_tcp = float(np.max(np.linalg.norm(tcp_velocities(q, d1, self.tcp_offset_mm), axis=1)))
         return float(np.max(np.abs(d1))), float(np.max(np.abs(d2))), g_tcp

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import chain
 
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig
@@ -17,6 +18,7 @@ class Profile1D:
     def __init__(self, traj: RuckigTrajectory):
         self.traj = traj
         self.duration = float(traj.duration)
+        self._sampled: tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
     def at(self, t: float) -> tuple[float, float, float]:
         t = min(max(t, 0.0), self.duration)
@@ -24,8 +26,25 @@ class Profile1D:
         return float(p[0]), float(v[0]), float(a[0])
 
     def sample(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        out = np.array([self.traj.at_time(float(min(max(t, 0.0), self.duration))) for t in ts])[:, :, 0]
-        return out[:, 0], out[:, 1], out[:, 2]
+        """Position, speed and acceleration at the times ``ts`` (clamped to the profile).
+
+        The planner verifies a profile on its samples and then reads its peak speed on the same times: the
+        last sampling is kept, so that second pass costs a comparison. The values are ruckig's own, read into
+        one flat array (building an array from ruckig's nested lists cost as much as ruckig itself).
+        """
+        ts = np.asarray(ts, dtype=float)
+        kept = self._sampled
+        if kept is not None and np.array_equal(kept[0], ts):
+            return kept[1]
+        at = self.traj.at_time
+        flat = np.fromiter(chain.from_iterable(map(chain.from_iterable, map(at, np.clip(ts, 0.0, self.duration)
+                                                                            .tolist()))), float, 3 * len(ts))
+        out = flat.reshape(-1, 3)
+        s, sd, sdd = out[:, 0], out[:, 1], out[:, 2]
+        for a in (s, sd, sdd):
+            a.setflags(write=False)
+        self._sampled = (ts.copy(), (s, sd, sdd))
+        return s, sd, sdd
 
 
 def ruckig_1d(s0: float, v0: float, a0: float, target: float | None, v: float, a: float, j: float

@@ -91,6 +91,10 @@ class LinearTrajectory:
     def joints_at(self, t: float) -> np.ndarray:
         return self.path.q(self.profile.at(t)[0])
 
+    def joints_many(self, ts: np.ndarray) -> np.ndarray:
+        """:meth:`joints_at` at each of the times ``ts``, (n, 6), row k exactly ``joints_at(ts[k])``."""
+        return self.path.q_each(self.profile.sample(ts)[0])
+
     def tcp_at(self, t: float) -> np.ndarray:
         return self.path.pose(self.profile.at(t)[0])
 

@@ -127,7 +127,8 @@ def check_trajectory(traj: Trajectory, config: Config, tcp_offset_mm: Vec3, enve
     """
     n = max(2, math.ceil(traj.duration / dt) + 1)
     ts = np.linspace(0.0, traj.duration, n)
-    Q = np.array([traj.joints_at(float(t)) for t in ts])
+    many = getattr(traj, "joints_many", None)        # a straight line: every sample in one pass
+    Q = many(ts) if many is not None else np.array([traj.joints_at(float(t)) for t in ts])
     # Every sample is screened at once; only those not clearly inside get the one rule's own check, in order,
     # so the first refusal (and its text) is the one a sample-by-sample check would give.
     for k in _doubtful(kin.fk_batch(Q, tcp_offset_mm), config, envelope, floor_z_mm):
