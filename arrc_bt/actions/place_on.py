@@ -10,7 +10,9 @@ how many reachable placements have their lowering checked (``placement.lowering_
 ``config/manipulation.yaml``. With ``away_from`` (the offline planner's move-aside after a collision refusal) a
 placement on the table keeps from that object and from every object the rest of the plan approaches or places
 onto what the tool needs to work there (the reach of the fingers, body or camera housing that would come down to
-the put-down object's top), so what was in the way is out of it.
+the put-down object's top), so what was in the way is out of it. Onto the table, an object that has not been
+carried yet (it hangs over the table no higher than the release height: the move-aside after a refused draw-out
+from under a shelf) is let go where it is (:func:`resting_here`, docs/PLACEMENT.md).
 """
 
 from __future__ import annotations
@@ -42,6 +44,11 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
     held, dest = ex.held, step.target
     if held is None:                                 # before anything else: an empty hand is a refusal
         raise ActionFailed("nothing is held", FailureKind.REFUSED)
+    if dest == TABLE:
+        here = resting_here(ex, step)
+        if here is not None:                         # not carried yet: let go where it is
+            ex.placed[held] = here
+            return
     est = ex.world.estimate(dest, ex.now())
     near = ex.tcp()[:2, 3].copy()                    # onto the table: near where it was picked
     place = table_pose(ex, step, near) if dest == TABLE else place_pose(ex, step, est)   # refuses an unobserved one
@@ -67,6 +74,43 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
         ex.context.events.emit("placed_pose", target=dest, held=held, release_height_mm=round(clearance, 1),
                                xyz_mm=[round(float(v), 1) for v in T[:3, 3]],
                                yaw_deg=round(math.degrees(math.atan2(T[1, 0], T[0, 0])), 1))
+
+
+def resting_here(ex: CellExecutor, step: Step) -> np.ndarray | None:
+    """Where the held object comes to rest if let go right here: when it still hangs over the table no higher
+    than the step's release height (``clearance_mm``) and would stand there, else None.
+
+    That is an object that has not been carried yet: the refusal of a move that makes room came as it was lifted
+    or drawn out from where it lay (from under a shelf's plate, a bystander in the way of the draw-out). The
+    table under it is its own place, or the free space the draw-out just swept through; the arm is already
+    there. A search for another spot would have to lift it out from under the plate first (the very move that
+    was refused), and the free-space search does not offer its own place under the plate (depth sees the plate
+    over it). The event ``place_here`` says so."""
+    from arrc_bt.manipulation import manipulation
+    from arrc_bt.safety.support import stability, table_support
+
+    held = ex.state.held
+    if held is None or held.in_tcp is None or held.label not in ex.objects:
+        return None
+    spec, table = ex.spec(held.label), ex.objects.table
+    T_obj = ex.tcp() @ held.in_tcp
+    corners = np.concatenate([p.corners_mm() for p in spec.all_parts()])
+    lowest = float(np.min(corners @ T_obj[:3, :3].T[:, 2] + T_obj[2, 3]))
+    height = lowest - table.top_z_mm
+    if height > float(step.params["clearance_mm"]) + 1e-6:     # (below the top: resting there, its pose a bit off)
+        return None
+    T_rest = T_obj.copy()
+    T_rest[2, 3] -= height
+    m, support = manipulation(ex.config), table_support(table)
+    st = stability(spec, np.linalg.inv(support.T) @ T_rest, support, min_fraction=m.placement.stack_support_fraction,
+                   min_margin_mm=m.grasping.position_uncertainty_mm,
+                   min_tip_deg=ex.config.success.resting_on.max_tilt_deg.default)
+    if not st.ok:
+        return None
+    ex.context.events.emit("place_here", target=TABLE, held=held.label, height_mm=round(height, 1),
+                           xyz_mm=[round(float(v), 1) for v in T_rest[:3, 3]],
+                           reason="not carried yet: it hangs over the table no higher than its release height")
+    return T_rest
 
 
 def settled(T_released: np.ndarray, clearance_mm: float) -> np.ndarray:
@@ -406,12 +450,47 @@ def _keep_clear(ex: CellExecutor, step: Step, held: str) -> list[Occupant]:
         if T is None:
             continue
         reach, part = work_clearance_mm(parts, float(T[2, 3]) + above, top, s.gap_mm)
+        if label == away and _put_back(ex, label):          # the held object itself sweeps it, whatever the tool
+            out.append(_draw_out_lane(ex, label, T, reach - s.gap_mm, held))
         if part is None:
             continue                          # the tool passes above it there: the gap alone (an occupant already)
         occ = occupant(label, T, *ex.objects[label].bounds_mm())
         out.append(Occupant(f"{label} (kept {reach:.0f} mm clear for the {part}: '{held}' is moved out of its way)",
                             occ.centre, occ.rotation, occ.half + max(0.0, reach - s.gap_mm), occ.top_mm))
     return out
+
+
+def _put_back(ex: CellExecutor, label: str) -> bool:
+    """Whether ``label`` was let go where it had been picked (:func:`resting_here`): the move it was making and a
+    bystander blocked is the one out of its place (the draw-out from under a shelf)."""
+    from arrc_bt.manipulation import manipulation
+
+    T, picked = ex.placed.get(label), getattr(ex.state.target(label), "pose", None)
+    near = manipulation(ex.config).grasping.position_uncertainty_mm
+    return T is not None and picked is not None and float(np.linalg.norm(T[:2, 3] - picked[:2, 3])) <= near
+
+
+def _draw_out_lane(ex: CellExecutor, label: str, T: np.ndarray, grow_mm: float, held: str) -> Occupant:
+    """The lane an object put back under a shelf will be drawn out along once it is picked again: its footprint
+    swept ``overhang_extract_mm`` the way RETREAT_Z first tries (from its tag towards its grasp point, along the
+    object), grown by ``grow_mm`` for the tool that rides along. A bystander moved out of that way and
+    put down near where it stood stayed in it (``family_occluded`` seed 11: the box moved 25 mm, and the
+    draw-out met it again)."""
+    from arrc_bt.placement import Occupant
+
+    spec = ex.spec(label)
+    lo, hi = spec.bounds_mm()
+    way = spec.grasp_in_object()[:2, 3] - spec.tag_in_object()[:2, 3]
+    d = way / np.linalg.norm(way) if np.linalg.norm(way) > 1e-6 else np.array([1.0, 0.0])
+    across = np.array([-d[1], d[0]])
+    corners = np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+    swept = np.vstack([corners, corners + d * ex.settings.overhang_extract_mm])
+    a, b = swept @ d, swept @ across
+    middle = d * (a.min() + a.max()) / 2 + across * (b.min() + b.max()) / 2
+    R = T[:2, :2] @ np.c_[d, across]
+    half = np.array([a.max() - a.min(), b.max() - b.min()]) / 2 + max(0.0, grow_mm)
+    return Occupant(f"the way {label} is drawn out ('{held}' is moved out of it)", T[:2, :2] @ middle + T[:2, 3], R,
+                    half, float(T[2, 3] + hi[2]))
 
 
 def _work_heights(ex: CellExecutor, away: str, later: list[Step], held: str) -> dict[str, float]:
