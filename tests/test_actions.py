@@ -45,7 +45,7 @@ from arrc_bt.prompt import actions_text, constraints_text
 from arrc_bt.render import review_text
 from arrc_bt.runner import Runner
 from arrc_bt.scripted import ScriptedPerception, scripted_cell
-from arrc_bt.world import WorldModel
+from executors import executor_on
 
 CFG = load_config()
 TARGET, DEST = "screwdriver", "tray"
@@ -94,11 +94,8 @@ def run_plan(cell: Any, perception: Any, steps: list[dict[str, Any]], cfg: Any =
 
     ``tcp_trace`` collects ``(t, TCP xyz)`` after every tick (what the success judge reads for ``hovering``).
     """
-    from arrc_bt.safety import SafetyMode
-
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
-    executor = CellExecutor(cell, cfg, context, perception, load_objects(cfg.objects_file),
-                            SafetyMode.for_cell(cell), actions=REGISTRY)
+    executor = executor_on(cell, cfg, perception=perception)
+    context = executor.context
     plan = validate({"goal": "registry sweep", "steps": steps}, cfg)
     task = Compiler(cfg, executor, context, executor).compile(plan, None, 0)
     period = cfg.robot.control.period_s
@@ -113,12 +110,8 @@ def tcp_of(cell: Any, cfg: Any = CFG) -> np.ndarray:
 
 def scripted_executor(cfg: Any = CFG) -> tuple[CellExecutor, Any]:
     """The real executor on a fresh scripted cell; (executor, cell)."""
-    from arrc_bt.safety import SafetyMode
-
     cell, scene = scripted_cell(cfg)
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
-    return CellExecutor(cell, cfg, context, ScriptedPerception(scene), load_objects(cfg.objects_file),
-                        SafetyMode.for_cell(cell), actions=REGISTRY), cell
+    return executor_on(cell, cfg, perception=ScriptedPerception(scene)), cell
 
 
 def drive(ex: CellExecutor, kind: str, step: Step | None, max_s: float = 120.0) -> tuple[Progress, Any]:

@@ -10,17 +10,13 @@ import numpy as np
 import pytest
 
 from arrc_bt import kinematics as kin
-from arrc_bt.actions import REGISTRY
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
 from arrc_bt.executor import CellExecutor
 from arrc_bt.failures import FailureKind
 from arrc_bt.lifecycle import ActionFailed
 from arrc_bt.manipulation import manipulation
-from arrc_bt.objects import load_objects
-from arrc_bt.perception import TagPerception
 from arrc_bt.plan import validate
-from arrc_bt.world import WorldModel
+from executors import executor_on
 
 pytestmark = pytest.mark.sim
 
@@ -38,11 +34,8 @@ fixed:
 
 
 def _executor(cell: Any, cfg: Any) -> CellExecutor:
-    from arrc_bt.safety import SafetyMode
 
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
-    return CellExecutor(cell, cfg, context, TagPerception.from_config(cfg), load_objects(cfg.objects_file),
-                        SafetyMode.for_cell(cell), actions=REGISTRY)
+    return executor_on(cell, cfg)
 
 
 def _look_from(ex: CellExecutor, cell: Any, xyz: tuple[float, float, float]) -> None:

@@ -13,6 +13,7 @@ import pytest
 
 from arrc_bt.config import load_config
 from arrc_bt.scene import clearance_mm, load_layout
+from executors import executor_on
 
 CONFIG = load_config()
 WS = CONFIG.robot.limits.workspace_mm
@@ -65,15 +66,9 @@ def test_go_home_from_a_far_corner_is_split_into_legs_within_the_single_move_lim
     """The eval saw GO_HOME refused as one 401-429 mm move from the family scenes' far corners: from there it is
     sent as several gated legs, each within the limit of its own start, and it ends at home."""
     from arrc_bt import kinematics as kin
-    from arrc_bt.actions import REGISTRY
-    from arrc_bt.context import TaskContext
-    from arrc_bt.executor import CellExecutor
     from arrc_bt.lifecycle import Progress
-    from arrc_bt.objects import load_objects
     from arrc_bt.plan import validate
-    from arrc_bt.safety import SafetyMode
     from arrc_bt.scripted import ScriptedPerception, scripted_cell
-    from arrc_bt.world import WorldModel
 
     cell, scene = scripted_cell(CONFIG)
     offset = CONFIG.gripper.tcp_offset_mm
@@ -83,9 +78,8 @@ def test_go_home_from_a_far_corner_is_split_into_legs_within_the_single_move_lim
     cell.arm.q = np.asarray(solution.q, float)
     assert np.linalg.norm(kin.fk(cell.arm.q, offset)[:3, 3] - kin.fk(home, offset)[:3, 3]) > \
         CONFIG.limits.max_single_move_mm
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(CONFIG))
-    ex = CellExecutor(cell, CONFIG, context, ScriptedPerception(scene), load_objects(CONFIG.objects_file),
-                      SafetyMode.for_cell(cell), actions=REGISTRY)
+    ex = executor_on(cell, CONFIG, perception=ScriptedPerception(scene))
+    context = ex.context
     step = validate({"goal": "home", "steps": [{"action": "GO_HOME", "params": {}}]}, CONFIG).steps[0]
     starts = []
     context.events.subscribe(lambda e: starts.append(kin.fk(ex.q(), offset)[:3, 3]) if e["event"] == "move" else None)

@@ -9,15 +9,10 @@ import numpy as np
 import pytest
 
 from arrc_bt import kinematics as kin
-from arrc_bt.actions import REGISTRY
 from arrc_bt.actions.go_home import go_home
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
-from arrc_bt.executor import CellExecutor
-from arrc_bt.objects import load_objects
-from arrc_bt.perception import TagPerception
 from arrc_bt.plan import validate
-from arrc_bt.world import WorldModel
+from executors import executor_on
 
 pytestmark = pytest.mark.sim
 
@@ -33,7 +28,6 @@ START = (397.0, 280.0, 220.0)
 
 def test_go_home_from_below_a_tall_neighbour_rises_first_and_never_touches_it(tmp_path):
     from arrc_bt.backends import make_cell
-    from arrc_bt.safety import SafetyMode
 
     root = tmp_path / "config"
     shutil.copytree(CFG.root, root)
@@ -41,9 +35,8 @@ def test_go_home_from_below_a_tall_neighbour_rises_first_and_never_touches_it(tm
     cfg = load_config(root)
     step = validate({"goal": "g", "steps": [{"action": "GO_HOME", "params": {}}]}, cfg).steps[0]
     with make_cell(cfg, scene="bottle_beside") as cell:
-        context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
-        ex = CellExecutor(cell, cfg, context, TagPerception.from_config(cfg), load_objects(cfg.objects_file),
-                          SafetyMode.for_cell(cell), actions=REGISTRY)
+        ex = executor_on(cell, cfg)
+        context = ex.context
         for xyz in ((431.0, 120.0, 480.0), START):            # a look that reads the cap's tag, then the start
             res = kin.ik(kin.down_pose(xyz, 0.0), ex.q(), ex.offset)
             assert res.ok, res.reason

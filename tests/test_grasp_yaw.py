@@ -16,15 +16,12 @@ import pytest
 
 from arrc_bt import grasping
 from arrc_bt import kinematics as kin
-from arrc_bt.actions import REGISTRY
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
-from arrc_bt.executor import CellExecutor
 from arrc_bt.lifecycle import Progress
 from arrc_bt.objects import load_objects
 from arrc_bt.plan import validate
 from arrc_bt.scripted import ScriptedPerception, scripted_cell
-from arrc_bt.world import WorldModel
+from executors import executor_on
 
 CFG = load_config()
 ARC = {name: np.radians(q) for name, q in CFG.robot.scan.arc.views()}
@@ -34,18 +31,15 @@ HOME = np.radians(CFG.robot.poses.home_joints_deg)
 def _approach(q0: np.ndarray, xy: tuple[float, float], yaw_deg: float, scene: str = "occluded_screwdriver"):
     """APPROACH_OBJECT on the screwdriver placed at ``xy``/``yaw_deg``, starting from joints ``q0`` after one
     look from there; (progress, J6 over the ticks in deg, executor)."""
-    from arrc_bt.safety import SafetyMode
-
     cell, world = scripted_cell(CFG, scene)
     T = world.poses["screwdriver"].copy()
     T[:3, :3] = kin.rot_z(math.radians(yaw_deg))
     T[:2, 3] = xy
     world.poses["screwdriver"] = T
     cell.arm.q = np.asarray(q0, dtype=float).copy()
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(CFG))
     perception = ScriptedPerception(world)
-    ex = CellExecutor(cell, CFG, context, perception, load_objects(CFG.objects_file), SafetyMode.for_cell(cell),
-                      actions=REGISTRY)
+    ex = executor_on(cell, CFG, perception=perception)
+    context = ex.context
     context.world.update(perception.observe(cell.camera.capture()))
     step = validate({"goal": "approach", "steps": [{"action": "APPROACH_OBJECT", "params": {
         "target": "screwdriver", "hover_mm": 100, "speed_mm_s": 90}}]}, CFG).steps[0]

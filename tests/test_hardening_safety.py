@@ -21,8 +21,6 @@ from arrc_bt import success as S
 from arrc_bt.actions import REGISTRY
 from arrc_bt.compiler import Compiler
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
-from arrc_bt.executor import CellExecutor
 from arrc_bt.failures import FailureKind
 from arrc_bt.lifecycle import ActionFailed
 from arrc_bt.objects import load_objects
@@ -30,10 +28,10 @@ from arrc_bt.plan import PlanError, validate
 from arrc_bt.planners.base import PlanRequest
 from arrc_bt.planners.offline import OfflinePlanner
 from arrc_bt.runner import Runner
-from arrc_bt.safety import Refusal, SafetyMode, SafetyMonitor, gate_linear
+from arrc_bt.safety import Refusal, SafetyMonitor, gate_linear
 from arrc_bt.safety.bounds import commanded_range
 from arrc_bt.scripted import ScriptedPerception, scripted_cell
-from arrc_bt.world import WorldModel
+from executors import executor_on
 
 CFG = load_config()
 LIB = load_objects(CFG.objects_file)
@@ -104,9 +102,8 @@ def test_the_schema_states_the_same_inclusive_bounds_the_gate_and_monitor_use():
 def scripted_run(steps, max_s=240.0):
     """Validate, compile and tick ``steps`` on scripted ports with the real executor; (status, context, ex)."""
     cell, scene = scripted_cell(CFG)
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(CFG))
-    ex = CellExecutor(cell, CFG, context, ScriptedPerception(scene), LIB, SafetyMode.for_cell(cell),
-                      actions=REGISTRY)
+    ex = executor_on(cell, CFG, perception=ScriptedPerception(scene), objects=LIB)
+    context = ex.context
     plan = validate({"goal": "release probe", "steps": steps}, CFG)
     task = Compiler(CFG, ex, context, ex).compile(plan, None, 0)
     period = CFG.robot.control.period_s
@@ -268,8 +265,7 @@ def test_the_hover_floor_is_geometry_and_the_message_says_which():
 def test_the_approach_refuses_the_same_floor_with_the_jaws_it_finds():
     plan = plan_of(("OPEN_GRIPPER", {}), ("SCAN_AREA", {"label": "bottle"}), PAPER_APPROACH)
     cell, scene = scripted_cell(CFG)
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(CFG))
-    ex = CellExecutor(cell, CFG, context, ScriptedPerception(scene), LIB, SafetyMode.for_cell(cell), actions=REGISTRY)
+    ex = executor_on(cell, CFG, perception=ScriptedPerception(scene), objects=LIB)
     cell.gripper.command(0.0, 200.0, 50.0)                       # closed since the plan was validated
     for _ in range(200):
         cell.advance(CFG.robot.control.period_s)

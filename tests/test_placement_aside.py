@@ -12,60 +12,18 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from arrc_bt import kinematics as kin
 from arrc_bt.actions import place_on
 from arrc_bt.actions.place_on import _tool_parts, table_pose
 from arrc_bt.config import load_config
 from arrc_bt.manipulation import manipulation
 from arrc_bt.objects import load_objects
 from arrc_bt.placement import _edge_points, _gap, occupant, work_clearance_mm
-from arrc_bt.state import Held
+from executors import PlacementExecutor
 
 CONFIG = load_config()
 LIBRARY = load_objects(CONFIG.objects_file)
 GAP = manipulation(CONFIG).placement.gap_mm
 TOP = LIBRARY.table.top_z_mm
-
-
-class _Executor:
-    """What ``PLACE_ON``'s table placement reads of the executor: what is held, the world's estimates, the plan."""
-
-    def __init__(self, held: str, estimates: dict, steps: list):
-        self.config, self.settings, self.objects = CONFIG, CONFIG.robot.executor, LIBRARY
-        self.offset, self.placed, self.events = tuple(CONFIG.gripper.tcp_offset_mm), {}, []
-        in_tcp = np.linalg.inv(LIBRARY[held].grasp_in_object())
-        self.state = SimpleNamespace(held=Held(held, below_mm=float(in_tcp[2, 3]), in_tcp=in_tcp),
-                                     plans=[SimpleNamespace(steps=steps)],
-                                     target=lambda label: SimpleNamespace(grasp=None))
-        self.cell = SimpleNamespace(gripper=SimpleNamespace(state=lambda: SimpleNamespace(width_mm=50.0)))
-        self.world = SimpleNamespace(labels=lambda: list(estimates), estimate=lambda label, now: estimates.get(label),
-                                     height_map=None)
-        self.context = SimpleNamespace(events=SimpleNamespace(emit=lambda kind, **kw: self.events.append((kind, kw))))
-        self._q = np.radians(CONFIG.robot.poses.home_joints_deg)
-
-    def spec(self, label):
-        return LIBRARY[label]
-
-    def object_pose(self, label, est):
-        from arrc_bt.executor import CellExecutor
-
-        return CellExecutor.object_pose(self, label, est)
-
-    def q(self):
-        return self._q
-
-    def tcp(self):
-        return kin.fk(self._q, self.offset)
-
-    def now(self):
-        return 0.0
-
-    def held_below_mm(self):
-        return self.state.held.below_mm
-
-    @property
-    def held(self):
-        return self.state.held.label
 
 
 def _est(label: str, x: float, y: float, yaw_deg: float) -> SimpleNamespace:
@@ -80,7 +38,7 @@ def _step(action: str, **params) -> SimpleNamespace:
     return SimpleNamespace(action=action, params=params, target=params.get("target"))
 
 
-def _put_down(ex: _Executor, away: str, near: tuple[float, float]) -> tuple[np.ndarray, dict]:
+def _put_down(ex: PlacementExecutor, away: str, near: tuple[float, float]) -> tuple[np.ndarray, dict]:
     """PLACE_ON table with ``away_from`` as the plan's first step; the held footprint's gap to each known object."""
     step = ex.state.plans[-1].steps[0]
     step.index = 0
@@ -132,7 +90,7 @@ def test_a_box_put_down_beside_a_bottle_grasped_at_its_neck_keeps_only_the_gap()
              _step("CLOSE_GRIPPER"), _step("PLACE_ON", target="table", away_from="tray", clearance_mm=8.0),
              _step("APPROACH_OBJECT", target="box"), _step("DESCEND_TO_GRASP", target="box"),
              _step("PLACE_ON", target="tray", clearance_mm=15.0)]
-    ex = _Executor("box", estimates, steps)
+    ex = PlacementExecutor("box", estimates, steps)
     T, gaps = _put_down(ex, "tray", (459.7, 118.6))
     assert np.hypot(*(T[:2, 3] - [459.7, 118.6])) < 75.0                     # back near where it stood
     assert GAP - 1.0 <= gaps["bottle"] < 60.0                               # beside the bottle: the gap, no more
@@ -153,7 +111,7 @@ def test_a_bottle_moved_out_of_the_way_near_the_reach_limit_goes_where_the_camer
              _step("OPEN_GRIPPER"), _step("RETREAT_Z"), _step("APPROACH_OBJECT", target="screwdriver"),
              _step("DESCEND_TO_GRASP", target="screwdriver"), _step("CLOSE_GRIPPER"),
              _step("PLACE_ON", target="tray", clearance_mm=15.0)]
-    ex = _Executor("bottle", estimates, steps)
+    ex = PlacementExecutor("bottle", estimates, steps)
     T, gaps = _put_down(ex, "screwdriver", (617.9, -133.3))
     camera = {p.name: p for p in _tool_parts(CONFIG)}["camera housing"].reach_mm
     assert gaps["screwdriver"] >= camera - 1.0 and gaps["tray"] >= camera - 1.0
@@ -169,7 +127,7 @@ def test_an_ordinary_put_down_on_the_table_still_stays_near_where_it_was_picked(
     estimates = {"tray": _est("tray", 381.6, -50.8, -0.2), "screwdriver": _est("screwdriver", 606.6, -220.6, 174.4),
                  "box": _est("box", 509.0, 204.4, 115.9)}
     step = _step("PLACE_ON", target="table", clearance_mm=8.0, hover_mm=120.0, speed_mm_s=60.0)
-    ex = _Executor("bottle", estimates, [step])
+    ex = PlacementExecutor("bottle", estimates, [step])
     T, gaps = _put_down(ex, "", (617.9, -133.3))
     assert np.hypot(*(T[:2, 3] - [617.9, -133.3])) <= manipulation(CONFIG).placement.table_window_mm / 2
     assert min(gaps.values()) >= GAP - 1.0

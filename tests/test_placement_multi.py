@@ -12,6 +12,7 @@ from arrc_bt.config import load_config
 from arrc_bt.manipulation import manipulation
 from arrc_bt.objects import load_objects
 from arrc_bt.placement import Occupant, depth_occupants, face_spots, free_spots, pack, placement_box, surface_spots
+from executors import PlacementExecutor
 
 CONFIG = load_config()
 LIBRARY = load_objects(CONFIG.objects_file)
@@ -97,52 +98,6 @@ def test_a_free_spot_on_the_table_is_the_nearest_clear_of_what_stands_there():
     assert surface_spots(_footprints(box), near, near - 1.0, near + 1.0, [], 10.0, GAP, 150.0) == []
 
 
-class _Executor:
-    """What ``PLACE_ON``'s table placement reads of the executor: the held box, the world's estimates, the arm."""
-
-    def __init__(self, estimates: dict):
-        from types import SimpleNamespace
-
-        from arrc_bt import kinematics as kin
-        from arrc_bt.state import Held
-
-        self.config, self.settings, self.objects = CONFIG, CONFIG.robot.executor, LIBRARY
-        self.offset, self.placed, self.events = tuple(CONFIG.gripper.tcp_offset_mm), {}, []
-        in_tcp = np.linalg.inv(LIBRARY["box"].grasp_in_object())
-        self.state = SimpleNamespace(held=Held("box", below_mm=65.0, in_tcp=in_tcp), plans=[],
-                                     target=lambda label: SimpleNamespace(grasp=None))
-        self.cell = SimpleNamespace(gripper=SimpleNamespace(state=lambda: SimpleNamespace(width_mm=50.0)))
-        self.world = SimpleNamespace(labels=lambda: list(estimates), estimate=lambda label, now: estimates.get(label),
-                                     height_map=None)
-        self.context = SimpleNamespace(events=SimpleNamespace(emit=lambda kind, **kw: self.events.append((kind, kw))))
-        self._q = np.radians(CONFIG.robot.poses.home_joints_deg)
-        self._kin = kin
-
-    def spec(self, label):
-        return LIBRARY[label]
-
-    def object_pose(self, label, est):
-        from arrc_bt.executor import CellExecutor
-
-        return CellExecutor.object_pose(self, label, est)
-
-    def q(self):
-        return self._q
-
-    def tcp(self):
-        return self._kin.fk(self._q, self.offset)
-
-    def now(self):
-        return 0.0
-
-    def held_below_mm(self):
-        return self.state.held.below_mm
-
-    @property
-    def held(self):
-        return self.state.held.label if self.state.held is not None else None
-
-
 def test_place_on_the_table_goes_down_at_the_nearest_free_spot_upright_and_reachable(monkeypatch):
     """"Pick up the box and put it on the table" with a can where the box stood: the box goes down beside the
     can, at the table's height plus the clearance, and the event names what was avoided. (The lowering's
@@ -160,7 +115,7 @@ def test_place_on_the_table_goes_down_at_the_nearest_free_spot_upright_and_reach
         tag = LIBRARY[label].tag_in_object()
         return SimpleNamespace(position=np.array([x, y, 0.0]) + tag[:3, 3], yaw_deg=0.0, last_seen=0.0)
 
-    ex = _Executor({"can": est("can", 400.0, 100.0), "tray": est("tray", 450.0, -180.0)})
+    ex = PlacementExecutor("box", {"can": est("can", 400.0, 100.0), "tray": est("tray", 450.0, -180.0)}, below_mm=65.0)
     step = SimpleNamespace(params={"clearance_mm": 10.0, "hover_mm": 100.0, "speed_mm_s": 80.0}, target="table")
     near = np.array([400.0, 100.0])
     T = table_pose(ex, step, near)
@@ -180,7 +135,7 @@ def test_a_long_object_grasped_off_its_axes_still_fits_a_turned_tray_with_more_t
     from arrc_bt.kinematics import pose
     from arrc_bt.state import Held
 
-    ex = _Executor({})
+    ex = PlacementExecutor("box", {}, below_mm=65.0)
     turn = np.eye(4)
     turn[:3, :3] = kin.rot_z(math.radians(3.0))
     ex.state.held = Held("screwdriver", below_mm=24.0, in_tcp=np.linalg.inv(LIBRARY["screwdriver"].grasp_in_object())
@@ -234,7 +189,7 @@ def test_an_object_moved_aside_goes_down_clear_of_the_move_it_blocked(monkeypatc
     assert part == "gripper body"
     gaps = {}
     for away in (None, "tray"):
-        ex = _Executor({"tray": est("tray", 450.0, -180.0)})
+        ex = PlacementExecutor("box", {"tray": est("tray", 450.0, -180.0)}, below_mm=65.0)
         params = {"clearance_mm": 10.0, "hover_mm": 100.0, "speed_mm_s": 80.0, **({"away_from": away} if away else {})}
         T = table_pose(ex, SimpleNamespace(params=params, target="table", index=0), near)
         corners = np.c_[LIBRARY["box"].footprint_corners_mm(), np.zeros(4), np.ones(4)]
@@ -282,10 +237,10 @@ def test_onto_a_lid_that_already_holds_something_the_placement_keeps_clear_of_it
     est = SimpleNamespace(position=np.array([420.0, 0.0, top]) + tag[:3, 3], yaw_deg=0.0, last_seen=0.0)
     step = SimpleNamespace(params={"clearance_mm": 10.0, "hover_mm": 100.0, "speed_mm_s": 80.0}, target="tea_box",
                            index=0)
-    ex = _Executor({"tea_box": est})
+    ex = PlacementExecutor("box", {"tea_box": est}, below_mm=65.0)
     T = place_pose(ex, step, est)                                          # an empty lid: it stands there
     assert T[2, 3] == pytest.approx(LIBRARY.table.top_z_mm + LIBRARY["tea_box"].height_mm() + 65.0 + 10.0)
-    ex = _Executor({"tea_box": est})
+    ex = PlacementExecutor("box", {"tea_box": est}, below_mm=65.0)
     lid = LIBRARY.table.top_z_mm + LIBRARY["tea_box"].height_mm()
     ex.placed["cube"] = kin.pose((400.0, 0.0, lid), (0.0, 0.0, 0.0))       # set down on the lid earlier
     with pytest.raises(Exception, match=r"'box' would not stand on 'tea_box'.*47 %"):

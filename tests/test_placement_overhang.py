@@ -11,17 +11,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from arrc_bt import kinematics as kin
-from arrc_bt.actions import REGISTRY
 from arrc_bt.actions.place_on import place_pose
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
-from arrc_bt.executor import CellExecutor
-from arrc_bt.objects import load_objects
-from arrc_bt.perception import TagPerception
 from arrc_bt.safety.collision import tool_contact
 from arrc_bt.state import Held
-from arrc_bt.world import WorldModel
+from executors import executor_on, look_down_at
 
 pytestmark = pytest.mark.sim
 
@@ -30,22 +24,12 @@ CFG = load_config()
 
 def test_the_screwdriver_goes_into_the_tray_where_the_gripper_body_clears_a_plate_over_its_wall():
     from arrc_bt.backends import make_cell
-    from arrc_bt.safety import SafetyMode
 
     cell = make_cell(CFG, scene="default")
     try:
-        context = TaskContext.create(cell.clock, world=WorldModel.from_config(CFG))
-        ex = CellExecutor(cell, CFG, context, TagPerception.from_config(CFG), load_objects(CFG.objects_file),
-                          SafetyMode.for_cell(cell), actions=REGISTRY)
+        ex = executor_on(cell, CFG)
+        look_down_at(ex, "tray", dx_mm=-40.0, dy_mm=20.0)
         T_tray = cell.ground_truth.object_T("tray")
-        res = kin.ik(kin.down_pose((T_tray[0, 3] - 40.0, T_tray[1, 3] + 20.0, 420.0), 0.0), ex.q(), ex.offset)
-        assert res.ok, res.reason
-        cell.handles.robot.reset_joints(res.q)
-        ex.begin_scan()
-        for _ in ex.observe():
-            cell.advance(ex.period)
-        est = ex.fresh("tray")
-        assert est is not None
 
         # A plate 125-131 mm above the table over the tray's -y wall and 45 mm of its floor: depth sees it as an
         # occupant along that side, and the free spot with the most clearance beside it puts the gripper body

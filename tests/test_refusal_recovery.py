@@ -14,15 +14,11 @@ import numpy as np
 import pytest
 
 from arrc_bt import kinematics as kin
-from arrc_bt.actions import REGISTRY
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
 from arrc_bt.executor import CellExecutor
 from arrc_bt.failures import FailureKind
-from arrc_bt.objects import load_objects
-from arrc_bt.perception import TagPerception
 from arrc_bt.plan import validate
-from arrc_bt.world import WorldModel
+from executors import executor_on
 
 pytestmark = pytest.mark.sim
 
@@ -52,13 +48,10 @@ def _cell_looking(config_root: Path, scene: str) -> Any:
     """The twin with ``scene``, the arm put (set-up, not a move) at a top-down view over the screwdriver, one look
     taken: the world model and the height map know the scene, as after a scan."""
     from arrc_bt.backends import make_cell
-    from arrc_bt.safety import SafetyMode
 
     cfg = load_config(config_root)
     cell = make_cell(cfg, scene=scene)
-    context = TaskContext.create(cell.clock, world=WorldModel.from_config(cfg))
-    ex = CellExecutor(cell, cfg, context, TagPerception.from_config(cfg), load_objects(cfg.objects_file),
-                      SafetyMode.for_cell(cell), actions=REGISTRY)
+    ex = executor_on(cell, cfg)
     T = cell.ground_truth.object_T("screwdriver")
     res = kin.ik(kin.down_pose((T[0, 3], T[1, 3], 420.0), 0.0), ex.q(), ex.offset)
     assert res.ok, res.reason

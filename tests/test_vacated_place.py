@@ -8,14 +8,9 @@ import numpy as np
 import pytest
 
 from arrc_bt import kinematics as kin
-from arrc_bt.actions import REGISTRY
 from arrc_bt.config import load_config
-from arrc_bt.context import TaskContext
-from arrc_bt.executor import CellExecutor
-from arrc_bt.objects import load_objects
-from arrc_bt.perception import TagPerception
 from arrc_bt.safety.collision import ToolModel, tool_contact
-from arrc_bt.world import WorldModel
+from executors import executor_on, look_down_at
 
 pytestmark = pytest.mark.sim
 
@@ -28,22 +23,11 @@ def _probe() -> ToolModel:
 
 def test_the_place_an_object_was_picked_from_is_free_once_it_is_put_down_elsewhere():
     from arrc_bt.backends import make_cell
-    from arrc_bt.safety import SafetyMode
 
     cell = make_cell(CFG, scene="default")
     try:
-        context = TaskContext.create(cell.clock, world=WorldModel.from_config(CFG))
-        ex = CellExecutor(cell, CFG, context, TagPerception.from_config(CFG), load_objects(CFG.objects_file),
-                          SafetyMode.for_cell(cell), actions=REGISTRY)
-        T = cell.ground_truth.object_T("box")
-        res = kin.ik(kin.down_pose((T[0, 3], T[1, 3], 420.0), 0.0), ex.q(), ex.offset)
-        assert res.ok, res.reason
-        cell.handles.robot.reset_joints(res.q)
-        ex.begin_scan()
-        for _ in ex.observe():
-            cell.advance(ex.period)
-        est = ex.fresh("box")
-        assert est is not None
+        ex = executor_on(cell, CFG)
+        est = look_down_at(ex, "box")
         old = ex.object_pose("box", est)
         top = float(old[2, 3] + ex.spec("box").height_mm())
         down = np.array([kin.down_pose((old[0, 3], old[1, 3], z), 0.0) for z in np.linspace(top + 40, top - 20, 13)])
