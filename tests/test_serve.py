@@ -164,6 +164,14 @@ def test_arrc_serve_refuses_a_public_bind_without_token(capsys: pytest.CaptureFi
     assert "--host 0.0.0.0" in err and "--token" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("pace", ["-1", "nan", "5000"])
+def test_arrc_serve_refuses_a_pace_out_of_range(capsys: pytest.CaptureFixture[str], pace: str) -> None:
+    from arrc_bt.cli import main
+
+    assert main(["serve", "--pace", pace]) == 2
+    assert f"--pace {float(pace):g}: out of range [0, 1000]" in capsys.readouterr().err
+
+
 def test_with_a_token_every_call_needs_it(station: Any) -> None:
     token = "a-long-station-token"
     c = TestClient(create_app(station, token=token, loopback=False), base_url="http://10.0.0.2:8765")
