@@ -12,7 +12,6 @@ The action lifecycle (:class:`~arrc_bt.lifecycle.Action`, :class:`~arrc_bt.lifec
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable, Generator, Mapping
 from typing import TYPE_CHECKING, Any
@@ -428,11 +427,8 @@ class CellExecutor:
         hm = world.height_map
         if hm is None or not hm.top_unseen().any():
             return None
-        out = copy.copy(world)
         explained = None if world.explained is None else world.explained > hm.table_z + hm.settings.table_band_mm
-        out.height_map = hm.with_unseen_solid(keep=explained)
-        out._grid, out._cells, out._layers = None, None, None
-        return out
+        return world.with_height_map(hm.with_unseen_solid(keep=explained))
 
     def _grasp_options(self, label: str) -> list[np.ndarray]:
         """The grasps of ``label`` to choose from (object frame): a regrasp's choice alone, else the feasible ones

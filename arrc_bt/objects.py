@@ -311,6 +311,18 @@ class ObjectSpec:
         h = self.size_mm[2] if self.shape == "box" else self.size_mm[1]
         return (PartSpec(self.shape, self.size_mm, (0.0, 0.0, h / 2.0)),)
 
+    def part_boxes(self, T_world_obj: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Each part's bounding box in the object frame, the object at ``T_world_obj``: (centre xy in the world,
+        half extents along the object's own x and y, top z in the world), mm. With the object's yaw that is what
+        ``HeightMap.box_mask`` takes to find the map cells a part stands over."""
+        boxes = []
+        for part in self.all_parts():
+            c = part.corners_mm()
+            lo, hi = c.min(axis=0), c.max(axis=0)
+            centre = T_world_obj @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
+            boxes.append((centre[:2], (hi[:2] - lo[:2]) / 2, float(T_world_obj[2, 3] + hi[2])))
+        return boxes
+
     @functools.cached_property
     def _corners(self) -> np.ndarray:
         return np.concatenate([p.corners_mm() for p in self.all_parts()])

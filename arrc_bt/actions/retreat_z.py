@@ -99,12 +99,9 @@ def _mapped_above(ex: CellExecutor, held: str, shift_xy: np.ndarray | None = Non
         pose[:2, 3] += shift_xy
     lower, under, _ = layers
     psi = math.degrees(math.atan2(pose[1, 0], pose[0, 0]))
-    for part in ex.spec(held).all_parts():
-        c = part.corners_mm()
-        lo, hi = c.min(axis=0), c.max(axis=0)
-        centre = pose @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
-        mask = hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2, psi)
-        top = float(pose[2, 3] + hi[2]) + hm.settings.table_band_mm
+    for centre, half, top_z in ex.spec(held).part_boxes(pose):
+        mask = hm.box_mask(centre, half, psi)
+        top = top_z + hm.settings.table_band_mm
         over = np.isfinite(under[mask]) | (np.nan_to_num(lower[mask], nan=-np.inf) > top)
         if over.any():
             return f"the map shows something above the {held} where it lay ({int(over.sum())} cells)"
@@ -280,14 +277,11 @@ def _lift_heights(ex: CellExecutor, held: str) -> list[float]:
     _, under, _ = layers
     psi = math.degrees(math.atan2(pose[1, 0], pose[0, 0]))
     room = math.inf
-    for part in ex.spec(held).all_parts():
-        c = part.corners_mm()
-        lo, hi = c.min(axis=0), c.max(axis=0)
-        centre = pose @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
-        cells = under[hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2, psi)]
+    for centre, half, top_z in ex.spec(held).part_boxes(pose):
+        cells = under[hm.box_mask(centre, half, psi)]
         cells = cells[np.isfinite(cells)]
         if len(cells):
-            room = min(room, float(cells.min()) - float(pose[2, 3] + hi[2]) - world.settings.margin_mm)
+            room = min(room, float(cells.min()) - top_z - world.settings.margin_mm)
     if not math.isfinite(room) or room < base + hm.cell_mm:
         return [base]
     return [base, base + (room - base) / 2.0, room]
@@ -373,19 +367,14 @@ def vacated(ex: CellExecutor, held: str) -> Any:
     over_lo, base_top = hm.over_lo.copy(), hm.base_top.copy()
     psi = math.degrees(math.atan2(pose[1, 0], pose[0, 0]))
     top = np.nan_to_num(hm.top, nan=-np.inf)
-    for part in ex.spec(held).all_parts():
-        c = part.corners_mm()
-        lo, hi = c.min(axis=0), c.max(axis=0)
-        centre = pose @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
-        free_to = float(pose[2, 3] + hi[2]) + hm.settings.table_band_mm
-        mask = hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2 + hm.cell_mm / math.sqrt(2.0), psi)   # cells it touches
+    for centre, half, top_z in ex.spec(held).part_boxes(pose):
+        free_to = top_z + hm.settings.table_band_mm
+        mask = hm.box_mask(centre, half + hm.cell_mm / math.sqrt(2.0), psi)   # cells it touches
         solid = mask & hm.known & np.isnan(over_lo) & (top > free_to)
         over_lo[solid], base_top[solid] = free_to, hm.table_z
     vac = copy.copy(hm)
     vac.over_lo, vac.base_top = over_lo, base_top
-    out = copy.copy(world)
-    out.height_map, out._grid, out._cells, out._layers = vac, None, None, None
-    return out
+    return world.with_height_map(vac)
 
 
 ACTION = ActionDef(

@@ -38,7 +38,7 @@ import functools
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -213,14 +213,16 @@ class Obstacles:
             self.explained = np.full(self.height_map.shape, self.table_z)
         hm, pad = self.height_map, self.settings.contact_pad_mm + self.height_map.cell_mm / 2
         psi = math.degrees(math.atan2(T_world_obj[1, 0], T_world_obj[0, 0]))
-        for part in spec.all_parts():
-            c = part.corners_mm()
-            lo, hi = c.min(axis=0), c.max(axis=0)
-            centre = T_world_obj @ np.r_[(lo[:2] + hi[:2]) / 2, 0.0, 1.0]
-            mask = hm.box_mask(centre[:2], (hi[:2] - lo[:2]) / 2 + pad, psi)
-            top = float(T_world_obj[2, 3] + hi[2]) + hm.settings.table_band_mm
+        for centre, half, top_z in spec.part_boxes(T_world_obj):
+            mask = hm.box_mask(centre, half + pad, psi)
+            top = top_z + hm.settings.table_band_mm
             self.explained[mask] = np.maximum(self.explained[mask], top)
         self._grid = self._cells = self._layers = None
+
+    def with_height_map(self, height_map: HeightMap) -> Obstacles:
+        """The same world with another depth map (the objects, and what they explain, kept): a reading of the
+        map that one choice or check prefers, the caches derived from the map left behind."""
+        return replace(self, height_map=height_map, _grid=None, _layers=None, _cells=None)
 
     def obstacle_grid(self) -> np.ndarray | None:
         """Per map cell, the top of the highest run only the map knows (NaN: unknown, or explained)."""
