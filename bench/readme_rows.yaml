@@ -16,5 +16,5 @@
   figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
   reproduce: '`examples/03_add_an_action.py`'
 - what: the test suite
-  figure: '1,114 tests: 1,102 on both cores in 2 min 52 s, then the 12 of the real-time emulated cell alone in 2 min 45 s (fresh clone, 7 min 30 s with the install)'
+  figure: '1,117 tests: 1,105 on both cores in 3 min 5 s, then the 12 of the real-time emulated cell alone in 2 min 42 s (fresh clone, 7 min 37 s with the install)'
   reproduce: '`make test`'
