@@ -275,17 +275,36 @@ def _by_length(pieces: Sequence[Sequence[int]], budget: int = BATCH_TOKENS) -> l
 
 def export_onnx(reference: ReferenceEncoder, out: Path, model_dir: str | Path | None = None) -> Path:
     """Export the reference's transformer to ``out``, with onnxruntime's own graph optimisations applied once
-    and saved (:func:`_optimise`), and keep it only if it embeds :data:`PROBES` like the reference
+    and saved (:func:`optimise`), and keep it only if it embeds :data:`PROBES` like the reference
     (cosine ≥ :data:`MIN_COSINE`).
 
     Raises:
         RuntimeError: the export disagrees with the reference (nothing is kept).
     """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    raw, made = (out.with_name(f"{kind}.{os.getpid()}.onnx") for kind in ("raw", "optimised"))
+    try:
+        export_raw(reference, raw)
+        optimise(raw, made)
+        _check(OnnxEncoder(made, model_dir), reference)
+        os.chmod(made, 0o644)
+        os.replace(made, out)
+    finally:
+        for f in (raw, made):
+            with contextlib.suppress(OSError):
+                f.unlink()
+    return out
+
+
+def export_raw(reference: ReferenceEncoder, out: Path) -> Path:
+    """Trace the reference's transformer to ``out`` as plain ONNX operators (eager attention: matrix products
+    and a softmax, which onnxruntime then fuses), unoptimised and unchecked: :func:`export_onnx`'s first step,
+    and what ``bench/bench_int8.py`` quantises."""
     import torch
 
     transformer = reference.model[0].auto_model
     attention = transformer.config._attn_implementation
-    transformer.set_attn_implementation("eager")        # plain matrix products and softmax, which onnxruntime fuses
+    transformer.set_attn_implementation("eager")
 
     class _Hidden(torch.nn.Module):
         def __init__(self, m: Any):
@@ -298,27 +317,18 @@ def export_onnx(reference: ReferenceEncoder, out: Path, model_dir: str | Path | 
 
     names = ["input_ids", "attention_mask", "token_type_ids"]
     dummy = tuple(torch.ones(2, 8, dtype=torch.long) for _ in names)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    raw, made = (out.with_name(f"{kind}.{os.getpid()}.onnx") for kind in ("raw", "optimised"))
     try:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore")            # the tracer's notes on shapes it treats as constants
-            torch.onnx.export(_Hidden(transformer).eval(), dummy, str(raw), input_names=names,
+            torch.onnx.export(_Hidden(transformer).eval(), dummy, str(out), input_names=names,
                               output_names=["last_hidden_state"], opset_version=17, dynamo=False,
                               dynamic_axes={n: {0: "batch", 1: "tokens"} for n in [*names, "last_hidden_state"]})
-        _optimise(raw, made)
-        _check(OnnxEncoder(made, model_dir), reference)
-        os.chmod(made, 0o644)
-        os.replace(made, out)
     finally:
         transformer.set_attn_implementation(attention)
-        for f in (raw, made):
-            with contextlib.suppress(OSError):
-                f.unlink()
     return out
 
 
-def _optimise(raw: Path, out: Path) -> None:
+def optimise(raw: Path, out: Path) -> None:
     """Write ``raw`` as onnxruntime optimises it (constant folding, layer norms, bias + GELU and the scaled
     attention product fused), so no session has to redo it.
 
