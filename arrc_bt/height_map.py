@@ -332,16 +332,20 @@ class HeightMap:
             return np.zeros(0, dtype=int)
         start = (e + s0[:, None] * v).astype(np.float32)
         stride = (step[:, None] * v).astype(np.float32)
-        ray = np.repeat(np.arange(len(p)), n)
-        k = (np.arange(total) - np.repeat(np.cumsum(n) - n, n)).astype(np.float32)
+        # Each sample's ray values by np.repeat (what indexing by a repeated ray number gives, without the index);
+        # k, the sample's number on its ray, in int32 (exact, and a sample count far below 2**31).
+        n32 = n.astype(np.int32)
+        k = (np.arange(total, dtype=np.int32) - np.repeat(np.cumsum(n32) - n32, n32)).astype(np.float32)
         nx, ny = self.shape
-        flat = np.zeros(total, dtype=np.int64)
+        # int32 voxel indices: exact for every sample inside the map (< size), the only ones kept
+        index = np.int32 if self._occ.size < 2**31 else np.int64
+        flat = np.zeros(total, dtype=index)
         inside = np.ones(total, dtype=bool)
         for axis, (size, scale) in enumerate(((nx, ny * self.nz), (ny, self.nz), (self.nz, 1))):
-            c = start[:, axis][ray] + k * stride[:, axis][ray]        # column by column: 4x faster than (S, 3)
+            c = np.repeat(start[:, axis], n32) + k * np.repeat(stride[:, axis], n32)   # column by column
             i = c.astype(np.int32)
             inside &= (c >= 0.0) & (i < size)
-            flat += i.astype(np.int64) * scale
+            flat += i.astype(index, copy=False) * index(scale)
         hit = np.zeros(self._occ.size, dtype=bool)         # a mask, not np.unique: many samples share a voxel
         hit[flat[inside]] = True
         return np.flatnonzero(hit)

@@ -220,6 +220,8 @@ _ORIGIN_FLOATS = tuple(_origin_floats(T) for T in _ORIGINS)
 #: executor and the trace ask for the pose of the same measured joints, between the executor's other poses.
 _RECENT: dict[bytes, np.ndarray] = {}
 _RECENT_MAX = 8
+#: From this many configurations on, :func:`frame_stacks` composes them as columns.
+_STACKS_MIN = 24
 
 
 def _compose(q: list[float]) -> np.ndarray:
@@ -258,6 +260,51 @@ def frame_stack(q: ArrayLike) -> np.ndarray:
         if len(_RECENT) >= _RECENT_MAX:
             _RECENT.clear()
         _RECENT[key] = F
+    return F
+
+
+def frame_stacks(Q: ArrayLike) -> np.ndarray:
+    """:func:`frame_stack` of every row of ``Q`` at once: (K, 6, 4, 4), each slice equal to it to the bit.
+
+    :func:`_compose`'s arithmetic, each float operation applied to a column of K values in the same order (numpy's
+    element-wise products and sums round as Python's floats do), with ``math.cos``/``math.sin`` of each angle as
+    there. The planners' peak checks ask for hundreds of configurations per move, where one
+    :func:`frame_stack` call each cost more than their arithmetic. Below ``_STACKS_MIN`` rows (the columns'
+    ~0.3 ms of numpy calls would cost more) it is :func:`frame_stack` row by row. The stacked frames are not
+    kept in the cache.
+    """
+    Q = np.asarray(Q, dtype=float)
+    if Q.size == 0:
+        return np.zeros((0, 6, 4, 4))
+    if Q.ndim != 2 or Q.shape[1] != 6:
+        raise ValueError(f"expected K x 6 joint angles, got shape {Q.shape}")
+    K = len(Q)
+    if K < _STACKS_MIN:
+        return np.array([frame_stack(q) for q in Q]).reshape(K, 6, 4, 4)
+    if not np.isfinite(Q).all():
+        for q in Q:
+            _check_q(q)                                   # the single configuration's own error
+    F = np.zeros((K, 6, 4, 4))
+    F[:, :, 3, 3] = 1.0
+    rows = Q.T.tolist()
+    r00, r01, r02 = np.ones(K), np.zeros(K), np.zeros(K)
+    r10, r11, r12 = np.zeros(K), np.ones(K), np.zeros(K)
+    r20, r21, r22 = np.zeros(K), np.zeros(K), np.ones(K)
+    px, py, pz = np.zeros(K), np.zeros(K), np.zeros(K)
+    for i, ((a, b, z, t), qi) in enumerate(zip(_ORIGIN_FLOATS, rows)):
+        c, s = np.array([math.cos(v) for v in qi]), np.array([math.sin(v) for v in qi])
+        x0, x1, x2 = c * a[0] + s * b[0], c * a[1] + s * b[1], c * a[2] + s * b[2]
+        y0, y1, y2 = c * b[0] - s * a[0], c * b[1] - s * a[1], c * b[2] - s * a[2]
+        px, py, pz = (r00 * t[0] + r01 * t[1] + r02 * t[2] + px, r10 * t[0] + r11 * t[1] + r12 * t[2] + py,
+                      r20 * t[0] + r21 * t[1] + r22 * t[2] + pz)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+            r00 * x0 + r01 * x1 + r02 * x2, r00 * y0 + r01 * y1 + r02 * y2, r00 * z[0] + r01 * z[1] + r02 * z[2],
+            r10 * x0 + r11 * x1 + r12 * x2, r10 * y0 + r11 * y1 + r12 * y2, r10 * z[0] + r11 * z[1] + r12 * z[2],
+            r20 * x0 + r21 * x1 + r22 * x2, r20 * y0 + r21 * y1 + r22 * y2, r20 * z[0] + r21 * z[1] + r22 * z[2])
+        Fi = F[:, i]
+        Fi[:, 0, 0], Fi[:, 0, 1], Fi[:, 0, 2], Fi[:, 0, 3] = r00, r01, r02, px
+        Fi[:, 1, 0], Fi[:, 1, 1], Fi[:, 1, 2], Fi[:, 1, 3] = r10, r11, r12, py
+        Fi[:, 2, 0], Fi[:, 2, 1], Fi[:, 2, 2], Fi[:, 2, 3] = r20, r21, r22, pz
     return F
 
 
@@ -361,8 +408,24 @@ def _error(T: np.ndarray, target: np.ndarray) -> np.ndarray:
     return e
 
 
+#: The weights of :func:`_weighted_norm`'s vector: 1.0 times a position error is that error, to the bit.
+_WEIGHTS = np.array([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
+#: The step's weights as the matrix :func:`_descend` multiplies the Jacobian and the error by.
+_W = np.diag(_WEIGHTS)
+_W.setflags(write=False)
+_ALL6 = np.ones(6, dtype=bool)
+
+
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 1-D float vector, which is ``sqrt(v.dot(v))``, without its argument handling."""
+    return math.sqrt(v.dot(v))
+
+
 def _weighted_norm(e: np.ndarray) -> float:
-    return float(np.linalg.norm(np.concatenate([e[:3], _ROT_WEIGHT_MM * e[3:]])))
+    """The norm of ``[e[:3], _ROT_WEIGHT_MM * e[3:]]`` (the same six products, the same dot)."""
+    return _norm(e * _WEIGHTS)
 
 
 def _constrained_step(J: np.ndarray, ew: np.ndarray, lam: float, q: np.ndarray, lo: np.ndarray,
@@ -370,8 +433,21 @@ def _constrained_step(J: np.ndarray, ew: np.ndarray, lam: float, q: np.ndarray, 
     """One damped least-squares step where joints resting on a limit and pushed outward are frozen.
 
     Clamping the plain step would make the solver stall against a limit; freezing those joints lets the
-    others take up the motion (a simple active set).
+    others take up the motion (a simple active set). The usual case, no joint frozen, is the first pass of
+    :func:`_constrained_steps` with its limit test on floats. ``J[:, mask]`` is kept: it is column-major,
+    and ``Jf.T @ ew`` sums in another order on ``J``'s own row-major layout.
     """
+    Jf = J[:, _ALL6]
+    dq = np.linalg.solve(Jf.T @ Jf + lam * _EYE6, Jf.T @ ew)
+    for qi, d, low, high in zip(q.tolist(), dq.tolist(), lo.tolist(), hi.tolist()):
+        if (qi <= low + 1e-9 and d < 0) or (qi >= high - 1e-9 and d > 0):
+            return _constrained_steps(J, ew, lam, q, lo, hi)
+    return dq
+
+
+def _constrained_steps(J: np.ndarray, ew: np.ndarray, lam: float, q: np.ndarray, lo: np.ndarray,
+                       hi: np.ndarray) -> np.ndarray:
+    """:func:`_constrained_step` with its active set: joints blocked at a limit are frozen one pass at a time."""
     free = np.ones(6, dtype=bool)
     for _ in range(6):
         Jf = J[:, free]
@@ -389,7 +465,7 @@ def _constrained_step(J: np.ndarray, ew: np.ndarray, lam: float, q: np.ndarray, 
 
 def _errors(e: np.ndarray) -> tuple[float, float]:
     """Position (mm) and rotation (deg) error of an error twist."""
-    return float(np.linalg.norm(e[:3])), math.degrees(float(np.linalg.norm(e[3:])))
+    return _norm(e[:3]), math.degrees(_norm(e[3:]))
 
 
 def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm: ArrayLike, lo: np.ndarray,
@@ -399,13 +475,13 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
     The damping adapts (down after a step that lowers the weighted error, up after one that does not), and
     every step is bounded by ``_MAX_STEP_RAD`` and clamped into the limits.
     """
-    W = np.diag([1.0, 1.0, 1.0, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM, _ROT_WEIGHT_MM])
+    W = _W
     e = _error(frame_stack(q)[5] @ tool, target)
     cost = _weighted_norm(e)
     lam = 1e-2 * _ROT_WEIGHT_MM**2
     best_q, best_e, best_cost = q.copy(), e, cost
     for _ in range(max_iter):
-        if np.linalg.norm(e[:3]) <= pos_tol_mm and np.linalg.norm(e[3:]) <= rot_tol:
+        if _norm(e[:3]) <= pos_tol_mm and _norm(e[3:]) <= rot_tol:
             return q, e, True
         J = W @ jacobian(q, tcp_offset_mm)
         ew = W @ e
@@ -415,7 +491,7 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
             m = float(np.max(np.abs(dq)))
             if m > _MAX_STEP_RAD:
                 dq *= _MAX_STEP_RAD / m
-            q_new = np.clip(q + dq, lo, hi)
+            q_new = np.minimum(np.maximum(q + dq, lo), hi)      # np.clip's values, without its wrapper
             e_new = _error(frame_stack(q_new)[5] @ tool, target)
             c_new = _weighted_norm(e_new)
             if c_new < cost:
@@ -497,10 +573,18 @@ def ik(
 #: when a target is simply too far.
 _SHOULDER_MM = np.array([0.0, 0.0, 364.0])
 _MAX_SHOULDER_TO_WRIST_MM = 390.0 + math.hypot(150.0, 426.0)
+_TOOL_INVERSES: dict[bytes, np.ndarray] = {}
 
 
 def _out_of_reach(target: np.ndarray, tool: np.ndarray) -> bool:
-    flange = target @ np.linalg.inv(tool)
+    key = tool.tobytes()
+    inv = _TOOL_INVERSES.get(key)
+    if inv is None:                           # one per tool: every IK call asks again for the same inverse
+        inv = np.linalg.inv(tool)
+        inv.setflags(write=False)
+        if len(_TOOL_INVERSES) < 64:
+            _TOOL_INVERSES[key] = inv
+    flange = target @ inv
     # The wrist centre (J5 axis) sits 90 mm behind the flange along the flange z axis.
     wrist = flange[:3, 3] - 90.0 * flange[:3, 2]
     return float(np.linalg.norm(wrist - _SHOULDER_MM)) > _MAX_SHOULDER_TO_WRIST_MM + 1e-6

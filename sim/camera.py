@@ -129,9 +129,17 @@ def view_matrix(T_world_cam_mm: np.ndarray) -> list[float]:
 
 
 def depth_from_buffer(buf: np.ndarray, near: float = NEAR_M, far: float = FAR_M) -> np.ndarray:
-    """Depth-buffer values in [0, 1] -> metric z (m) along the optical axis."""
-    d = np.asarray(buf, dtype=np.float64)
-    return (far * near / (far - (far - near) * d)).astype(np.float32)
+    """Depth-buffer values in [0, 1] -> metric z (m) along the optical axis.
+
+    ``far * near / (far - (far - near) * d)`` in float64, in place on one copy of the buffer: a frame's
+    temporaries are fresh megabytes each, whose first touch costs more than the arithmetic. ``far + (-(far -
+    near) * d)`` is the same sum, to the bit.
+    """
+    d = np.array(buf, dtype=np.float64)
+    d *= -(far - near)
+    d += far
+    np.divide(far * near, d, out=d)
+    return d.astype(np.float32)
 
 
 def render(client: int, renderer: str, intr: Intrinsics, T_world_cam_mm: np.ndarray, near: float = NEAR_M,
@@ -275,7 +283,7 @@ class SimCamera:
         depth[(depth < d.min_m) | (depth > d.max_m)] = 0.0
         if self.noise is not None:
             rgb, depth = self.noise.apply(rgb, depth, self._rng)
-        return Frame(color=rgb, depth_m=depth.astype(np.float32), intrinsics=self.intrinsics, stamp=stamp,
+        return Frame(color=rgb, depth_m=depth.astype(np.float32, copy=False), intrinsics=self.intrinsics, stamp=stamp,
                      joints=joints)
 
 

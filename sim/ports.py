@@ -288,6 +288,7 @@ class SimArm:
         """:meth:`_hold` given the two setpoints as lists of floats (the caller's own)."""
         self._from_f, self._goal_f, self._since = start, goal, since
         self._vel_f, self._vel_period = self._velocity(), self._period
+        self._at_goal: list[float] | None = None       # _target() once the horizon has passed, made once
 
     def _velocity(self) -> list[float]:
         """The interpolation's joint velocities (rad/s) over the horizon (the same until the next setpoint)."""
@@ -295,7 +296,13 @@ class SimArm:
                 else [0.0] * 6)
 
     def _target(self) -> list[float]:
+        """The interpolated setpoint now. Past the horizon it is the same list until the next setpoint (the arm
+        holds there most physics steps); nobody changes it in place."""
         f = min(1.0, self._since / self._period) if self._period > 0 else 1.0
+        if f == 1.0:
+            if self._at_goal is None:
+                self._at_goal = [a + (b - a) * f for a, b in zip(self._from_f, self._goal_f)]
+            return self._at_goal
         return [a + (b - a) * f for a, b in zip(self._from_f, self._goal_f)]
 
     def _reset(self, q: np.ndarray) -> None:
@@ -311,8 +318,8 @@ class SimArm:
             if states is None:
                 states = self._read()
             err = [abs(st[0] - t) for st, t in zip(states, self._target())]
-            i = max(range(6), key=err.__getitem__)
-            if err[i] > self._max_err:
+            if max(err) > self._max_err:              # the value max(range(6), key=...) below picks
+                i = max(range(6), key=err.__getitem__)
                 self._set_fault(f"collision: J{i + 1} is {math.degrees(err[i]):.1f} deg behind its setpoint "
                                 f"(limit {math.degrees(self._max_err):.1f} deg); the arm is blocked")
         self._since += self._dt

@@ -30,11 +30,12 @@ def jacobian(q: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
 def linear_jacobians(Q: np.ndarray, tcp_offset_mm: Vec3) -> np.ndarray:
     """The translational rows ``jacobian(q)[:3]`` of every row of ``Q`` at once: (K, 3, 6).
 
-    The same frames (:func:`kinematics.frame_stack`) and the same element-wise arithmetic as :func:`jacobian`,
-    stacked, so each slice equals its single-configuration rows exactly; the planners' peak checks ask for
-    hundreds per move, where numpy's per-call overhead, not the arithmetic, was the cost.
+    The same frames (:func:`kinematics.frame_stacks`, equal to :func:`kinematics.frame_stack` row by row) and
+    the same element-wise arithmetic as :func:`jacobian`, stacked, so each slice equals its single-configuration
+    rows exactly; the planners' peak checks ask for hundreds per move, where numpy's per-call overhead, not the
+    arithmetic, was the cost.
     """
-    F = np.array([kin.frame_stack(q) for q in Q]).reshape(-1, 6, 4, 4)
+    F = kin.frame_stacks(Q)
     z, o = F[:, :, :3, 2], F[:, :, :3, 3]
     p = F[:, 5, :3, :3] @ np.asarray(tcp_offset_mm, dtype=float) + F[:, 5, :3, 3]
     r = p[:, None, :] - o

@@ -578,7 +578,9 @@ def check_swept(traj: Trajectory, tcp_offset_mm: Sequence[float], tool: ToolMode
     executor writes it to the record)."""
     times = sample_times(traj, world.settings, tcp_offset_mm)
     separations: list[Separation] = []
-    hit = first_contact([traj.joints_at(float(t)) for t in times], tcp_offset_mm, tool, world, times, separations)
+    many = getattr(traj, "joints_many", None)     # a straight line: every sample in one pass, each row joints_at's
+    joints = many(times) if many is not None else [traj.joints_at(float(t)) for t in times]
+    hit = first_contact(joints, tcp_offset_mm, tool, world, times, separations)
     if hit is not None:
         raise Refusal(hit.text(), limit="collision", value=hit.depth_mm, limit_value=-world.settings.margin_mm)
     if on_separation is not None:

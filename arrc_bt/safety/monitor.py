@@ -76,6 +76,8 @@ class TcpPosition:
         self.offset = tuple(float(v) for v in tcp_offset_mm)
         self.origins = tuple((tuple(tuple(float(v) for v in row) for row in kin.rpy_to_matrix(j.origin_rpy)),
                               tuple(float(v) * 1000.0 for v in j.origin_xyz_m)) for j in kin.UF850_JOINTS)
+        # the same numbers flat, (a0, b0, c0, a1, b1, c1, a2, b2, c2, tx, ty, tz): no indexing in the loop
+        self._flat = tuple((a[0], b[0], c[0], a[1], b[1], c[1], a[2], b[2], c[2], *t) for (a, b, c), t in self.origins)
 
     def __call__(self, q: Any) -> Vec3:
         q = [float(v) for v in q]
@@ -83,16 +85,16 @@ class TcpPosition:
             kin.fk(q, self.offset)                  # raises the kinematics' own error for a bad reading
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
         x = y = z = 0.0
-        for qi, ((a, b, c), (tx, ty, tz)) in zip(q, self.origins):
+        for qi, (a0, b0, c0, a1, b1, c1, a2, b2, c2, tx, ty, tz) in zip(q, self._flat):
             x, y, z = (r00 * tx + r01 * ty + r02 * tz + x, r10 * tx + r11 * ty + r12 * tz + y,
                        r20 * tx + r21 * ty + r22 * tz + z)
-            # R = R @ O: rows of R times the origin's columns
+            # R = R @ O: rows of R times the origin's columns (a, b, c are the origin's rows)
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
-                r00 * a[0] + r01 * b[0] + r02 * c[0], r00 * a[1] + r01 * b[1] + r02 * c[1],
-                r00 * a[2] + r01 * b[2] + r02 * c[2], r10 * a[0] + r11 * b[0] + r12 * c[0],
-                r10 * a[1] + r11 * b[1] + r12 * c[1], r10 * a[2] + r11 * b[2] + r12 * c[2],
-                r20 * a[0] + r21 * b[0] + r22 * c[0], r20 * a[1] + r21 * b[1] + r22 * c[1],
-                r20 * a[2] + r21 * b[2] + r22 * c[2])
+                r00 * a0 + r01 * b0 + r02 * c0, r00 * a1 + r01 * b1 + r02 * c1,
+                r00 * a2 + r01 * b2 + r02 * c2, r10 * a0 + r11 * b0 + r12 * c0,
+                r10 * a1 + r11 * b1 + r12 * c1, r10 * a2 + r11 * b2 + r12 * c2,
+                r20 * a0 + r21 * b0 + r22 * c0, r20 * a1 + r21 * b1 + r22 * c1,
+                r20 * a2 + r21 * b2 + r22 * c2)
             # R = R @ Rz(q): only the first two columns change
             cq, sq = math.cos(qi), math.sin(qi)
             r00, r01 = r00 * cq + r01 * sq, r01 * cq - r00 * sq
