@@ -107,11 +107,17 @@ def _check_out_file(option: str, path: str) -> None:
         raise UsageError(f"{option} {path}: the folder {p.parent} does not exist")
 
 
-def _check_out_dir(option: str, path: str) -> None:
-    """A folder we are to write into (created if missing): it must not be a file."""
+def _check_out_dir(option: str, path: str, force: bool = False) -> None:
+    """A folder we are to write into (created if missing): it must not be a file, nor hold anything unless
+    ``force`` (as ``--record`` and ``init`` treat theirs: what is there is not written over unasked)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"{option} {path}: is a file, not a folder")
+    entries = sorted(e.name for e in p.iterdir()) if p.is_dir() else []
+    if entries and not force:
+        shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+        raise UsageError(f"{option} {path}: the folder is not empty ({shown}); give a new or empty folder, or "
+                         "--force to write into it (files of the same name are replaced)")
 
 
 class PlanFileError(Exception):
@@ -338,11 +344,24 @@ def cmd_kb(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
+    """A scene's pictures and object list, in a folder of their own: ``--out``, else a new one under ``runs/``
+    (where ``arrc run`` puts its records), so a user running it from the repo never litters the checkout."""
     _check_scene(cfg, args.name)
-    _check_out_dir("--out", args.out)
-    for path in sim_tools().scene_show(cfg, args.name, args.seed, args.out, renderer=args.renderer):
+    out = Path(args.out) if args.out is not None else scene_dir(args.name, args.seed)
+    _check_out_dir("--out", str(out), args.force)
+    paths = sim_tools().scene_show(cfg, args.name, args.seed, out, renderer=args.renderer)
+    for path in paths:
         print(path)
+    print(f"scene {args.name} (seed {args.seed}): {len(paths)} files in {out}")
     return EXIT_OK
+
+
+def scene_dir(name: str, seed: int, root: str | Path = "runs") -> Path:
+    """``runs/scene-<name>-seed<N>-<UTC timestamp>``: a new folder per call, named like ``arrc run``'s records."""
+    from arrc_bt.record import default_run_dir
+
+    stamp = default_run_dir(root)
+    return stamp.with_name(f"scene-{name}-seed{seed}-{stamp.name}")
 
 
 def cmd_calibrate(args: argparse.Namespace, cfg: Config) -> int:
@@ -498,7 +517,10 @@ def _add_sim_commands(sub: Any) -> None:
     q = scene_sub.add_parser("show", help="write pictures and the object list of a scene")
     q.add_argument("name")
     q.add_argument("--seed", type=count_arg(0, MAX_SEED), default=0)
-    q.add_argument("--out", default=".", metavar="DIR")
+    q.add_argument("--out", metavar="DIR",
+                   help="folder for the pictures and objects.txt (default: a new runs/scene-NAME-seedN-<timestamp>)")
+    q.add_argument("--force", action="store_true",
+                   help="write into a non-empty --out folder (files of the same name are replaced)")
     q.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
     q.set_defaults(func=cmd_scene)
 

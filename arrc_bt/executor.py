@@ -108,6 +108,7 @@ class CellExecutor:
         self.seen_tag: dict[str, int] = {}       # the tag last read on each object: how it lies (held: forgotten)
         self._tool_cache: tuple[Any, Any] | None = None        # the swept-volume tool model at the last opening
         self._obstacles_cache: tuple[Any, Any] | None = None   # the known world as of the last check, and its key
+        self._separations: list[tuple[Any, Any]] = []   # (planned trajectory, contact it separates), not yet run
 
     # ---------------------------------------------------------------------------------- factory and gate
 
@@ -185,10 +186,11 @@ class CellExecutor:
         q0 = self.q()
         try:
             traj = plan_move(q0)
-            if traj.duration <= 0.0:
-                return
         except MotionError as err:
             raise ActionFailed(f"{what} refused: {err}", FailureKind.REFUSED) from None
+        if traj.duration <= 0.0:
+            return
+        self._record_separations(traj)
         self.follower = MotionFollower()
         self.follower.start(traj, self.now())
         self.monitor_move(q0)
@@ -204,6 +206,15 @@ class CellExecutor:
         self.follower = None
         yield from self._settle(traj.joints_at(traj.duration))
         self.monitor_move(None)
+
+    def _record_separations(self, traj: Any) -> None:
+        """Write the contacts the swept-volume check let ``traj`` separate (``contact_separates``), now that it
+        runs; what other plans noted (checked, never run) is dropped."""
+        separations, self._separations = [sep for t, sep in self._separations if t is traj], []
+        for sep in separations:
+            self.context.events.emit("contact_separates", part=sep.part, obstacle=sep.obstacle,
+                                     start_depth_mm=round(sep.start_depth_mm, 1), depth_mm=round(sep.depth_mm, 1),
+                                     reason=sep.text())
 
     def _settle(self, final: np.ndarray) -> Script:
         """Let the servo loop catch up with the last setpoint (at most ``servo_catch_up_s``)."""
@@ -229,20 +240,71 @@ class CellExecutor:
         The clear height keeps the fingers, and a held object hanging below them, ``travel_clearance_mm`` above
         the top of everything known near the path (:meth:`clear_height`). A diagonal move toward a low target
         could sweep the wrist or the load through a tall neighbour; this path cannot, and every leg of it
-        passes the swept-volume check before it starts.
+        passes the swept-volume check before it starts (:meth:`travel_refusal` asks the same of it beforehand).
         """
-        here = self.tcp()
+        rise, via = self._travel_legs(self.tcp(), goal, what)
+        if rise is not None:
+            yield from self.move(self.gated_line(rise[0], speed), rise[1])
+        if via is not None:
+            yield from self.level_move(via, speed, f"{what}: level move")
+        yield from self.move(self.gated_line(goal, speed), what)
+
+    def travel_refusal(self, goal: np.ndarray, speed: float, what: str) -> str | None:
+        """Why :meth:`travel_above` to ``goal`` would be refused as things stand now, in its words (``"<what>:
+        level move refused: ..."``), or None when every leg passes. Each leg is planned by the same gate from
+        the joints where the one before ends; nothing moves and nothing is recorded (a placement checks the way
+        to it before it is chosen)."""
+        from arrc_bt.motion import MotionError
+
+        q = self.q()
+        rise, via = self._travel_legs(kin.fk(q, self.offset), goal, what)
+        try:
+            if rise is not None:
+                q = self._planned(q, rise[0], speed, rise[1])
+            for leg, label in ([] if via is None else self._level_legs(q, via, f"{what}: level move")):
+                q = self._planned(q, leg, speed, label)
+            self._planned(q, goal, speed, what)
+        except MotionError as err:
+            return str(err)
+        return None
+
+    def line_refusal(self, goal: np.ndarray, speed: float, what: str) -> str | None:
+        """Why the straight move from here to ``goal`` would be refused now (None: it passes); nothing moves."""
+        from arrc_bt.motion import MotionError
+
+        try:
+            self._planned(self.q(), goal, speed, what)
+        except MotionError as err:
+            return str(err)
+        return None
+
+    def _planned(self, q: np.ndarray, goal: np.ndarray, speed: float, what: str) -> np.ndarray:
+        """The joints where :meth:`gated_line`'s move from ``q`` to ``goal`` ends, planned and not run.
+
+        Raises:
+            MotionError: ``"<what> refused: <the gate's reason>"``, as :meth:`move` words it."""
+        from arrc_bt.motion import MotionError
+
+        try:
+            traj = self.gated_line(goal, speed)(q)
+        except MotionError as err:
+            raise MotionError(f"{what} refused: {err}") from None
+        return np.asarray(traj.joints_at(traj.duration), dtype=float)
+
+    def _travel_legs(self, here: np.ndarray, goal: np.ndarray,
+                     what: str) -> tuple[tuple[np.ndarray, str] | None, np.ndarray | None]:
+        """:meth:`travel_above`'s rise from ``here`` (its goal and label; None when already high enough) and the
+        goal of its level move at the clear height (None when ``goal`` is no lower than that)."""
         travel_z = max(here[2, 3], goal[2, 3], self.clear_height(np.array([here[:2, 3], goal[:2, 3]])))
         level = self.settings.min_rise_mm
+        rise = None
         if travel_z > here[2, 3] + level:
             up = here.copy()
             up[2, 3] = travel_z
-            yield from self.move(self.gated_line(up, speed), f"{what}: rise to {travel_z:.0f} mm")
+            rise = (up, f"{what}: rise to {travel_z:.0f} mm")
         via = goal.copy()
         via[2, 3] = travel_z
-        if travel_z > goal[2, 3] + level:
-            yield from self.level_move(via, speed, f"{what}: level move")
-        yield from self.move(self.gated_line(goal, speed), what)
+        return rise, (via if travel_z > goal[2, 3] + level else None)
 
     def level_move(self, goal: np.ndarray, speed: float, what: str) -> Script:
         """A level transfer, in legs no longer than the single-move limit allows.
@@ -251,19 +313,24 @@ class CellExecutor:
         planned itself (at a clear height, inside the workspace box) is sent as several such commands, each
         gated on its own, rather than refused. The wrist turns the nearer way round (:func:`arrc_bt.wrist.vias`).
         """
+        for leg, label in self._level_legs(self.q(), goal, what):
+            yield from self.move(self.gated_line(leg, speed), label)
+
+    def _level_legs(self, q: np.ndarray, goal: np.ndarray, what: str) -> list[tuple[np.ndarray, str]]:
+        """:meth:`level_move`'s legs from joints ``q`` to ``goal``: each leg's TCP goal and label."""
         from arrc_bt import wrist
 
-        start = self.tcp()
+        start = kin.fk(q, self.offset)
         limit = self.settings.single_move_leg_factor * self.config.limits.max_single_move_mm
         legs = max(1, math.ceil(float(np.linalg.norm(goal[:3, 3] - start[:3, 3])) / limit))
-        turns = wrist.vias(self.q(), goal, self.offset, legs)     # J6 the nearer way round (arrc_bt/wrist.py)
-        legs = len(turns)
-        for i in range(1, legs + 1):
+        turns = wrist.vias(q, goal, self.offset, legs)     # J6 the nearer way round (arrc_bt/wrist.py)
+        out = []
+        for i, turn in enumerate(turns, start=1):
             leg = goal.copy()
-            leg[:3, 3] = start[:3, 3] + (goal[:3, 3] - start[:3, 3]) * i / legs
-            leg[:3, :3] = turns[i - 1]
-            label = what if legs == 1 else f"{what} ({i}/{legs})"
-            yield from self.move(self.gated_line(leg, speed), label)
+            leg[:3, 3] = start[:3, 3] + (goal[:3, 3] - start[:3, 3]) * i / len(turns)
+            leg[:3, :3] = turn
+            out.append((leg, what if len(turns) == 1 else f"{what} ({i}/{len(turns)})"))
+        return out
 
     def clear_height(self, xy_path: np.ndarray | None = None) -> float:
         """TCP height at which nothing worn or carried can touch what stands near ``xy_path`` (a polyline of TCP
@@ -575,16 +642,16 @@ class CellExecutor:
     def swept(self, world: Any = None) -> Callable[[Any], None]:
         """The swept-volume check of a planned trajectory against the known world as things stand now (or
         ``world``). A contact it allows only because the move separates two estimates that overlap where they
-        stand is written to the record (``contact_separates``): a move let through an estimate says so."""
+        stand is written to the record (``contact_separates``) when :meth:`move` starts that trajectory: a move
+        let through an estimate says so, once, and a plan only checked (a rise tried before a draw-out, the legs
+        home) is no move."""
         from arrc_bt.safety.collision import check_swept
 
-        def note(sep: Any) -> None:
-            self.context.events.emit("contact_separates", part=sep.part, obstacle=sep.obstacle,
-                                     start_depth_mm=round(sep.start_depth_mm, 1), depth_mm=round(sep.depth_mm, 1),
-                                     reason=sep.text())
+        def check(traj: Any) -> None:
+            check_swept(traj, self.offset, self.tool(), self.obstacles() if world is None else world,
+                        lambda sep: self._separations.append((traj, sep)))
 
-        return lambda traj: check_swept(traj, self.offset, self.tool(), self.obstacles() if world is None else world,
-                                        note)
+        return check
 
     def tool(self) -> Any:
         """The gripper at its jaw opening, with the held object where the grasp put it

@@ -18,21 +18,24 @@ from arrc_bt.actions.registry import ActionDef, Param, common
 from arrc_bt.lifecycle import Script
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from arrc_bt.executor import CellExecutor
     from arrc_bt.plan import Step
 
 
 def go_home(ex: CellExecutor, step: Step) -> Script:
     """Safety-gated joint legs to home (after a straight rise when they would not clear from here); the home
-    configuration is config, not a plan parameter."""
+    configuration is config, not a plan parameter. The legs checked from here are the legs run: planned once."""
     home = np.radians(ex.config.robot.poses.home_joints_deg)
     speed = step.params["joint_speed_deg_s"]
-    if not _legs_clear(ex, home, speed):
+    legs = _planned_legs(ex, home, speed)
+    if legs is None:
         yield from _rise_for_home(ex, home)
-    legs = _legs(ex, ex.q(), home)
-    for i, q in enumerate(legs):
+        legs = [(q, None, None) for q in _legs(ex, ex.q(), home)]
+    for i, (q, start, traj) in enumerate(legs):
         what = "go home" if len(legs) == 1 else f"go home ({i + 1}/{len(legs)})"
-        yield from ex.move(ex.gated_joint(q, speed), what)
+        yield from ex.move(_leg_plan(ex, q, speed, start, traj), what)
 
 
 def _legs(ex: CellExecutor, q0: np.ndarray, home: np.ndarray) -> list[np.ndarray]:
@@ -42,18 +45,30 @@ def _legs(ex: CellExecutor, q0: np.ndarray, home: np.ndarray) -> list[np.ndarray
     return joint_legs(q0, home, ex.offset, limit)
 
 
-def _legs_clear(ex: CellExecutor, home: np.ndarray, speed: float) -> bool:
-    """Whether every leg home from the arm's joints now passes its gate (planned, nothing moved)."""
+def _planned_legs(ex: CellExecutor, home: np.ndarray, speed: float) -> list[tuple[np.ndarray, np.ndarray, Any]] | None:
+    """Every leg home from the arm's joints now, each through its gate from the goal of the one before (nothing
+    moved): (goal, the joints it was planned from, its trajectory); None when a gate refuses one."""
     from arrc_bt.motion import MotionError
 
-    q = ex.q()
+    q, out = ex.q(), []
     for leg in _legs(ex, q, home):
         try:
-            ex.gated_joint(leg, speed)(q)
+            out.append((leg, q, ex.gated_joint(leg, speed)(q)))
         except MotionError:
-            return False
+            return None
         q = leg
-    return True
+    return out
+
+
+def _leg_plan(ex: CellExecutor, goal: np.ndarray, speed: float, start: np.ndarray | None,
+              traj: Any) -> Callable[[np.ndarray], Any]:
+    """A leg's planner for :meth:`CellExecutor.move`: the trajectory already checked when the arm stands exactly
+    where it was planned from (the first leg), else the gate from where the arm is (a later leg starts where the
+    one before settled, within the servo's tolerance of its goal)."""
+    gate = ex.gated_joint(goal, speed)
+    if traj is None or start is None:
+        return gate
+    return lambda q: traj if np.array_equal(q, start) else gate(q)
 
 
 def _rise_for_home(ex: CellExecutor, home: np.ndarray) -> Script:

@@ -169,7 +169,7 @@ def _first_clear(ex: CellExecutor, held: str, q0: np.ndarray, directions: list[n
         longer = None if leaves else _leaving_length(ex, held, start, out, length)
         if longer is not None:
             ways.append((True, i, out, longer))
-    lifts = _lift_heights(ex, held)
+    lifts = _lift_heights(ex, held, q0)
     order = sorted(((not leaves, h, i, out, length) for leaves, i, out, length in ways for h in range(len(lifts))),
                    key=lambda w: w[:3])
     lifted: dict[int, tuple[np.ndarray, np.ndarray] | Refusal] = {}
@@ -264,11 +264,47 @@ def _leaving_length(ex: CellExecutor, held: str, start: np.ndarray, out: np.ndar
     return None
 
 
-def _lift_heights(ex: CellExecutor, held: str) -> list[float]:
-    """How high the held object may be lifted before it slides out: the usual ``overhang_lift_mm``, and, where a
-    look saw free space between the object's top and the overhang above it, half that room and all of it (less
-    the check's margin). Only the map's seen gap can hold a higher lift: unseen space above the object is solid
-    to the check, and such a lift is refused."""
+def _lift_heights(ex: CellExecutor, held: str, q0: np.ndarray) -> list[float]:
+    """How high the held object may be lifted from joints ``q0`` before it slides out: the usual
+    ``overhang_lift_mm``, and, where a look saw free space between the object's top and the overhang above it,
+    half that room and all of it (less the check's margin); each only when the lift's two ends pass the check
+    (:func:`_lift_ends_clear`). Only the map's seen gap can hold a higher lift: unseen space above the object is
+    solid to the check, and such a lift is refused. The room is measured over the object's footprint where it
+    lay; the check sweeps the whole tool (the gripper's body, the camera, the object as the hand holds it), which
+    may meet the overhang lower down."""
+    return [h for h in _room_heights(ex, held) if _lift_ends_clear(ex, held, q0, h)]
+
+
+def _lift_ends_clear(ex: CellExecutor, held: str, q0: np.ndarray, lift_mm: float) -> bool:
+    """Whether the lift ``lift_mm`` straight up from joints ``q0`` passes the swept-volume check's rule at its
+    start and its end, against the world the lift is checked in (:func:`vacated`), with the margin
+    :data:`_BOUNDARY_MM` wider. The check of the whole lift looks at those two instants among others, so a lift
+    this finds touching is one it refuses, or passes only by the planner's rounding: the full room is, by its
+    measure, a lift that ends exactly at the margin (family_occluded seed 7: 58 mm, refused 0.000005 mm inside
+    it). This costs an IK and two samples, not a planned path."""
+    from dataclasses import replace
+
+    from arrc_bt.safety.collision import first_contact
+
+    if lift_mm < ex.settings.arrival_tolerance_mm:
+        return True                         # no move: nothing is checked
+    goal = kin.fk(q0, ex.offset)
+    goal[2, 3] += lift_mm
+    res = kin.ik(goal, q0, ex.offset)
+    if not res.ok:
+        return True                         # its gate will say why not
+    world = vacated(ex, held)
+    world = replace(world, settings=replace(world.settings, margin_mm=world.settings.margin_mm + _BOUNDARY_MM))
+    return first_contact([q0, res.q], ex.offset, ex.tool(), world) is None
+
+
+#: How near the check's margin a lift may end before it is not offered (mm): the planned line ends within
+#: microns of its goal, and a lift ending that near the margin passes or fails by where exactly it ends.
+_BOUNDARY_MM = 0.05
+
+
+def _room_heights(ex: CellExecutor, held: str) -> list[float]:
+    """The lifts the map's seen gap above the held object's footprint offers (:func:`_lift_heights`)."""
     base = float(ex.settings.overhang_lift_mm)
     world, pose = ex.obstacles(), ex.state.target(held).pose
     layers, hm = world.obstacle_layers(), world.height_map
