@@ -12,12 +12,15 @@ placement on the table keeps from that object and from every object the rest of 
 onto what the tool needs to work there (the reach of the fingers, body or camera housing that would come down to
 the put-down object's top), so what was in the way is out of it. Onto the table, an object that has not been
 carried yet (it hangs over the table no higher than the release height: the move-aside after a refused draw-out
-from under a shelf) is let go where it is (:func:`resting_here`, docs/PLACEMENT.md).
+from under a shelf) is let go where it is (:func:`resting_here`, docs/PLACEMENT.md). A placement is chosen only
+once the way to it passes the gates of the move that takes the arm there (:class:`Carry`): a spot the tray fits
+but the arm cannot get to is passed over for one it can.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -51,23 +54,27 @@ def place_on(ex: CellExecutor, step: Step) -> Script:
             return
     est = ex.world.estimate(dest, ex.now())
     near = ex.tcp()[:2, 3].copy()                    # onto the table: near where it was picked
-    place = table_pose(ex, step, near) if dest == TABLE else place_pose(ex, step, est)   # refuses an unobserved one
+    hover, speed = float(step.params["hover_mm"]), float(step.params["speed_mm_s"])
+    carried = f"carry {held} above {dest}"
+    carry = Carry(ex, dest, lambda T: ex.travel_refusal(_raised(T, hover), speed, carried))
+    # (an unobserved target is refused)
+    place = table_pose(ex, step, near, carry) if dest == TABLE else place_pose(ex, step, est, carry)
     clearance = float(step.params["clearance_mm"])
-    above = place.copy()
-    above[2, 3] = place[2, 3] + step.params["hover_mm"]
-    yield from ex.travel_above(above, step.params["speed_mm_s"], f"carry {held} above {dest}")
+    yield from carry.explained(place, ex.travel_above(_raised(place, hover), speed, carried))
     seen = yield from ex.observe(ex.settings.place_look_s)
+    lower = min(speed, ex.settings.place_lower_speed_mm_s)
+    lowered = f"lower {held} onto {dest}"
+    way_down = Carry(ex, dest, lambda T: ex.line_refusal(T, lower, lowered))     # from the hover, straight to it
     if dest == TABLE:
-        place = table_pose(ex, step, near)           # the look from above may have seen more of what is there
+        place = table_pose(ex, step, near, way_down)  # the look from above may have seen more of what is there
     elif any(o.label == dest for o in seen):
-        place = place_pose(ex, step, ex.world.estimate(dest, ex.now()))
+        place = place_pose(ex, step, ex.world.estimate(dest, ex.now()), way_down)
     else:
         ex.context.events.emit("place_unconfirmed", target=dest, age_s=round(ex.now() - est.last_seen, 2))
     x, y, z = place[:3, 3]
     ex.context.events.emit("place", target=dest, held=held, tcp_xyz_mm=[round(float(v), 1) for v in (x, y, z)],
                            yaw_deg=round(math.degrees(math.atan2(place[1, 0], place[0, 0])), 1))
-    speed = min(step.params["speed_mm_s"], ex.settings.place_lower_speed_mm_s)
-    yield from ex.move(ex.gated_line(place, speed), f"lower {held} onto {dest}")
+    yield from way_down.explained(place, ex.move(ex.gated_line(place, lower), lowered))
     if ex.state.held is not None and ex.state.held.in_tcp is not None:
         ex.placed[held] = settled(ex.tcp() @ ex.state.held.in_tcp, clearance)
         T = ex.placed[held]
@@ -122,8 +129,9 @@ def settled(T_released: np.ndarray, clearance_mm: float) -> np.ndarray:
     return T
 
 
-def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.ndarray:
-    """The best-fitting placement the arm can reach (IK, joint limits) from where it is.
+def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None, carry: Carry | None = None) -> np.ndarray:
+    """The best-fitting placement the arm can reach (IK, joint limits) from where it is; with ``carry``, the
+    first whose way there it also clears (:func:`_first_placeable`).
 
     Raises:
         ActionFailed: the destination has no estimate (``not_found``), or nothing is held (``refused``): the
@@ -170,10 +178,11 @@ def place_pose(ex: CellExecutor, step: Step, est: ObjectEstimate | None) -> np.n
     for T in candidates:
         T[2, 3] = T_dest[2, 3] + surface + ex.held_below_mm() + step.params["clearance_mm"]
     tilt = held_level(ex, held_spec)[1]
-    return _first_placeable(ex, step, [T @ tilt for T in candidates])
+    return _first_placeable(ex, step, [T @ tilt for T in candidates], carry)
 
 
-def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray]) -> np.ndarray:
+def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray],
+                     carry: Carry | None = None) -> np.ndarray:
     """The first candidate the arm reaches (clear of the joint limits first, then at their edge) whose lowering
     from above clears what the world knows (:func:`_lowering_clear`: beside a tall object already placed, one
     yaw puts the camera housing into it and another does not); else the first reachable one, else the first:
@@ -181,7 +190,13 @@ def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray])
     there must clear it too (:func:`_rise_clear`). A candidate whose column from the hover down is not clear
     for the tool as it is now, held object included (:func:`_column_clear`: under a shelf's plate the gripper
     body or the camera housing meets it, or the hover itself is in it), is passed over first, before it takes
-    one of the ``placement.lowering_checks``; those passed over are tried last, as before, when none clears."""
+    one of the ``placement.lowering_checks``; those passed over are tried last, as before, when none clears.
+
+    With ``carry``, the candidate about to be chosen must also pass the gates of the way there
+    (:class:`Carry`: the carry to its hover, or the straight move from the hover after the look); one refused
+    is passed over for the next that clears its lowering; when none does, one whose lowering clears but not the
+    rise of the open fingers (whose own gate judges them again) and whose way there passes; only when there is
+    none is the choice as without it (its gate then refuses, and ``carry`` says what was tried)."""
     from arrc_bt.safety.collision import ToolModel
 
     released = ToolModel.build(ex.config, release_opening(ex, step))
@@ -192,36 +207,130 @@ def _first_placeable(ex: CellExecutor, step: Step, candidates: list[np.ndarray])
             seen[id(T)] = _column_clear(ex, T, step.params["hover_mm"])
         return seen[id(T)]
 
-    found, lowered, reachable = _gated(ex, step, candidates, released, clear)
-    if found is None:
-        found, low2, reach2 = _gated(ex, step, candidates, released, lambda T: not clear(T))
-        lowered, reachable = lowered + low2, reachable + reach2
-    return found if found is not None else (lowered or reachable or candidates)[0]
+    first: np.ndarray | None = None
+    lowered: list[np.ndarray] = []
+    reachable: list[np.ndarray] = []
+    notes = carry.lowering if carry is not None else None
+    for admit in (clear, lambda T: not clear(T)):
+        low: list[np.ndarray] = []
+        reach: list[np.ndarray] = []
+        for T in _gated(ex, step, candidates, released, admit, low, reach, notes):
+            if carry is None or carry.clears(T):
+                return T
+            first = T if first is None else first
+        lowered, reachable = lowered + low, reachable + reach
+    if carry is None:
+        return first if first is not None else (lowered or reachable or candidates)[0]
+    for T in lowered:
+        if carry.clears(T):
+            return T
+    return carry.fallback(first if first is not None else (lowered or reachable or candidates)[0], candidates,
+                          reachable)
 
 
-def _gated(ex: CellExecutor, step: Step, candidates: list[np.ndarray], released: object,
-           admit: Any) -> tuple[np.ndarray | None, list[np.ndarray], list[np.ndarray]]:
-    """:func:`_first_placeable`'s search over the ``candidates`` that ``admit`` lets in: the first whose lowering and
-    rise clear (or None), the reachable ones whose lowering clears, and all the reachable ones."""
+def _gated(ex: CellExecutor, step: Step, candidates: list[np.ndarray], released: object, admit: Any,
+           lowered: list[np.ndarray], reachable: list[np.ndarray],
+           notes: list[str] | None = None) -> Iterator[np.ndarray]:
+    """:func:`_first_placeable`'s search over the ``candidates`` that ``admit`` lets in: each whose lowering and
+    rise clear, in order, looked at only when the one before is passed over; ``lowered`` gathers the reachable
+    ones whose lowering clears (the rise not), ``reachable`` all the reachable ones, ``notes`` (when given) why
+    each lowering checked was refused."""
     from arrc_bt.manipulation import manipulation
 
     checks = manipulation(ex.config).placement.lowering_checks
     margin = math.radians(ex.settings.place_yaw_step_deg)
-    reachable: list[np.ndarray] = []
-    lowered: list[np.ndarray] = []
     for inset in (margin, 0.0):
         for T in candidates:
             if not admit(T):
                 continue
-            above = T.copy()
-            above[2, 3] += step.params["hover_mm"]
+            above = _raised(T, step.params["hover_mm"])
             if not any(T is R for R in reachable) and _reachable(ex, (above, T), inset):
-                if len(reachable) < checks and _lowering_clear(ex, above, T, step.params["speed_mm_s"]):
+                if len(reachable) < checks and _lowering_clear(ex, above, T, step.params["speed_mm_s"], notes):
+                    reachable.append(T)
                     if _rise_clear(ex, T, above, released):
-                        return T, lowered, reachable
+                        yield T
+                        continue
                     lowered.append(T)           # the retreat's own gate judges the open fingers again
+                    continue
                 reachable.append(T)
-    return None, lowered, reachable
+
+
+def _raised(T: np.ndarray, dz_mm: float) -> np.ndarray:
+    """``T`` moved straight up ``dz_mm`` (a placement's hover)."""
+    above = T.copy()
+    above[2, 3] += dz_mm
+    return above
+
+
+class Carry:
+    """The way to a placement, checked before the placement is chosen (:func:`_first_placeable`).
+
+    The gates of the carry run only when it moves; a placement chosen on the tray's fit alone could be one the
+    arm cannot get to (a long held object that meets a shelf's plate on the way down to the hover, a hover
+    beside a tall thing) while another spot or yaw on the tray can be reached. ``refusal(T)`` plans the way to
+    the placement ``T`` with the same gates as the move (nothing moves) and says why it is refused (None: it
+    passes). Only the candidate about to be chosen is asked, the next only when it is refused, so an open scene
+    pays for one carry's planning. The gates still run at the move: this is a preference, never a bypass.
+    """
+
+    def __init__(self, ex: CellExecutor, dest: str, refusal: Callable[[np.ndarray], str | None]):
+        self.ex, self.dest, self.refusal = ex, dest, refusal
+        self.refused: list[tuple[np.ndarray, str]] = []     # the placements whose way there was refused, and why
+        self.lowering: list[str] = []                       # why each lowering checked was refused
+        self.dead_end: tuple[np.ndarray, int, int] | None = None   # chosen with no way found; candidates, reachable
+
+    def clears(self, T: np.ndarray) -> bool:
+        """Whether the way to ``T`` passes; a refusal is kept, and written to the record (``place_carry_refused``:
+        the placement passed over and why)."""
+        why = self.refusal(T)
+        if why is not None:
+            self.refused.append((T, why))
+            self.ex.context.events.emit("place_carry_refused", target=self.dest,
+                                        tcp_xyz_mm=[round(float(v), 1) for v in T[:3, 3]],
+                                        yaw_deg=round(math.degrees(math.atan2(T[1, 0], T[0, 0])), 1), reason=why)
+        return why is None
+
+    def fallback(self, T: np.ndarray, candidates: list[np.ndarray], reachable: list[np.ndarray]) -> np.ndarray:
+        """``T``, chosen with no placement found whose lowering and way there pass: noted for the refusal."""
+        self.dead_end = (T, len(candidates), len(reachable))
+        return T
+
+    def explained(self, place: np.ndarray, script: Script) -> Script:
+        """Run the move to ``place``; when it is refused and ``place`` was chosen with no way there found, the
+        refusal also says how many placements were tried and what blocked them."""
+        try:
+            yield from script
+        except ActionFailed as err:
+            if self.dead_end is None or self.dead_end[0] is not place:
+                raise
+            raise ActionFailed(f"{err.reason}; {self.summary()}", err.kind) from None
+
+    def summary(self) -> str:
+        """How many placements on the destination were tried, and what blocked them (each blocker once)."""
+        assert self.dead_end is not None
+        _, n, reached = self.dead_end
+
+        def why(count: int, what: str, reasons: list[str]) -> list[str]:
+            blockers = list(dict.fromkeys(_blocker(r) for r in reasons))
+            return [f"{what} of {count} refused ({'; '.join(blockers)})"] if count else []
+
+        tried = len(self.lowering) + len(self.refused)
+        parts = [*why(len(self.refused), "the way to the hover", [r for _, r in self.refused]),
+                 *why(len(self.lowering), "the lowering", self.lowering)]
+        if reached > tried:
+            parts.append(f"{reached - tried} not tried (placement.lowering_checks)")
+        if n > reached:
+            parts.append(f"{n - reached} out of the arm's reach")
+        return f"{tried} of {n} placements on '{self.dest}' tried: {', '.join(parts)}"
+
+
+def _blocker(why: str) -> str:
+    """What a refusal of a move says blocked it: the part and the obstacle of a collision (``... would put the
+    held screwdriver 3 mm into an untagged overhang ... at``), else the refusal itself."""
+    import re
+
+    hit = re.search(r"would put the (.+?) (?:\d+ mm into|within \d+ mm of) (.+?) at \(", why)
+    return f"the {hit.group(1)} met {hit.group(2)}" if hit else why
 
 
 def _column_clear(ex: CellExecutor, T: np.ndarray, hover_mm: float) -> bool:
@@ -253,23 +362,28 @@ def _rise_clear(ex: CellExecutor, T: np.ndarray, above: np.ndarray, released: ob
     return tool_contact(_column(T, float(above[2, 3] - T[2, 3])), released, ex.obstacles()) is None
 
 
-def _lowering_clear(ex: CellExecutor, above: np.ndarray, T: np.ndarray, speed: float) -> bool:
+def _lowering_clear(ex: CellExecutor, above: np.ndarray, T: np.ndarray, speed: float,
+                    notes: list[str] | None = None) -> bool:
     """Whether the straight lowering from ``above`` to ``T`` passes the gate (its swept volume included) as the
-    world stands now; False when it cannot be planned at all."""
+    world stands now; False when it cannot be planned at all. Why not is added to ``notes`` when given."""
     from arrc_bt.safety import Refusal, gate_linear
 
     res = kin.ik(above, ex.q(), ex.offset)
     if not res.ok:
+        if notes is not None:
+            notes.append(f"the hover is out of reach: {res.reason}")
         return False
     try:
         gate_linear(res.q, T, ex.config, min(speed, ex.settings.place_lower_speed_mm_s), ex.offset,
                     envelope=ex.envelope(), floor_z_mm=ex.floor_z_mm, mode=ex.mode, swept=ex.swept())
-    except Refusal:
+    except Refusal as err:
+        if notes is not None:
+            notes.append(str(err))
         return False
     return True
 
 
-def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
+def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray, carry: Carry | None = None) -> np.ndarray:
     """A placement on the table itself: the free spot nearest ``near_xy`` (where the object was picked) that keeps
     ``placement.gap_mm`` to every object the world knows, what this run placed and what depth sees standing
     there (:func:`arrc_bt.placement.surface_spots`), the held object standing upright on it
@@ -328,7 +442,7 @@ def table_pose(ex: CellExecutor, step: Step, near_xy: np.ndarray) -> np.ndarray:
     if not candidates:
         raise ActionFailed(f"'{label}' would not stand on the table: {st.why}", FailureKind.REFUSED)
     tilt = held_level(ex, held)[1]
-    return _first_placeable(ex, step, [T @ tilt for T in candidates])
+    return _first_placeable(ex, step, [T @ tilt for T in candidates], carry)
 
 
 def held_level(ex: CellExecutor, held: ObjectSpec) -> tuple[np.ndarray, np.ndarray]:
