@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -51,11 +52,11 @@ from pathlib import Path
 sys.path.insert(0, os.getcwd())
 from arrc_bt.config import load_config
 from arrc_bt.knowledge import embed, kb_index
-cfg, syn, warm = load_config(), Path(sys.argv[1]), Path(sys.argv[2])
+cfg, syn, warm, run = load_config(), Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
 embed(["warm up"])
 kb_index(cfg, store=warm / "store", knowledge=warm / "kb")
 t, c = time.perf_counter(), time.process_time()
-rep = kb_index(cfg, store=syn.parent / "day_store", knowledge=syn)
+rep = kb_index(cfg, store=syn.parent / f"day_store{run}", knowledge=syn)
 print(json.dumps({"n": rep.total, "wall": time.perf_counter() - t, "cpu": time.process_time() - c}))
 """
 
@@ -68,24 +69,31 @@ def rate(cfg, syn: Path, store: Path, enc) -> tuple[float, float]:
         return rep.total / (time.perf_counter() - t), rep.total / (time.process_time() - c)
 
 
-def day_rate(commit: str, syn: Path, tmp: Path) -> tuple[float, float] | None:
-    """The indexer at ``commit`` on ``syn`` (entries per wall and per CPU second), or None without git history."""
+def day_rate(commit: str, syn: Path, tmp: Path, run: int = 0) -> tuple[float, float] | None:
+    """The indexer at ``commit`` on ``syn`` (entries per wall and per CPU second; ``run`` numbers its store), or
+    None without git history."""
     tree = tmp / f"day-{commit}"
+    if tree.is_dir():
+        return _day_index(tree, syn, tmp, run)
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "arrc_bt", "config", "knowledge",
-                              "pyproject.toml"],
-                             capture_output=True)
+                              "pyproject.toml"], capture_output=True)
     if archive.returncode != 0:
         return None
     tree.mkdir()
     (tmp / "day.tar").write_bytes(archive.stdout)
     with tarfile.open(tmp / "day.tar") as tar:
         tar.extractall(tree, filter="data")
+    write_synthetic(tmp / "day_warm" / "kb", 3, seed=9)
+    return _day_index(tree, syn, tmp, run)
+
+
+def _day_index(tree: Path, syn: Path, tmp: Path, run: int) -> tuple[float, float]:
     warm = tmp / "day_warm"
-    write_synthetic(warm / "kb", 3, seed=9)
-    out = subprocess.run([sys.executable, "-c", DAY_DRIVER, str(syn), str(warm)], cwd=tree, capture_output=True,
-                         text=True, env={**os.environ, "PYTHONPATH": str(tree)})
+    shutil.rmtree(warm / "store", ignore_errors=True)
+    out = subprocess.run([sys.executable, "-c", DAY_DRIVER, str(syn), str(warm), str(run)], cwd=tree,
+                         capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(tree)})
     if out.returncode != 0:
-        raise RuntimeError(f"the indexer at {commit} failed:\n{out.stderr[-2000:]}")
+        raise RuntimeError(f"the indexer at {tree.name} failed:\n{out.stderr[-2000:]}")
     r = json.loads(out.stdout.strip().splitlines()[-1])
     return r["n"] / r["wall"], r["n"] / r["cpu"]
 
@@ -123,12 +131,15 @@ def peak_gflops(rows: int, inner: int, cols: int, repeat: int = 20) -> float:
 
 
 def cpu_ms_per_text(enc: embedding.OnnxEncoder, docs: list[str], rounds: int = 3) -> float:
-    """CPU milliseconds a text on one inference thread (``ARRC_EMBED_THREADS=1`` is set by :func:`main`)."""
-    enc.encode(docs[:4])
-    c = time.process_time()
+    """CPU milliseconds a text on one inference thread (``ARRC_EMBED_THREADS=1`` is set by :func:`main`): the
+    best of ``rounds`` passes over ``docs`` after one unmeasured pass (the session's buffers grow on first use)."""
+    enc.encode(docs)
+    best = math.inf
     for _ in range(rounds):
+        c = time.process_time()
         enc.encode(docs)
-    return (time.process_time() - c) / (rounds * len(docs)) * 1e3
+        best = min(best, time.process_time() - c)
+    return best / len(docs) * 1e3
 
 
 def int8_export(tmp: Path) -> Path:
@@ -208,9 +219,15 @@ def main() -> int:
         rows += precision(cfg, tmp, syn_docs, fig)
         del os.environ["ARRC_EMBED_THREADS"]
         rate(cfg, syn, tmp / "warm_store", embedding.encoder())          # chromadb and both models warm
-        day = day_rate(args.day_commit, syn, tmp)
-        ref = rate(cfg, syn, tmp / "ref_store", embedding.reference())
-        onnx = rate(cfg, syn, tmp / "onnx_store", embedding.encoder())
+        runs: dict[str, list[tuple[float, float]]] = {"day": [], "reference": [], "onnx": []}
+        for i in range(2):                                                # alternated: the host's speed drifts
+            day = day_rate(args.day_commit, syn, tmp, i)
+            if day is not None:
+                runs["day"].append(day)
+            runs["reference"].append(rate(cfg, syn, tmp / f"ref_store{i}", embedding.reference()))
+            runs["onnx"].append(rate(cfg, syn, tmp / f"onnx_store{i}", embedding.encoder()))
+        best = {k: (max(w for w, _ in v), max(c for _, c in v)) if v else None for k, v in runs.items()}
+        day, ref, onnx = best["day"], best["reference"], best["onnx"]
         fig.update(day=day, reference=ref, onnx=onnx)
         if day is not None:
             rows.append((f"indexer of {args.day_commit} (sentence-transformers, 1 thread), entries/s wall, per CPU-s",

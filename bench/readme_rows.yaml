@@ -15,6 +15,9 @@
 - what: files a new action touches
   figure: '2: its module and one `plan_bounds` line in `config/robot.yaml` (1 when it reuses existing bounds)'
   reproduce: '`examples/03_add_an_action.py`'
+- what: what bounds indexing against its anchor (issue 15's 3×)
+  figure: 'the model at 86 % of one matrix product''s rate on a thread (77 of 89 GFLOP/s); at 100 % with both cores busy throughout the index would give 2.77× its anchor; the indexer of e6d974a runs at the anchor''s rate (25.6 / 25.8 entries/s); int8 per channel is 1.55× per CPU-s but 0.9866 cosine to sentence-transformers (recall@5 unchanged, 0.983)'
+  reproduce: '`.venv/bin/python bench/bench_index_limits.py`'
 - what: the test suite
-  figure: '1,117 tests: 1,105 on both cores in 3 min 5 s, then the 12 of the real-time emulated cell alone in 2 min 42 s (fresh clone, 7 min 37 s with the install)'
+  figure: '1,138 tests: 1,126 on both cores in 3 min 41 s, then the 12 of the real-time emulated cell alone in 2 min 49 s (fresh clone, 8 min 57 s with the install)'
   reproduce: '`make test`'
