@@ -475,7 +475,6 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
     The damping adapts (down after a step that lowers the weighted error, up after one that does not), and
     every step is bounded by ``_MAX_STEP_RAD`` and clamped into the limits.
     """
-    W = _W
     e = _error(frame_stack(q)[5] @ tool, target)
     cost = _weighted_norm(e)
     lam = 1e-2 * _ROT_WEIGHT_MM**2
@@ -483,8 +482,8 @@ def _descend(q: np.ndarray, target: np.ndarray, tool: np.ndarray, tcp_offset_mm:
     for _ in range(max_iter):
         if _norm(e[:3]) <= pos_tol_mm and _norm(e[3:]) <= rot_tol:
             return q, e, True
-        J = W @ jacobian(q, tcp_offset_mm)
-        ew = W @ e
+        J = _W @ jacobian(q, tcp_offset_mm)
+        ew = _W @ e
         improved = False
         for _ in range(12):
             dq = _constrained_step(J, ew, lam, q, lo, hi)

@@ -41,7 +41,7 @@ from arrc_bt.knowledge import Retriever, embedding, kb_index, load_entries, quer
 from arrc_bt.knowledge.paths import model_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_kb import recall, write_synthetic
+from bench_kb import index_rate, recall, write_synthetic
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -59,14 +59,6 @@ t, c = time.perf_counter(), time.process_time()
 rep = kb_index(cfg, store=syn.parent / f"day_store{run}", knowledge=syn)
 print(json.dumps({"n": rep.total, "wall": time.perf_counter() - t, "cpu": time.process_time() - c}))
 """
-
-
-def rate(cfg, syn: Path, store: Path, enc) -> tuple[float, float]:
-    """Entries per wall second and per CPU second of a full index of ``syn`` into a new ``store`` with ``enc``."""
-    with embedding.using(enc):
-        t, c = time.perf_counter(), time.process_time()
-        rep = kb_index(cfg, store=store, knowledge=syn)
-        return rep.total / (time.perf_counter() - t), rep.total / (time.process_time() - c)
 
 
 def day_rate(commit: str, syn: Path, tmp: Path, run: int = 0) -> tuple[float, float] | None:
@@ -157,7 +149,7 @@ def precision(cfg, tmp: Path, syn_docs: list[str], fig: dict) -> list[tuple[str,
     """fp32 (the shipped export) against int8: CPU a text, agreement with sentence-transformers, recall@k."""
     docs = [e.document() for e in load_entries(cfg)]
     ref = embedding.reference().encode(docs)
-    encs = {"fp32": embedding.OnnxEncoder(embedding.export_path()), "int8": embedding.OnnxEncoder(int8_export(tmp))}
+    encs = {"fp32": embedding.encoder(), "int8": embedding.OnnxEncoder(int8_export(tmp))}
     rows = []
     for name, enc in encs.items():
         ms = cpu_ms_per_text(enc, syn_docs)
@@ -177,7 +169,7 @@ def precision(cfg, tmp: Path, syn_docs: list[str], fig: dict) -> list[tuple[str,
 
 def ceiling(syn_docs: list[str], fig: dict) -> list[tuple[str, str]]:
     """The shipped model's rate on one thread against one large product's, and what both cores could give."""
-    enc = embedding.OnnxEncoder(embedding.export_path())
+    enc = embedding.encoder()
     pieces = float(np.mean([len(e.ids) for e in enc.tokenizer.encode_batch(syn_docs)]))
     ms = cpu_ms_per_text(enc, syn_docs)
     model = model_gflop(round(pieces)) / (ms / 1e3)
@@ -210,6 +202,9 @@ def main() -> int:
     args = ap.parse_args()
     os.environ["ARRC_EMBED_THREADS"] = "1"          # per-text costs on one thread; the index rows set their own
     cfg, fig, rows = load_config(), {}, []
+    if embedding.encoder().kind != "onnx":          # made now if this machine has no export yet
+        print("bench_index_limits: no ONNX export could be made (see `arrc kb index`'s note)", file=sys.stderr)
+        return 2
     tmp = Path(tempfile.mkdtemp(prefix="bench_limits_"))
     try:
         syn = tmp / "synthetic"
@@ -218,14 +213,14 @@ def main() -> int:
         rows += ceiling(syn_docs, fig)
         rows += precision(cfg, tmp, syn_docs, fig)
         del os.environ["ARRC_EMBED_THREADS"]
-        rate(cfg, syn, tmp / "warm_store", embedding.encoder())          # chromadb and both models warm
+        index_rate(cfg, syn, tmp / "warm_store", embedding.encoder())          # chromadb and both models warm
         runs: dict[str, list[tuple[float, float]]] = {"day": [], "reference": [], "onnx": []}
         for i in range(2):                                                # alternated: the host's speed drifts
             day = day_rate(args.day_commit, syn, tmp, i)
             if day is not None:
                 runs["day"].append(day)
-            runs["reference"].append(rate(cfg, syn, tmp / f"ref_store{i}", embedding.reference()))
-            runs["onnx"].append(rate(cfg, syn, tmp / f"onnx_store{i}", embedding.encoder()))
+            runs["reference"].append(index_rate(cfg, syn, tmp / f"ref_store{i}", embedding.reference()))
+            runs["onnx"].append(index_rate(cfg, syn, tmp / f"onnx_store{i}", embedding.encoder()))
         best = {k: (max(w for w, _ in v), max(c for _, c in v)) if v else None for k, v in runs.items()}
         day, ref, onnx = best["day"], best["reference"], best["onnx"]
         fig.update(day=day, reference=ref, onnx=onnx)

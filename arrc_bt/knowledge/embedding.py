@@ -299,7 +299,7 @@ def export_onnx(reference: ReferenceEncoder, out: Path, model_dir: str | Path | 
 def export_raw(reference: ReferenceEncoder, out: Path) -> Path:
     """Trace the reference's transformer to ``out`` as plain ONNX operators (eager attention: matrix products
     and a softmax, which onnxruntime then fuses), unoptimised and unchecked: :func:`export_onnx`'s first step,
-    and what ``bench/bench_int8.py`` quantises."""
+    and what ``bench/bench_index_limits.py`` quantises."""
     import torch
 
     transformer = reference.model[0].auto_model

@@ -74,10 +74,11 @@ class TcpPosition:
 
     def __init__(self, tcp_offset_mm: Vec3):
         self.offset = tuple(float(v) for v in tcp_offset_mm)
-        self.origins = tuple((tuple(tuple(float(v) for v in row) for row in kin.rpy_to_matrix(j.origin_rpy)),
-                              tuple(float(v) * 1000.0 for v in j.origin_xyz_m)) for j in kin.UF850_JOINTS)
-        # the same numbers flat, (a0, b0, c0, a1, b1, c1, a2, b2, c2, tx, ty, tz): no indexing in the loop
-        self._flat = tuple((a[0], b[0], c[0], a[1], b[1], c[1], a[2], b[2], c[2], *t) for (a, b, c), t in self.origins)
+        origins = ((tuple(tuple(float(v) for v in row) for row in kin.rpy_to_matrix(j.origin_rpy)),
+                    tuple(float(v) * 1000.0 for v in j.origin_xyz_m)) for j in kin.UF850_JOINTS)
+        # each joint origin's rotation rows a, b, c and translation t, flat (a0, b0, c0, a1, b1, c1, a2, b2, c2,
+        # tx, ty, tz): no indexing in the loop
+        self._flat = tuple((a[0], b[0], c[0], a[1], b[1], c[1], a[2], b[2], c[2], *t) for (a, b, c), t in origins)
 
     def __call__(self, q: Any) -> Vec3:
         q = [float(v) for v in q]
